@@ -1,0 +1,15 @@
+name: paper
+description: >
+  The law exactly as Rosa et al. (2014) simulate it: k = 1, lambda = 1 s^-1 on every axis, k_D = 1, k_R = 0.1.
+gains:
+  k_m_s: 1.0
+  lambda_xy_1_s: 1.0
+  lambda_z_1_s: 1.0
+  k_d_m_s: 1.0
+  k_r_m_s2: 0.1
+  use_damping: true
+  use_repulsion: true
+limits:
+  min_thrust: 0.08
+  max_thrust: 0.95
+  max_tilt_deg: 35.0

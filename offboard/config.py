@@ -1,0 +1,138 @@
+"""The client's configuration files: law presets (configs/law/*.yaml).
+
+Strict like every loader of the project: a missing, unknown or mistyped key raises ConfigError naming the
+file and the key. (sitl_mock has its own loader for the world side; the two packages share no code.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import ConfigDict, TypeAdapter, ValidationError
+
+from offboard.law import LawGains, LostTarget
+from offboard.setpoint import ThrustLimits
+
+_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+CONFIG_DIR_ENV = "OFLOW_CONFIG_DIR"
+
+
+class ConfigError(ValueError):
+    """A client configuration that cannot be used; the message names the file and the key."""
+
+
+def config_dir() -> Path:
+    """$OFLOW_CONFIG_DIR, else configs/ beside the package in the checkout."""
+    env = os.environ.get(CONFIG_DIR_ENV)
+    return Path(env) if env else Path(__file__).resolve().parent.parent / "configs"
+
+
+@dataclass(frozen=True)
+class _GainsFile:
+    __pydantic_config__ = _STRICT
+    k_m_s: float = 1.0
+    lambda_xy_1_s: float = 1.0
+    lambda_z_1_s: float = 1.0
+    k_d_m_s: float = 1.0
+    k_r_m_s2: float = 0.1
+    use_damping: bool = True
+    use_repulsion: bool = True
+    lost_target: LostTarget = LostTarget.HOLD
+    lost_descent_fraction: float = 0.3
+
+
+@dataclass(frozen=True)
+class _LimitsFile:
+    __pydantic_config__ = _STRICT
+    min_thrust: float = 0.08
+    max_thrust: float = 0.95
+    max_tilt_deg: float = 35.0
+
+
+@dataclass(frozen=True)
+class _LawFile:
+    __pydantic_config__ = _STRICT
+    name: str
+    description: str = ""
+    gains: _GainsFile = field(default_factory=_GainsFile)
+    limits: _LimitsFile = field(default_factory=_LimitsFile)
+
+
+@dataclass(frozen=True)
+class LawConfig:
+    """A named law preset: gains and the setpoint limits (hover thrust comes from the vehicle)."""
+
+    name: str
+    gains: LawGains
+    min_thrust: float
+    max_thrust: float
+    max_tilt_deg: float
+
+    def limits(self, hover_thrust: float, gravity_m_s2: float = 9.80665) -> ThrustLimits:
+        """Setpoint limits for a vehicle with this hover thrust."""
+        lim = ThrustLimits(hover_thrust, self.min_thrust, self.max_thrust, self.max_tilt_deg, gravity_m_s2)
+        lim.validate()
+        return lim
+
+
+def _validate(kind: type[Any], data: Any, source: str, prefix: str = "") -> Any:
+    try:
+        text = json.dumps({} if data is None else data)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{source}: value that is not plain data: {exc}") from exc
+    try:
+        return TypeAdapter(kind).validate_json(text)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"])
+        key = ".".join(x for x in (prefix, loc) if x) or "(top level)"
+        msg = {"unexpected_keyword_argument": "unknown key", "missing": "missing key"}.get(err["type"], err["msg"])
+        raise ConfigError(f"{source}: {key}: {msg}") from None
+
+
+def _gains(raw: _GainsFile, source: str, prefix: str) -> LawGains:
+    gains = LawGains(**{f.name: getattr(raw, f.name) for f in fields(LawGains)})
+    try:
+        gains.validate()
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {prefix}: {exc}") from None
+    return gains
+
+
+def parse_law(data: Any, source: str) -> LawConfig:
+    """Validate a law preset document."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: (top level): expected a mapping")
+    raw: _LawFile = _validate(_LawFile, data, source)
+    return LawConfig(raw.name, _gains(raw.gains, source, "gains"), raw.limits.min_thrust, raw.limits.max_thrust,
+                     raw.limits.max_tilt_deg)
+
+
+def load_law(name_or_path: str) -> LawConfig:
+    """A law preset by name (configs/law/NAME.yaml) or by path."""
+    path = Path(name_or_path)
+    if not path.suffix:
+        path = config_dir() / "law" / f"{name_or_path}.yaml"
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from exc
+    return parse_law(data, str(path))
+
+
+def with_gain_overrides(law: LawConfig, overrides: dict[str, Any], source: str) -> LawConfig:
+    """The preset with a scenario's ``gains`` section applied on top (keys as in the preset's gains)."""
+    if not overrides:
+        return law
+    base = {f.name: getattr(law.gains, f.name) for f in fields(LawGains)}
+    base["lost_target"] = law.gains.lost_target.value
+    base.update(overrides)
+    raw: _GainsFile = _validate(_GainsFile, base, source, "gains")
+    return LawConfig(law.name, _gains(raw, source, "gains"), law.min_thrust, law.max_thrust, law.max_tilt_deg)

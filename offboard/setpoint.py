@@ -1,0 +1,140 @@
+"""From a desired acceleration to the attitude and normalized thrust PX4 offboard mode takes.
+
+The paper's force u = m (a − g e3) is, per unit mass, the specific force f = a − g e3 the rotors must
+produce (NED; hovering, f = (0, 0, −g): up). The body z axis (FRD, down through the belly) is −f/|f| and
+the thrust magnitude |f|. PX4 normalizes thrust by its hover thrust: thrust = |f| · hover_thrust / g.
+
+Limits, applied in this order so that vertical authority comes first:
+1. f_z is clamped so that the vertical thrust lies within [min_thrust, max_thrust];
+2. the horizontal part is scaled down to the tilt limit, |f_xy| ≤ |f_z| tan(max_tilt);
+3. and again so that |f| ≤ the max thrust.
+The attitude is the one with that body z axis and the requested yaw (PX4's bodyz-to-attitude
+construction), given as a quaternion (w, x, y, z, FRD→NED) and as ZYX Euler angles in degrees (roll
+positive right side down, pitch positive nose up, yaw from north towards east).
+Any non-finite input raises SetpointError; a finite input always yields a finite, limited setpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from offboard.vec import Vec3, cross, finite, unit
+
+
+class SetpointError(ValueError):
+    """A setpoint could not be formed from the inputs (NaN or inf among them)."""
+
+
+@dataclass(frozen=True)
+class ThrustLimits:
+    """Thrust and tilt limits. Thrusts are normalized 0..1 like PX4's; hover_thrust like MPC_THR_HOVER."""
+
+    hover_thrust: float = 0.5
+    min_thrust: float = 0.08
+    max_thrust: float = 0.95
+    max_tilt_deg: float = 35.0
+    gravity_m_s2: float = 9.80665
+
+    def validate(self) -> None:
+        """Raise ValueError when the limits contradict each other."""
+        if not 0.0 < self.hover_thrust < 1.0:
+            raise ValueError(f"hover_thrust must be in (0, 1), got {self.hover_thrust}")
+        if not 0.0 <= self.min_thrust < self.hover_thrust < self.max_thrust <= 1.0:
+            raise ValueError("need 0 <= min_thrust < hover_thrust < max_thrust <= 1")
+        if not 0.0 < self.max_tilt_deg < 90.0:
+            raise ValueError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
+        if not self.gravity_m_s2 > 0.0:
+            raise ValueError("gravity_m_s2 must be > 0")
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeSetpoint:
+    """An attitude/thrust setpoint as SET_ATTITUDE_TARGET (and MAVSDK's Attitude) carry it."""
+
+    q_wxyz: tuple[float, float, float, float]
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+    thrust: float  # normalized, 0..1
+    saturated: bool  # a limit changed the requested force
+
+
+def specific_force(accel_ned_m_s2: Vec3, limits: ThrustLimits) -> tuple[Vec3, bool]:
+    """The limited specific force f (NED, m/s²) for a desired acceleration, and whether a limit acted."""
+    g = limits.gravity_m_s2
+    f_per_thrust = g / limits.hover_thrust  # m/s² of specific force per unit normalized thrust
+    f_min, f_max = limits.min_thrust * f_per_thrust, limits.max_thrust * f_per_thrust
+    fx, fy, fz = accel_ned_m_s2[0], accel_ned_m_s2[1], accel_ned_m_s2[2] - g
+    saturated = False
+    # 1. vertical first: upward specific force within the thrust range.
+    up = -fz
+    if up < f_min or up > f_max:
+        up = min(f_max, max(f_min, up))
+        saturated = True
+    # 2. tilt, 3. total thrust: scale the horizontal part.
+    horiz = math.hypot(fx, fy)
+    horiz_max = min(up * math.tan(math.radians(limits.max_tilt_deg)), math.sqrt(max(0.0, f_max**2 - up**2)))
+    if horiz > horiz_max:
+        s = horiz_max / horiz
+        fx, fy = fx * s, fy * s
+        saturated = True
+    return (fx, fy, -up), saturated
+
+
+def attitude_from_body_z(body_z_ned: Vec3, yaw_rad: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) whose body z axis is ``body_z_ned`` (unit) and whose heading is yaw."""
+    z = body_z_ned
+    y_c = (-math.sin(yaw_rad), math.cos(yaw_rad), 0.0)
+    x = cross(y_c, z)
+    if math.hypot(*x) < 1e-9:
+        # Body z horizontal and along the yaw's y axis: fall back to a heading-free x axis.
+        x = (0.0, 0.0, 1.0) if abs(z[2]) < 0.9 else (1.0, 0.0, 0.0)
+        x = cross(cross(z, x), z)
+    x = unit(x)
+    y = cross(z, x)
+    # Rotation matrix columns x, y, z → quaternion (Shepperd's method).
+    m00, m10, m20 = x
+    m01, m11, m21 = y
+    m02, m12, m22 = z
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    if q[0] < 0.0:
+        q = (-q[0], -q[1], -q[2], -q[3])
+    return q
+
+
+def euler_deg(q: tuple[float, float, float, float]) -> Vec3:
+    """ZYX Euler angles (roll, pitch, yaw) in degrees of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return (math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
+
+
+def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: ThrustLimits) -> AttitudeSetpoint:
+    """The attitude/thrust setpoint that produces (as nearly as the limits allow) a desired acceleration.
+
+    ``accel_ned_m_s2`` excludes gravity (the law's a); ``yaw_deg`` is the heading to hold.
+    """
+    if not (finite(accel_ned_m_s2) and math.isfinite(yaw_deg)):
+        raise SetpointError(f"non-finite setpoint input: accel={accel_ned_m_s2}, yaw_deg={yaw_deg}")
+    f, saturated = specific_force(accel_ned_m_s2, limits)
+    mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    body_z = (-f[0] / mag, -f[1] / mag, -f[2] / mag)
+    q = attitude_from_body_z(body_z, math.radians(yaw_deg))
+    roll, pitch, yaw = euler_deg(q)
+    thrust = mag * limits.hover_thrust / limits.gravity_m_s2
+    return AttitudeSetpoint(q, roll, pitch, yaw, thrust, saturated)

@@ -1,0 +1,84 @@
+"""The ``ideal`` measurement source: the paper's section 5 measurement model.
+
+The quantities the law uses — target bearing b, w = v/h and each visible obstacle's (p_i, ḋ_i/d_i) — are
+computed from the true state and corrupted with Gaussian noise (MeasurementNoise), optionally restricted to a
+camera's cone of view around the body's down axis. It stands in for the camera where a sweep wants the
+paper's abstraction; it is never used by the flying client.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+from offboard.measurements import Measurements, ObstacleMeasurement
+from offboard.vec import Vec3, add, dot, length, scale, unit
+from sitl_mock.geometry import body_z_ned
+from sitl_mock.scenario import MeasurementNoise, Scenario
+from sitl_mock.vehicle import VehicleState
+
+NO_NOISE = MeasurementNoise()
+
+
+def _perturb_direction(u: Vec3, sigma_rad: float, rng: random.Random) -> Vec3:
+    """Tilt a unit vector by a random tangent-plane error of σ radians per axis."""
+    if sigma_rad <= 0.0:
+        return u
+    n = (rng.gauss(0.0, sigma_rad), rng.gauss(0.0, sigma_rad), rng.gauss(0.0, sigma_rad))
+    tangent = add(n, scale(-dot(n, u), u))
+    return unit(add(u, tangent))
+
+
+@dataclass
+class IdealSource:
+    """Measurements from the truth, with noise. ``measure`` is deterministic given the seed."""
+
+    scenario: Scenario
+    noise: MeasurementNoise
+    name: str = "ideal"
+
+    def __post_init__(self) -> None:
+        self._rng = random.Random(self.noise.seed)
+        fov = self.noise.field_of_view_deg
+        self._cos_half_fov = math.cos(math.radians(fov / 2.0)) if fov is not None and fov < 360.0 else -2.0
+
+    def _visible(self, direction: Vec3, axis: Vec3) -> bool:
+        return dot(direction, axis) >= self._cos_half_fov
+
+    def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
+        """The measurements at the state's instant (the gyro is not needed: this model is derotated)."""
+        n, rng = self.noise, self._rng
+        p = state.position_ned_m
+        v = state.velocity_ned_m_s
+        axis = body_z_ned(state.attitude_q)
+        t = self.scenario.target_ned_m
+        to_target = (t[0] - p[0], t[1] - p[1], t[2] - p[2])
+        bearing: Vec3 | None = unit(to_target)
+        if bearing is not None and self._visible(bearing, axis):
+            bearing = _perturb_direction(bearing, math.radians(n.bearing_deg), rng)
+        else:
+            bearing = None
+        h = -p[2]
+        w = scale(1.0 / h, v)
+        wn = length(w) * n.w_relative
+        w = (
+            w[0] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
+            w[1] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
+            w[2] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
+        )
+        obstacles: list[ObstacleMeasurement] = []
+        for i, s in enumerate(self.scenario.obstacles):
+            c = s.center_ned_m
+            to_c = (c[0] - p[0], c[1] - p[1], c[2] - p[2])
+            dist_c = length(to_c)
+            p_i = scale(1.0 / dist_c, to_c)
+            if not self._visible(p_i, axis):
+                continue
+            d_i = dist_c - s.radius_m
+            rate = -dot(v, p_i) / d_i  # ḋ_i/d_i, with ḋ_i = −v·p_i
+            rate *= 1.0 + rng.gauss(0.0, n.divergence_relative)
+            obstacles.append(
+                ObstacleMeasurement(i, _perturb_direction(p_i, math.radians(n.obstacle_bearing_deg), rng), rate)
+            )
+        return Measurements(state.time_s, bearing, w, tuple(obstacles))

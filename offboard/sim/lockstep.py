@@ -1,0 +1,129 @@
+"""The deterministic lockstep simulator: one scenario flown by the law on the full vehicle model.
+
+Time advances in physics steps (``physics_rate_hz``, 250 Hz default, PX4 SIH's rate); measurements are taken
+at ``measurement_rate_hz`` and the controller runs at ``control_rate_hz`` (50 Hz default) on the latest
+measurement, its setpoint held between runs (zero-order hold, as a real offboard stream). The same law,
+setpoint conversion and vehicle model as the MAVLink loop; only the clock is simulated. A flight ends
+landed, collided, diverged or timed out (sitl_mock.result.LandingMonitor decides).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from offboard.law import LandingLaw, LawMode
+from offboard.measurements import Measurements
+from offboard.config import LawConfig, with_gain_overrides
+from offboard.setpoint import SetpointError, acceleration_to_setpoint
+from offboard.vec import Vec3
+from sitl_mock.result import EndReason, LandingMonitor, LandingResult
+from sitl_mock.scenario import Scenario
+from sitl_mock.sensors import gyro_body_rad_s
+from sitl_mock.vehicle import VehicleCommand, VehicleState, initial_state, step
+
+
+class MeasurementSource(Protocol):
+    """Turns the vehicle's true state into what the client's sensors would report."""
+
+    name: str
+
+    def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
+        """Measurements at ``state.time_s``; the gyro sample is the one the IMU gives at that instant."""
+        ...
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Rates and bounds of a lockstep flight."""
+
+    physics_rate_hz: float = 250.0
+    control_rate_hz: float = 50.0
+    measurement_rate_hz: float = 50.0
+    divergence_margin_m: float = 50.0  # diverged once this much farther from the target than at the start
+    record_every_s: float | None = 0.1  # trajectory sample period, None to record nothing
+
+
+@dataclass(frozen=True)
+class TrajectorySample:
+    """One recorded instant: time (s), camera position (NED m), velocity (NED m/s), law mode."""
+
+    time_s: float
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+    thrust: float
+    mode: str
+
+
+@dataclass(frozen=True)
+class Flight:
+    """A finished flight: its result and, if recorded, its trajectory."""
+
+    result: LandingResult
+    trajectory: tuple[TrajectorySample, ...] = field(default_factory=tuple)
+
+
+SourceFactory = Callable[[Scenario], MeasurementSource]
+
+
+def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: SimConfig | None = None) -> Flight:
+    """Fly one scenario to its end."""
+    cfg = config or SimConfig()
+    law = with_gain_overrides(law, scenario.gains, scenario.source)
+    params = scenario.vehicle
+    limits = law.limits(params.hover_thrust, params.gravity_m_s2)
+    controller = LandingLaw(law.gains)
+    source = make_source(scenario)
+    rng = random.Random(0 if scenario.noise is None else scenario.noise.seed + 1)
+    start = scenario.start
+    state = initial_state(params, start.position_ned_m, start.velocity_ned_m_s, math.radians(start.yaw_deg))
+    dist0 = math.dist(start.position_ned_m, scenario.target_ned_m)
+    monitor = LandingMonitor(scenario.name, scenario.target_ned_m, scenario.obstacles, params.radius_m,
+                             dist0 + cfg.divergence_margin_m)
+    dt = 1.0 / cfg.physics_rate_hz
+    n_steps = math.ceil(scenario.time_limit_s * cfg.physics_rate_hz)
+    # Steps between control runs / measurements / samples, rounded to whole physics steps.
+    ctrl_every = max(1, round(cfg.physics_rate_hz / cfg.control_rate_hz))
+    meas_every = max(1, round(cfg.physics_rate_hz / cfg.measurement_rate_hz))
+    rec_every = None if cfg.record_every_s is None else max(1, round(cfg.record_every_s * cfg.physics_rate_hz))
+    yaw_deg = start.yaw_deg
+    trajectory: list[TrajectorySample] = []
+    latest: Measurements | None = None
+    command = VehicleCommand(thrust=params.hover_thrust, attitude_q=state.attitude_q)
+    mode = LawMode.BLIND
+    result: LandingResult | None = None
+    for i in range(n_steps):
+        if i % meas_every == 0:
+            latest = source.measure(state, gyro_body_rad_s(params, state, rng))
+        if i % ctrl_every == 0 and latest is not None:
+            out = controller.step(latest)
+            mode = out.mode
+            try:
+                sp = acceleration_to_setpoint(out.accel_ned_m_s2, yaw_deg, limits)
+            except SetpointError as exc:
+                result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
+                break
+            command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
+        if rec_every is not None and i % rec_every == 0:
+            trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
+                                               command.thrust, mode.value))
+        state, event = step(params, state, command, dt, scenario.wind.at(state.time_s))
+        result = monitor.observe(state, event)
+        if result is not None:
+            break
+    if result is None:
+        result = monitor.end_without_landing(state.time_s, EndReason.TIMED_OUT,
+                                             f"still flying after {scenario.time_limit_s:g} s")
+    trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, command.thrust,
+                                       mode.value))
+    result = _named(result, law.name, source.name, scenario.source)
+    return Flight(result, tuple(trajectory))
+
+
+def _named(r: LandingResult, law: str, measurements: str, source: str) -> LandingResult:
+    from dataclasses import replace
+
+    return replace(r, law=law, measurements=measurements, source=source)

@@ -1,0 +1,236 @@
+"""The scenario file: one landing, as every tool that flies one reads it (format in docs/architecture).
+
+A scenario gives the start, the target and the obstacles, and may override the defaults of configs/:
+``vehicle_params`` (keys of configs/vehicle.yaml), ``noise`` (the simulated measurement noise), ``wind``, and
+two sections this package carries without interpreting: ``gains`` (the controller's, validated by the
+client side) and ``camera`` (the camera model's). A scenario that cannot be flown — a missing, unknown or
+mistyped key, a start below the ground or inside an obstacle, an obstacle touching the ground, a target
+off the ground plane — raises one ConfigError naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from sitl_mock.config import STRICT, ConfigError, config_dir, merged, parse_as, read_yaml
+from sitl_mock.geometry import Vec3
+from sitl_mock.vehicle import VehicleParams
+from sitl_mock.world import Sphere, Wind, surface_distance_m
+
+# The file-facing schema: same fields as the model types, with pydantic's strict config attached.
+
+
+@dataclass(frozen=True)
+class _Sphere:
+    __pydantic_config__ = STRICT
+    center_ned_m: tuple[float, float, float]
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class _Wind:
+    __pydantic_config__ = STRICT
+    velocity_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_amplitude_m_s: float = 0.0
+    gust_period_s: float = 4.0
+
+
+@dataclass(frozen=True)
+class VehicleStart:
+    """Where the camera starts (NED m), how fast (NED m/s) and where it points (yaw, degrees from north)."""
+
+    __pydantic_config__ = STRICT
+    position_ned_m: tuple[float, float, float]
+    velocity_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class Target:
+    """The landing point, on the ground plane (z = 0)."""
+
+    __pydantic_config__ = STRICT
+    position_ned_m: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """Noise and visibility of the simulated (``ideal``) measurements, as the paper's section 5 uses them.
+
+    ``bearing_deg``: σ of the angular error of the target bearing; ``w_relative``: σ of the error of w = v/h
+    relative to |w| (plus ``w_floor_1_s`` absolute); ``divergence_relative``: σ of the relative error of ḋ/d;
+    ``obstacle_bearing_deg``: σ of the obstacle bearings; ``field_of_view_deg``: full cone angle around the
+    camera axis (body down) inside which the target and obstacles are seen, None for a spherical camera.
+    """
+
+    __pydantic_config__ = STRICT
+    bearing_deg: float = 0.0
+    w_relative: float = 0.0
+    w_floor_1_s: float = 0.0
+    divergence_relative: float = 0.0
+    obstacle_bearing_deg: float = 0.0
+    field_of_view_deg: float | None = None
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class _ScenarioFile:
+    __pydantic_config__ = STRICT
+    name: str
+    vehicle: VehicleStart
+    target: Target
+    obstacles: tuple[_Sphere, ...] = ()
+    wind: _Wind = field(default_factory=_Wind)
+    noise: MeasurementNoise | None = None
+    vehicle_params: dict[str, Any] = field(default_factory=dict)
+    gains: dict[str, Any] = field(default_factory=dict)
+    camera: dict[str, Any] = field(default_factory=dict)
+    time_limit_s: float = 120.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One landing to fly. ``source`` is the file it came from (for messages)."""
+
+    name: str
+    start: VehicleStart
+    target_ned_m: Vec3
+    obstacles: tuple[Sphere, ...]
+    wind: Wind
+    noise: MeasurementNoise | None
+    vehicle: VehicleParams
+    gains: dict[str, Any]
+    camera: dict[str, Any]
+    time_limit_s: float
+    source: str
+
+
+@dataclass(frozen=True)
+class _VehicleParamsFile:
+    """configs/vehicle.yaml's schema: exactly VehicleParams' fields."""
+
+    __pydantic_config__ = STRICT
+    mass_kg: float
+    gravity_m_s2: float
+    hover_thrust: float
+    thrust_time_constant_s: float
+    attitude_time_constant_s: float
+    yaw_weight: float
+    rate_time_constant_s: float
+    max_rate_roll_pitch_rad_s: float
+    max_rate_yaw_rad_s: float
+    drag_n_s_m: float
+    gear_height_m: float
+    radius_m: float
+    gyro_noise_rad_s: float
+    gyro_bias_rad_s: tuple[float, float, float]
+
+
+def vehicle_params_from(data: dict[str, Any], source: str, prefix: str = "") -> VehicleParams:
+    """Validate a complete vehicle parameter mapping into VehicleParams."""
+    raw = parse_as(_VehicleParamsFile, data, source, prefix)
+    params = VehicleParams(**{f.name: getattr(raw, f.name) for f in fields(VehicleParams)})
+    try:
+        params.validate()
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {prefix + '.' if prefix else ''}{exc}") from None
+    return params
+
+
+def default_vehicle_data() -> dict[str, Any]:
+    """configs/vehicle.yaml as a mapping (the defaults a scenario's vehicle_params override)."""
+    path = config_dir() / "vehicle.yaml"
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: (top level): expected a mapping")
+    vehicle_params_from(data, str(path))  # the defaults themselves must be complete and valid
+    return data
+
+
+def load_vehicle_params() -> VehicleParams:
+    """The default vehicle of configs/vehicle.yaml."""
+    return vehicle_params_from(default_vehicle_data(), str(config_dir() / "vehicle.yaml"))
+
+
+def parse_scenario(data: Any, source: str, vehicle_defaults: dict[str, Any] | None = None) -> Scenario:
+    """Validate a scenario document; raise ConfigError naming ``source`` and the offending key."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: (top level): expected a mapping of scenario keys")
+    raw = parse_as(_ScenarioFile, data, source)
+    base = default_vehicle_data() if vehicle_defaults is None else vehicle_defaults
+    unknown = sorted(set(raw.vehicle_params) - set(base))
+    if unknown:
+        raise ConfigError(f"{source}: vehicle_params.{unknown[0]}: unknown key")
+    vehicle = vehicle_params_from(merged(base, raw.vehicle_params), source, "vehicle_params")
+    obstacles = tuple(Sphere(o.center_ned_m, o.radius_m) for o in raw.obstacles)
+    scenario = Scenario(
+        name=raw.name,
+        start=raw.vehicle,
+        target_ned_m=raw.target.position_ned_m,
+        obstacles=obstacles,
+        wind=Wind(raw.wind.velocity_ned_m_s, raw.wind.gust_amplitude_m_s, raw.wind.gust_period_s),
+        noise=raw.noise,
+        vehicle=vehicle,
+        gains=raw.gains,
+        camera=raw.camera,
+        time_limit_s=raw.time_limit_s,
+        source=source,
+    )
+    _check_geometry(scenario)
+    return scenario
+
+
+def _check_geometry(s: Scenario) -> None:
+    src = s.source
+    if abs(s.target_ned_m[2]) > 1e-6:
+        raise ConfigError(f"{src}: target.position_ned_m: the target must lie on the ground plane (z = 0)")
+    height = -s.start.position_ned_m[2]
+    if height <= s.vehicle.gear_height_m:
+        raise ConfigError(
+            f"{src}: vehicle.position_ned_m: start height {height:.3f} m is at or below the ground "
+            f"(the camera rests {s.vehicle.gear_height_m} m up on its gear)"
+        )
+    if not s.time_limit_s > 0.0:
+        raise ConfigError(f"{src}: time_limit_s: must be > 0")
+    if s.wind.gust_period_s <= 0.0:
+        raise ConfigError(f"{src}: wind.gust_period_s: must be > 0")
+    n = s.noise
+    if n is not None:
+        for key in ("bearing_deg", "w_relative", "w_floor_1_s", "divergence_relative", "obstacle_bearing_deg"):
+            if getattr(n, key) < 0.0:
+                raise ConfigError(f"{src}: noise.{key}: must be >= 0")
+        if n.field_of_view_deg is not None and not 0.0 < n.field_of_view_deg <= 360.0:
+            raise ConfigError(f"{src}: noise.field_of_view_deg: must be in (0, 360]")
+    for i, o in enumerate(s.obstacles):
+        if not o.radius_m > 0.0:
+            raise ConfigError(f"{src}: obstacles.{i}.radius_m: must be > 0")
+        if -o.center_ned_m[2] - o.radius_m <= 0.0:
+            raise ConfigError(f"{src}: obstacles.{i}.center_ned_m: the sphere touches the ground")
+        if surface_distance_m(s.start.position_ned_m, o) <= s.vehicle.radius_m:
+            raise ConfigError(f"{src}: vehicle.position_ned_m: the start is inside obstacle {i}")
+        if surface_distance_m(s.target_ned_m, o) <= s.vehicle.radius_m:
+            raise ConfigError(f"{src}: target.position_ned_m: the target is under obstacle {i}")
+
+
+def load_scenario(path: Path, vehicle_defaults: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate one scenario file."""
+    return parse_scenario(read_yaml(path), str(path), vehicle_defaults)
+
+
+def scenario_files(paths: list[Path]) -> list[Path]:
+    """Expand files and directories (recursively, *.yaml and *.yml, sorted) into scenario files."""
+    out: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            out.extend(sorted(q for q in p.rglob("*") if q.suffix in (".yaml", ".yml") and q.is_file()))
+        else:
+            out.append(p)
+    return out
+
+
+def start_speed_m_s(s: Scenario) -> float:
+    """Initial speed (m/s)."""
+    return math.sqrt(sum(v * v for v in s.start.velocity_ned_m_s))
