@@ -23,6 +23,7 @@ and without w the law commands a = 0 (level, hover thrust) and says so in the ou
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -114,46 +115,60 @@ class LandingLaw:
         return min(0.0, t.gamma_bar) if t else 0.0
 
     def step(self, m: Measurements) -> LawOutput:
-        """The acceleration command for one measurement instant."""
-        g = self.gains
-        damping = ZERO
-        repulsion = ZERO
+        """The acceleration command for one measurement instant (advances each obstacle's γ̄_i)."""
         for ob in m.obstacles:
             if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
                 continue
             track = self._tracks.get(ob.obstacle_id)
             if track is None:
                 # First sight: d_i(0) is now, γ̄_i starts at 0 (eq. 7).
-                track = self._tracks[ob.obstacle_id] = _Track(0.0, m.time_s, ob.ddot_over_d_1_s)
+                self._tracks[ob.obstacle_id] = _Track(0.0, m.time_s, ob.ddot_over_d_1_s)
             else:
                 # Trapezoidal integral of ḋ/d over the measurement interval.
                 dt = max(0.0, m.time_s - track.last_time_s)
                 track.gamma_bar += 0.5 * (track.last_rate_1_s + ob.ddot_over_d_1_s) * dt
                 track.last_time_s = m.time_s
                 track.last_rate_1_s = ob.ddot_over_d_1_s
-            if g.use_damping:
-                damping = add(damping, scale(g.k_d_m_s * ob.ddot_over_d_1_s, ob.bearing_ned))
-            if g.use_repulsion:
-                repulsion = add(repulsion, scale(g.k_r_m_s2 * min(0.0, track.gamma_bar), ob.bearing_ned))
+        return acceleration(self.gains, m, {i: t.gamma_bar for i, t in self._tracks.items()})
 
-        w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
-        b = m.target_bearing_ned
-        if b is not None and not finite(b):
-            b = None
-        k = g.k_m_s
-        if w is None:
-            landing, mode = ZERO, LawMode.BLIND
-        elif b is not None:
-            landing = (
-                -k * w[0] + k * g.lambda_xy_1_s * b[0],
-                -k * w[1] + k * g.lambda_xy_1_s * b[1],
-                -k * w[2] + k * g.lambda_z_1_s * b[2],
-            )
-            mode = LawMode.TRACK
-        elif g.lost_target is LostTarget.DESCEND:
-            landing = (-k * w[0], -k * w[1], -k * w[2] + k * g.lambda_z_1_s * g.lost_descent_fraction)
-            mode = LawMode.DESCEND
-        else:
-            landing, mode = scale(-k, w), LawMode.HOLD
-        total = add(add(landing, damping), repulsion)
-        return LawOutput(total, landing, damping, repulsion, mode)
+
+def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float]) -> LawOutput:
+    """The law's command for one measurement, given each obstacle's divergence integral γ̄_i (pure).
+
+    ``gamma_bar`` maps obstacle ids to γ̄_i = ∫ ḋ_i/d_i dt (eq. 7; missing ids count as 0); the repulsion uses
+    γ_i = min(0, γ̄_i) (eq. 8). LandingLaw.step is this function plus the bookkeeping of γ̄_i; a simulator
+    that integrates γ̄_i itself (e.g. as a state of an ODE) calls it directly.
+    """
+    g = gains
+    damping = ZERO
+    repulsion = ZERO
+    for ob in m.obstacles:
+        if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
+            continue
+        if g.use_damping:
+            damping = add(damping, scale(g.k_d_m_s * ob.ddot_over_d_1_s, ob.bearing_ned))
+        if g.use_repulsion:
+            gamma = min(0.0, gamma_bar.get(ob.obstacle_id, 0.0))
+            repulsion = add(repulsion, scale(g.k_r_m_s2 * gamma, ob.bearing_ned))
+
+    w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
+    b = m.target_bearing_ned
+    if b is not None and not finite(b):
+        b = None
+    k = g.k_m_s
+    if w is None:
+        landing, mode = ZERO, LawMode.BLIND
+    elif b is not None:
+        landing = (
+            -k * w[0] + k * g.lambda_xy_1_s * b[0],
+            -k * w[1] + k * g.lambda_xy_1_s * b[1],
+            -k * w[2] + k * g.lambda_z_1_s * b[2],
+        )
+        mode = LawMode.TRACK
+    elif g.lost_target is LostTarget.DESCEND:
+        landing = (-k * w[0], -k * w[1], -k * w[2] + k * g.lambda_z_1_s * g.lost_descent_fraction)
+        mode = LawMode.DESCEND
+    else:
+        landing, mode = scale(-k, w), LawMode.HOLD
+    total = add(add(landing, damping), repulsion)
+    return LawOutput(total, landing, damping, repulsion, mode)

@@ -1,0 +1,22 @@
+name: product
+description: >
+  The product's default: the paper's law with k = 2 m/s and a bearing gain three and a half times larger
+  horizontally (lambda_xy = 2.5 /s) than vertically (lambda_z = 0.7 /s), so the path turns vertical near the
+  ground and touches down on the point. Chosen by measurement on the full vehicle model with the ideal
+  measurements and their default noise (tools/tune_law.py, 72 starts 2-18 m high, up to 17 m out, from rest
+  and moving): every start landed, worst touchdown error 6 mm, worst vertical speed 0.11 m/s, against 2.7 m
+  and 0.29 m/s for the paper's gains. Obstacle terms as in the paper.
+gains:
+  k_m_s: 2.0
+  lambda_xy_1_s: 2.5
+  lambda_z_1_s: 0.7
+  k_d_m_s: 1.0
+  k_r_m_s2: 0.1
+  use_damping: true
+  use_repulsion: true
+  lost_target: hold
+  lost_descent_fraction: 0.3
+limits:
+  min_thrust: 0.08
+  max_thrust: 0.95
+  max_tilt_deg: 35.0

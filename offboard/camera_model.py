@@ -1,0 +1,249 @@
+"""The client's camera model: pixel ↔ unit bearing, from an OpenCV-convention calibration file.
+
+A camera file (configs/camera/NAME.yaml, format in the camera contract) gives ``model`` — ``pinhole`` (OpenCV's
+radial–tangential distortion, k1 k2 p1 p2 k3, as ``cv2.undistortPoints``) or ``fisheye`` (OpenCV's equidistant
+model, k1..k4, as ``cv2.fisheye``) — the 3×3 camera matrix (pixels), the distortion coefficients, the image
+size, the frame rate and the mounting ``body_from_camera_q`` (w, x, y, z: rotates camera-frame vectors into the
+body FRD frame). Camera frame: x right, y down, z along the optical axis.
+
+The fisheye unprojection is done here rather than with ``cv2.fisheye.undistortPoints``: that function returns
+normalized image coordinates x/z, y/z, which do not exist for rays 90° or more from the axis, and a 200° lens
+sees such rays. We invert θ_d = θ (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸) by Newton's method and build the bearing
+from θ directly (sin θ, cos θ), which is valid up to θ = 180°.
+
+A scenario's ``camera:`` section may name a file (``file: fisheye-320``, default ``pinhole-320``) and override
+any key of the camera file; the ``render`` key (the renderer's image settings) is the renderer's and ignored
+here; any other key is an error.
+
+Independent of sitl_mock's own implementation of the same file format (the two packages share no code).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+from pydantic import ConfigDict, TypeAdapter, ValidationError
+
+from offboard.config import ConfigError, config_dir
+
+_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+DEFAULT_CAMERA = "pinhole-320"
+
+# Scenario camera-section keys that belong to the renderer (image effects), not to the camera model.
+RENDERER_KEYS = frozenset({"render"})
+DEFAULT_BODY_FROM_CAMERA_Q = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
+"""Looking straight down, image up = body forward: camera z = body z, camera x = body y, camera y = −body x."""
+
+FloatArray = NDArray[np.float64]
+
+_NEWTON_ITERATIONS = 12  # θ converges to 1e-12 rad in < 8 for any realistic k1..k4
+
+
+@dataclass(frozen=True)
+class _CameraFile:
+    __pydantic_config__ = _STRICT
+    name: str
+    model: Literal["pinhole", "fisheye"]
+    image_width: int
+    image_height: int
+    camera_matrix: tuple[float, float, float, float, float, float, float, float, float]
+    distortion_coefficients: tuple[float, ...]
+    body_from_camera_q: tuple[float, float, float, float] = DEFAULT_BODY_FROM_CAMERA_Q
+    frame_rate_hz: float = 30.0
+
+
+def _quat_to_matrix(q: tuple[float, float, float, float]) -> FloatArray:
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A calibrated central camera. Pixel coordinates are OpenCV's (x right, y down, origin at the centre of
+    the top-left pixel); bearings are unit 3-vectors in the camera frame."""
+
+    name: str
+    model: Literal["pinhole", "fisheye"]
+    width_px: int
+    height_px: int
+    camera_matrix: tuple[float, ...]  # row-major 3×3
+    distortion: tuple[float, ...]
+    body_from_camera_q: tuple[float, float, float, float]
+    frame_rate_hz: float
+
+    @property
+    def K(self) -> FloatArray:
+        """The 3×3 camera matrix."""
+        return np.array(self.camera_matrix, dtype=np.float64).reshape(3, 3)
+
+    @property
+    def body_from_camera(self) -> FloatArray:
+        """Rotation matrix camera frame → body FRD."""
+        return _quat_to_matrix(self.body_from_camera_q)
+
+    # -- pixels to bearings -------------------------------------------------------------------------------
+    def unproject(self, pixels: FloatArray) -> FloatArray:
+        """Unit bearings (N×3, camera frame) of pixel coordinates (N×2). Rays beyond 90° come out right for
+        the fisheye; for the pinhole every bearing has z > 0."""
+        pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        if pts.shape[0] == 0:
+            return np.zeros((0, 3))
+        if self.model == "pinhole":
+            return self._unproject_pinhole(pts)
+        return self._unproject_fisheye(pts)
+
+    def _unproject_pinhole(self, pts: FloatArray) -> FloatArray:
+        # OpenCV runs 5 iterations unless given criteria; iterate to convergence (see its note).
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-9)
+        und = cv2.undistortPoints(pts.reshape(-1, 1, 2), self.K, np.array(self.distortion), None, None, None,
+                                  criteria).reshape(-1, 2)
+        rays = np.column_stack([und, np.ones(len(und))])
+        out: FloatArray = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        return out
+
+    def _unproject_fisheye(self, pts: FloatArray) -> FloatArray:
+        k_inv = np.linalg.inv(self.K)
+        xy = (np.column_stack([pts, np.ones(len(pts))]) @ k_inv.T)[:, :2]
+        theta_d = np.hypot(xy[:, 0], xy[:, 1])
+        k1, k2, k3, k4 = self.distortion
+        theta = theta_d.copy()
+        for _ in range(_NEWTON_ITERATIONS):
+            t2 = theta * theta
+            f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
+            df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+            theta = theta - f / df
+        theta = np.clip(theta, 0.0, math.pi)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = np.where(theta_d > 1e-12, np.sin(theta) / theta_d, 1.0)
+        out: FloatArray = np.column_stack([xy[:, 0] * s, xy[:, 1] * s, np.cos(theta)])
+        return out
+
+    # -- bearings to pixels -------------------------------------------------------------------------------
+    def project(self, bearings: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Pixels (N×2) of camera-frame directions (N×3, any length), and which of them the lens can image
+        (pinhole: z > 0; fisheye: any direction except straight back) and fall inside the image."""
+        b = np.asarray(bearings, dtype=np.float64).reshape(-1, 3)
+        K = self.K
+        if self.model == "pinhole":
+            z = b[:, 2]
+            ok = z > 1e-9
+            zs = np.where(ok, z, 1.0)
+            x, y = b[:, 0] / zs, b[:, 1] / zs
+            k1, k2, p1, p2, k3 = self.distortion
+            r2 = x * x + y * y
+            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+            yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        else:
+            r = np.hypot(b[:, 0], b[:, 1])
+            theta = np.arctan2(r, b[:, 2])
+            ok = theta < math.pi - 1e-6
+            k1, k2, k3, k4 = self.distortion
+            t2 = theta * theta
+            theta_d = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+            scale = np.where(r > 1e-12, theta_d / np.where(r > 1e-12, r, 1.0), 1.0)
+            xd, yd = b[:, 0] * scale, b[:, 1] * scale
+        u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
+        v = K[1, 1] * yd + K[1, 2]
+        pix = np.column_stack([u, v])
+        inside = ok & (u >= -0.5) & (v >= -0.5) & (u <= self.width_px - 0.5) & (v <= self.height_px - 0.5)
+        return pix, inside
+
+    def pixel_scale_rad(self) -> float:
+        """Angle subtended by one pixel at the image centre (rad): converts pixel noise to bearing noise."""
+        return 1.0 / float(self.K[0, 0])
+
+
+# -- loading ------------------------------------------------------------------------------------------------
+
+def _validate(data: Any, source: str) -> _CameraFile:
+    try:
+        text = json.dumps(data)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{source}: value that is not plain data: {exc}") from exc
+    try:
+        raw = TypeAdapter(_CameraFile).validate_json(text)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = {"unexpected_keyword_argument": "unknown key", "missing": "missing key"}.get(err["type"], err["msg"])
+        raise ConfigError(f"{source}: {key}: {msg}") from None
+    return raw
+
+
+def parse_camera(data: Any, source: str) -> CameraModel:
+    """Validate a camera document (as YAML gives it); raise ConfigError naming ``source`` and the key."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: (top level): expected a mapping of camera keys")
+    raw = _validate(data, source)
+    if raw.image_width <= 0 or raw.image_height <= 0:
+        raise ConfigError(f"{source}: image_width: image size must be positive")
+    K = np.array(raw.camera_matrix).reshape(3, 3)
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and K[1, 0] == 0 and K[2, 0] == 0 and K[2, 1] == 0 and K[2, 2] == 1):
+        raise ConfigError(f"{source}: camera_matrix: expected [fx, s, cx, 0, fy, cy, 0, 0, 1] with fx, fy > 0")
+    n_dist = {"pinhole": (5,), "fisheye": (4,)}[raw.model]
+    if len(raw.distortion_coefficients) not in n_dist:
+        raise ConfigError(f"{source}: distortion_coefficients: {raw.model} takes {' or '.join(map(str, n_dist))} "
+                          f"coefficients, got {len(raw.distortion_coefficients)}")
+    qn = math.sqrt(sum(c * c for c in raw.body_from_camera_q))
+    if abs(qn - 1.0) > 1e-3:
+        raise ConfigError(f"{source}: body_from_camera_q: not a unit quaternion (norm {qn:.6f})")
+    if not raw.frame_rate_hz > 0.0:
+        raise ConfigError(f"{source}: frame_rate_hz: must be > 0")
+    q = tuple(c / qn for c in raw.body_from_camera_q)
+    return CameraModel(raw.name, raw.model, raw.image_width, raw.image_height, raw.camera_matrix,
+                       raw.distortion_coefficients, (q[0], q[1], q[2], q[3]), raw.frame_rate_hz)
+
+
+def _read(path: Path) -> Any:
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from exc
+
+
+def camera_path(name_or_path: str) -> Path:
+    """configs/camera/NAME.yaml for a bare name, else the path itself."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return path
+    return config_dir() / "camera" / f"{name_or_path}.yaml"
+
+
+def load_camera(name_or_path: str = DEFAULT_CAMERA) -> CameraModel:
+    """A camera file by name (configs/camera/NAME.yaml) or path."""
+    path = camera_path(name_or_path)
+    return parse_camera(_read(path), str(path))
+
+
+def camera_from_section(section: dict[str, Any], source: str) -> CameraModel:
+    """The camera a scenario's ``camera:`` section describes: ``file`` (default pinhole-320) with any camera
+    key overridden; renderer keys (RENDERER_KEYS) are not the camera model's and are skipped."""
+    name = section.get("file", DEFAULT_CAMERA)
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: camera.file: expected a camera file name")
+    path = camera_path(name)
+    base = _read(path)
+    if not isinstance(base, dict):
+        raise ConfigError(f"{path}: (top level): expected a mapping of camera keys")
+    overrides = {k: v for k, v in section.items() if k != "file" and k not in RENDERER_KEYS}
+    unknown = sorted(set(overrides) - {f for f in _CameraFile.__dataclass_fields__})
+    if unknown:
+        raise ConfigError(f"{source}: camera.{unknown[0]}: unknown key")
+    return parse_camera({**base, **overrides}, f"{source} (camera: {path.name})" if overrides else str(path))

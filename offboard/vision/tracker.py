@@ -1,0 +1,170 @@
+"""Feature tracks: pyramidal Lucas–Kanade on Shi–Tomasi corners, with a forward–backward check.
+
+Each track has an integer id that stays with it while it is followed. A frame's tracking gives, for every
+surviving track, its pixel position in the previous and the current frame. A track is dropped when LK fails,
+when tracking the new position back into the previous frame misses the start by more than
+``fb_threshold_px`` (occlusions, the limb of an obstacle, texture-less patches), or when it leaves the image.
+New corners are detected (away from live tracks) when fewer than ``redetect_below`` tracks remain, so the cost
+of detection is paid only on some frames.
+
+``predicted_px`` (optional) is where each track is expected in the new frame — the estimator passes the
+rotation-predicted positions from the gyro/attitude, so LK only has to find the translational part of the
+motion and fast rotations do not lose the tracks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tuning of the tracker (pixels unless named otherwise)."""
+
+    max_tracks: int = 120
+    redetect_below: int = 80
+    quality_level: float = 0.01  # Shi–Tomasi: fraction of the best corner's min-eigenvalue
+    min_distance_px: float = 8.0
+    block_size_px: int = 3
+    window_px: int = 11
+    pyramid_levels: int = 3
+    lk_iterations: int = 10
+    lk_epsilon_px: float = 0.03
+    fb_threshold_px: float = 0.5
+    border_px: float = 4.0  # tracks closer than this to the image edge are dropped
+    min_eigen_threshold: float = 1e-3  # LK's own rejection of flat windows
+    min_corner_eigen: float = 1e-4  # absolute Shi–Tomasi strength (OpenCV's normalized units) for a new corner
+
+
+@dataclass(frozen=True)
+class TrackStep:
+    """The tracks that survived from the previous frame to this one.
+
+    ``ids`` (N), ``prev_px`` (N×2) and ``curr_px`` (N×2); ``fb_error_px`` (N) the forward–backward distance.
+    ``lost`` counts tracks dropped in this step; ``detected`` the new tracks started in this frame (they have
+    no previous position yet and appear from the next step).
+    """
+
+    ids: IntArray
+    prev_px: FloatArray
+    curr_px: FloatArray
+    fb_error_px: FloatArray
+    lost: int
+    detected: int
+
+
+def _empty_step(lost: int = 0, detected: int = 0) -> TrackStep:
+    return TrackStep(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lost, detected)
+
+
+class Tracker:
+    """Keeps the live tracks between frames. Not thread-safe; one per camera."""
+
+    def __init__(self, config: TrackerConfig | None = None, mask: NDArray[np.uint8] | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self._mask = mask  # where corners may be detected (e.g. inside a fisheye's image circle)
+        self._prev: NDArray[np.uint8] | None = None
+        self._ids = np.zeros(0, np.int64)
+        self._px = np.zeros((0, 2), np.float32)
+        self._next_id = 0
+
+    def reset(self) -> None:
+        """Forget every track (after a frame gap: the old positions no longer predict the new ones)."""
+        self._prev = None
+        self._ids = np.zeros(0, np.int64)
+        self._px = np.zeros((0, 2), np.float32)
+
+    @property
+    def live(self) -> tuple[IntArray, FloatArray]:
+        """The ids and current pixel positions of every live track."""
+        return self._ids.copy(), self._px.astype(np.float64)
+
+    def step(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None = None) -> TrackStep:
+        """Track the live features into ``frame`` (grayscale uint8), then top up with new corners."""
+        cfg = self.config
+        if frame.ndim != 2 or frame.dtype != np.uint8:
+            raise ValueError(f"expected a grayscale uint8 image, got {frame.dtype} {frame.shape}")
+        if self._prev is not None and self._prev.shape != frame.shape:
+            self.reset()
+        result = _empty_step()
+        if self._prev is not None and len(self._ids) > 0:
+            result = self._track(frame, predicted_px)
+        detected = 0
+        if len(self._ids) < cfg.redetect_below:
+            detected = self._detect(frame)
+        self._prev = frame
+        return TrackStep(result.ids, result.prev_px, result.curr_px, result.fb_error_px, result.lost, detected)
+
+    def _track(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None) -> TrackStep:
+        cfg = self.config
+        assert self._prev is not None
+        win = (cfg.window_px, cfg.window_px)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.lk_iterations, cfg.lk_epsilon_px)
+        p0 = self._px.reshape(-1, 1, 2)
+        flags = 0
+        guess = None
+        if predicted_px is not None and predicted_px.shape == (len(self._ids), 2) and np.all(np.isfinite(predicted_px)):
+            guess = predicted_px.astype(np.float32).reshape(-1, 1, 2).copy()
+            flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, frame, p0, guess, winSize=win, maxLevel=cfg.pyramid_levels,
+                                              criteria=crit, flags=flags, minEigThreshold=cfg.min_eigen_threshold)
+        back_guess = p0.copy()
+        pb, st2, _ = cv2.calcOpticalFlowPyrLK(frame, self._prev, p1, back_guess, winSize=win,
+                                              maxLevel=cfg.pyramid_levels, criteria=crit,
+                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                              minEigThreshold=cfg.min_eigen_threshold)
+        p1 = p1.reshape(-1, 2)
+        fb = np.linalg.norm(pb.reshape(-1, 2) - self._px, axis=1)
+        h, w = frame.shape
+        b = cfg.border_px
+        ok = (
+            (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < cfg.fb_threshold_px)
+            & (p1[:, 0] >= b) & (p1[:, 1] >= b) & (p1[:, 0] <= w - 1 - b) & (p1[:, 1] <= h - 1 - b)
+        )
+        if self._mask is not None:
+            ix = np.clip(np.rint(p1[:, 0]).astype(int), 0, w - 1)
+            iy = np.clip(np.rint(p1[:, 1]).astype(int), 0, h - 1)
+            ok &= np.where(ok, self._mask[iy, ix] > 0, False)
+        prev = self._px[ok].astype(np.float64)
+        ids = self._ids[ok]
+        curr = p1[ok].astype(np.float64)
+        lost = int(len(ok) - ok.sum())
+        self._ids, self._px = ids, p1[ok].astype(np.float32)
+        return TrackStep(ids, prev, curr, fb[ok].astype(np.float64), lost, 0)
+
+    def _detect(self, frame: NDArray[np.uint8]) -> int:
+        cfg = self.config
+        want = cfg.max_tracks - len(self._ids)
+        if want <= 0:
+            return 0
+        h, w = frame.shape
+        mask = np.zeros((h, w), np.uint8)
+        b = int(np.ceil(cfg.border_px)) + cfg.window_px // 2
+        mask[b:h - b, b:w - b] = 255
+        if self._mask is not None:
+            mask &= self._mask
+        r = max(1, int(round(cfg.min_distance_px)))
+        for x, y in self._px:
+            cv2.circle(mask, (int(round(float(x))), int(round(float(y)))), r, 0, -1)
+        corners = cv2.goodFeaturesToTrack(frame, want, cfg.quality_level, cfg.min_distance_px, mask=mask,
+                                          blockSize=cfg.block_size_px)
+        if corners is None:
+            return 0
+        # Shi–Tomasi's quality level is relative to the strongest corner: on a flat image it still returns
+        # noise "corners"; drop those whose absolute min-eigenvalue is too small to track.
+        new = corners.reshape(-1, 2).astype(np.float32)
+        eig = cv2.cornerMinEigenVal(frame, cfg.block_size_px)
+        ix, iy = np.rint(new[:, 0]).astype(int), np.rint(new[:, 1]).astype(int)
+        new = new[eig[iy, ix] >= cfg.min_corner_eigen]
+        n = len(new)
+        self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + n, dtype=np.int64)])
+        self._px = np.concatenate([self._px, new])
+        self._next_id += n
+        return n
