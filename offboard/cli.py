@@ -13,11 +13,11 @@ import os
 # numpy's BLAS threads fight OpenCV's on small machines; must be set before numpy loads.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import logging  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
 
 DEFAULT_LAWS = ("product", "paper")
 
@@ -53,8 +53,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from offboard.sim.plot import plot_flights
         from sitl_mock.scenario import load_scenario
+        from sitl_mock.world import Sphere
 
-        obstacles = []
+        obstacles: list[Sphere] = []
         for path in dict.fromkeys(Path(r.source) for r in results if r.reason.value != "refused"):
             obstacles.extend(load_scenario(path).obstacles)
         plot_flights(flights, obstacles, args.plot, title=f"{len(results)} flights, {args.measurements} measurements")

@@ -25,20 +25,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 from offboard.measurements import Measurements
 from offboard.vec import ZERO, Vec3, add, finite, scale
 
 
-class LostTarget(str, Enum):
+class LostTarget(StrEnum):
     """Response when the target bearing is missing."""
 
     HOLD = "hold"
     DESCEND = "descend"
 
 
-class LawMode(str, Enum):
+class LawMode(StrEnum):
     """What the law did with this measurement."""
 
     TRACK = "track"  # target and flow: the full law

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from sitl_mock.geometry import Vec3, is_finite
@@ -17,7 +17,7 @@ from sitl_mock.vehicle import StepEvent, VehicleState
 from sitl_mock.world import Sphere, clearance_m
 
 
-class EndReason(str, Enum):
+class EndReason(StrEnum):
     """How a flight ended."""
 
     LANDED = "landed"

@@ -15,20 +15,20 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import itertools  # noqa: E402
-import multiprocessing  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-from dataclasses import replace  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import itertools
+import multiprocessing
+import statistics
+import sys
+from dataclasses import replace
+from pathlib import Path
 
-from offboard.config import LawConfig, load_law  # noqa: E402
-from offboard.sim.ideal import IdealSource  # noqa: E402
-from offboard.sim.lockstep import SimConfig, fly  # noqa: E402
-from offboard.sim.sweep import default_noise  # noqa: E402
-from sitl_mock.result import LandingResult  # noqa: E402
-from sitl_mock.scenario import Scenario, load_scenario, parse_scenario, scenario_files  # noqa: E402
+from offboard.config import LawConfig, load_law
+from offboard.sim.ideal import IdealSource
+from offboard.sim.lockstep import SimConfig, fly
+from offboard.sim.sweep import default_noise
+from sitl_mock.result import LandingResult
+from sitl_mock.scenario import Scenario, load_scenario, parse_scenario, scenario_files
 
 
 def grid_scenarios() -> list[Scenario]:
@@ -50,7 +50,7 @@ def _fly(args: tuple[Scenario, LawConfig]) -> LandingResult:
 
 
 def _p95(xs: list[float]) -> float:
-    return sorted(xs)[max(0, int(round(0.95 * len(xs))) - 1)] if xs else float("nan")
+    return sorted(xs)[max(0, round(0.95 * len(xs)) - 1)] if xs else float("nan")
 
 
 def main() -> int:

@@ -15,9 +15,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from offboard.config import LawConfig, with_gain_overrides
 from offboard.law import LandingLaw, LawMode
 from offboard.measurements import Measurements
-from offboard.config import LawConfig, with_gain_overrides
 from offboard.setpoint import SetpointError, acceleration_to_setpoint
 from offboard.vec import Vec3
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult

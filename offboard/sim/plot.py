@@ -9,11 +9,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+from matplotlib.patches import Circle
+import numpy as np
 
-from offboard.sim.lockstep import Flight  # noqa: E402
-from sitl_mock.world import Sphere  # noqa: E402
+from offboard.sim.lockstep import Flight
+from sitl_mock.world import Sphere
 
 LAW_COLOURS = {"product": "tab:blue", "paper": "black"}
 
@@ -34,13 +35,13 @@ def plot_flights(flights: Sequence[Flight], obstacles: Sequence[Sphere], out: Pa
     ax2 = fig.add_subplot(1, 2, 2)
     for s in {(o.center_ned_m, o.radius_m): o for o in obstacles}.values():
         ax3.plot_surface(*_sphere_mesh(s), color="grey", alpha=0.35, linewidth=0)
-        ax2.add_patch(plt.Circle((s.center_ned_m[0], -s.center_ned_m[2]), s.radius_m, color="grey", alpha=0.4))
+        ax2.add_patch(Circle((s.center_ned_m[0], -s.center_ned_m[2]), s.radius_m, color="grey", alpha=0.4))
     seen: set[str] = set()
     for f in flights:
         if not f.trajectory:
             continue
         p = np.array([t.position_ned_m for t in f.trajectory])
-        colour = LAW_COLOURS.get(f.result.law, None)
+        colour = LAW_COLOURS.get(f.result.law)
         label = f.result.law if f.result.law not in seen else None
         seen.add(f.result.law)
         style = "-" if f.result.landed and not f.result.collided else ":"

@@ -70,11 +70,11 @@ def test_that_a_bad_scenario_is_refused_naming_file_and_key(doc, key):
 
 
 def test_that_unreadable_and_malformed_files_are_refused_naming_the_file(tmp_path):
-    with pytest.raises(ConfigError, match="missing.yaml: cannot read"):
+    with pytest.raises(ConfigError, match=r"missing\.yaml: cannot read"):
         load_scenario(tmp_path / "missing.yaml")
     bad = tmp_path / "broken.yaml"
     bad.write_text("name: [unclosed\n")
-    with pytest.raises(ConfigError, match="broken.yaml: not valid YAML"):
+    with pytest.raises(ConfigError, match=r"broken\.yaml: not valid YAML"):
         load_scenario(bad)
 
 
