@@ -8,13 +8,14 @@ offboard.law.acceleration, the same code LandingLaw.step runs. Its one piece of 
 (eq. 7), is integrated here as extra states of the ODE (so RK4's sub-stages do not advance the law), from the
 start of the flight, which is when every obstacle is first seen; eq. (7) says γ̄_i = ln(d_i(t)/d_i(0)).
 
-Integration is classical RK4 with a step that shrinks with the height and the obstacle distance,
-dt = min(max_step_s, c · min(h / (k + |v|), d_min / (k_D + |v|))): the damping −k v/h has the time constant
-h/k, so the dynamics stiffen as h → 0, and h/|v| bounds the relative change of h (and of the bearing) per step.
+Integration is classical RK4 with a step that shrinks with the height h and the obstacle distance d,
+dt = min(max_step_s, c·h/k, c·d/(k + k_D), m·h/|v|, m·d/|v|): the damping −k v/h has the time constant h/k,
+so the dynamics stiffen as h → 0 (RK4 is stable for k·dt/h < 2.78, hence c ≤ 2.5), and m bounds the relative
+change of h, d and the bearing per step.
 
 A flight ends at the gear height (``gear_height_m``: the camera touches down there; the crossing is refined
 by interpolation and reported with its speed and horizontal error), below ``stop_height_m`` (the paper's point
-only tends to the ground), on contact with an obstacle (surface distance ≤ ``vehicle_radius_m``), when the
+only tends to the ground), on contact with an obstacle (surface distance ≤ ``vehicle_radius_m`` + 1 mm), when the
 state stops being finite, or at ``time_limit_s``. Pure, deterministic, no I/O.
 """
 
@@ -23,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 from offboard.config import LawConfig, with_gain_overrides
 from offboard.law import LawGains, acceleration
@@ -32,22 +33,28 @@ from offboard.vec import Vec3
 from sitl_mock.scenario import Scenario
 from sitl_mock.world import Sphere
 
+# Contact is declared this close to a sphere (m): the step shrinks with the distance, so without a tolerance a
+# point driven into a sphere would approach its surface in ever smaller steps instead of reaching it.
+CONTACT_TOLERANCE_M = 1e-3
 
-class PointMassEnd(str, Enum):  # noqa: UP042 - same style as the project's other enums
+
+class PointMassEnd(StrEnum):
     """How a point-mass flight ended."""
 
     TOUCHDOWN = "touchdown"  # camera reached the gear height
     STOPPED = "stopped"  # h fell below stop_height_m (no gear)
-    COLLIDED = "collided"  # surface distance to a sphere ≤ vehicle radius
+    COLLIDED = "collided"  # surface distance to a sphere ≤ vehicle radius (+ CONTACT_TOLERANCE_M)
     TIME_LIMIT = "time_limit"
     DIVERGED = "diverged"  # non-finite state or command
+    CROSSED_GROUND = "crossed_ground"  # h ≤ 0 without a gear: what Theorem 1 (item 1) rules out
 
 
 @dataclass(frozen=True)
 class PointMassConfig:
     """Integration and stopping parameters (s, m)."""
 
-    step_fraction: float = 0.1  # c in dt = c · min(h/(k+|v|), d/(k_D+|v|))
+    step_fraction: float = 0.25  # c in dt ≤ c·h/k and c·d/(k+k_D): RK4 is stable on the damping to c ≈ 2.78
+    motion_fraction: float = 0.1  # m in dt ≤ m·h/|v| and m·d/|v|: h and d change by at most ~m of themselves
     max_step_s: float = 0.02
     time_limit_s: float = 120.0
     gear_height_m: float | None = None  # touchdown height of the camera, None for the paper's point
@@ -57,8 +64,10 @@ class PointMassConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first parameter out of range."""
-        if not 0.0 < self.step_fraction <= 1.0:
-            raise ValueError(f"step_fraction must be in (0, 1], got {self.step_fraction}")
+        if not 0.0 < self.step_fraction <= 2.5:
+            raise ValueError(f"step_fraction must be in (0, 2.5], got {self.step_fraction}")
+        if not 0.0 < self.motion_fraction <= 0.5:
+            raise ValueError(f"motion_fraction must be in (0, 0.5], got {self.motion_fraction}")
         for name in ("max_step_s", "time_limit_s", "stop_height_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
@@ -71,8 +80,8 @@ class PointMassConfig:
 
 @dataclass(frozen=True, slots=True)
 class PointMassSample:
-    """One instant: time (s), position and velocity (NED m, m/s), the law's acceleration (NED m/s²),
-    each obstacle's γ̄_i and the RK4 step that follows (s)."""
+    """One instant: time (s), position and velocity (NED m, m/s), the law's acceleration (NED m/s², gravity
+    not included) and each obstacle's γ̄_i."""
 
     time_s: float
     position_ned_m: Vec3
@@ -144,15 +153,18 @@ def _measure(t: float, s: State, obs: tuple[_Obstacle, ...]) -> tuple[Measuremen
     return Measurements(t, bearing, w, tuple(seen)), tuple(rates)
 
 
+_NO_GAMMAS: dict[int, float] = {}
+
+
 def _deriv(gains: LawGains, t: float, s: State, obs: tuple[_Obstacle, ...]) -> tuple[State, Vec3]:
     m, rates = _measure(t, s, obs)
-    gbar = {i: s[6 + i] for i in range(len(obs))}
+    gbar = {i: s[6 + i] for i in range(len(obs))} if obs else _NO_GAMMAS
     a = acceleration(gains, m, gbar).accel_ned_m_s2
     return (s[3], s[4], s[5], a[0], a[1], a[2], *rates), a
 
 
 def _axpy(a: float, x: State, y: State) -> State:
-    return tuple(yi + a * xi for xi, yi in zip(x, y, strict=True))
+    return tuple([yi + a * xi for xi, yi in zip(x, y)])  # noqa: B905 - equal lengths by construction
 
 
 def _rk4(gains: LawGains, t: float, s: State, dt: float, obs: tuple[_Obstacle, ...],
@@ -161,7 +173,7 @@ def _rk4(gains: LawGains, t: float, s: State, dt: float, obs: tuple[_Obstacle, .
     k3, _ = _deriv(gains, t + 0.5 * dt, _axpy(0.5 * dt, k2, s), obs)
     k4, _ = _deriv(gains, t + dt, _axpy(dt, k3, s), obs)
     c = dt / 6.0
-    return tuple(si + c * (a + 2.0 * b + 2.0 * cc + d) for si, a, b, cc, d in zip(s, k1, k2, k3, k4, strict=True))
+    return tuple([si + c * (a + 2.0 * (b + cc) + d) for si, a, b, cc, d in zip(s, k1, k2, k3, k4)])  # noqa: B905
 
 
 def _surface_distance(s: State, obs: tuple[_Obstacle, ...]) -> float:
@@ -212,6 +224,7 @@ def simulate(gains: LawGains, start_ned_m: Vec3, velocity_ned_m_s: Vec3 = (0.0, 
     gear = cfg.gear_height_m
     stop_h = gear if gear is not None else cfg.stop_height_m
     k, kd = gains.k_m_s, (gains.k_d_m_s if gains.use_damping else 0.0)
+    c_stiff, c_move = cfg.step_fraction, cfg.motion_fraction
     t = 0.0
     f, a = _deriv(gains, t, s, obs)
     traj: list[PointMassSample] = [_sample(t, s, a, target_ned_m)]
@@ -222,15 +235,18 @@ def simulate(gains: LawGains, start_ned_m: Vec3, velocity_ned_m_s: Vec3 = (0.0, 
     steps = 0
     while t < cfg.time_limit_s:
         h = -s[2]
-        speed = math.sqrt(s[3] ** 2 + s[4] ** 2 + s[5] ** 2)
-        dt = cfg.step_fraction * h / (k + speed)
+        speed = math.sqrt(s[3] * s[3] + s[4] * s[4] + s[5] * s[5]) + 1e-300
+        dt = min(c_stiff * h / k, c_move * h / speed, cfg.max_step_s, cfg.time_limit_s - t)
         if obs:
-            dt = min(dt, cfg.step_fraction * _step_clearance(s, obs) / (kd + k + speed))
-        dt = min(dt, cfg.max_step_s, cfg.time_limit_s - t)
+            d = _step_clearance(s, obs)
+            dt = min(dt, c_stiff * d / (k + kd), c_move * d / speed)
         s1 = _rk4(gains, t, s, dt, obs, f)
         steps += 1
-        if not all(math.isfinite(v) for v in s1) or -s1[2] <= 0.0 and gear is None:
+        if not math.isfinite(sum(s1)):  # a NaN or inf anywhere (or an overflow of the sum: diverged too)
             end = PointMassEnd.DIVERGED
+            break
+        if -s1[2] <= 0.0 and gear is None:
+            end = PointMassEnd.CROSSED_GROUND
             break
         try:
             f1, a1 = _deriv(gains, t + dt, s1, obs)
@@ -254,7 +270,7 @@ def simulate(gains: LawGains, start_ned_m: Vec3, velocity_ned_m_s: Vec3 = (0.0, 
             break
         t, s, f, a = t + dt, s1, f1, a1
         min_surface = min(min_surface, _surface_distance(s, obs))
-        if min_surface <= cfg.vehicle_radius_m:
+        if min_surface <= cfg.vehicle_radius_m + CONTACT_TOLERANCE_M:
             end = PointMassEnd.COLLIDED
             break
         if next_rec is not None and t >= next_rec:
