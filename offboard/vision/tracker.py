@@ -40,6 +40,7 @@ class TrackerConfig:
     fb_threshold_px: float = 0.5
     border_px: float = 4.0  # tracks closer than this to the image edge are dropped
     min_eigen_threshold: float = 1e-3  # LK's own rejection of flat windows
+    grid: tuple[int, int] = (4, 3)  # detection cells across × down, each with an equal share of max_tracks
     min_corner_eigen: float = 1e-4  # absolute Shi–Tomasi strength (OpenCV's normalized units) for a new corner
 
 
@@ -47,7 +48,8 @@ class TrackerConfig:
 class TrackStep:
     """The tracks that survived from the previous frame to this one.
 
-    ``ids`` (N), ``prev_px`` (N×2) and ``curr_px`` (N×2); ``fb_error_px`` (N) the forward–backward distance.
+    ``ids`` (N), ``prev_px`` (N×2) and ``curr_px`` (N×2); ``fb_error_px`` (N) the forward–backward distance;
+    ``prev_index`` (N) each survivor's index in the previous frame's live list (``Tracker.live``).
     ``lost`` counts tracks dropped in this step; ``detected`` the new tracks started in this frame (they have
     no previous position yet and appear from the next step).
     """
@@ -56,12 +58,14 @@ class TrackStep:
     prev_px: FloatArray
     curr_px: FloatArray
     fb_error_px: FloatArray
+    prev_index: IntArray
     lost: int
     detected: int
 
 
 def _empty_step(lost: int = 0, detected: int = 0) -> TrackStep:
-    return TrackStep(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), lost, detected)
+    return TrackStep(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64),
+                     lost, detected)
 
 
 class Tracker:
@@ -86,8 +90,14 @@ class Tracker:
         """The ids and current pixel positions of every live track."""
         return self._ids.copy(), self._px.astype(np.float64)
 
-    def step(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None = None) -> TrackStep:
-        """Track the live features into ``frame`` (grayscale uint8), then top up with new corners."""
+    def step(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None = None,
+             focus: tuple[tuple[int, int, int, int, int], ...] = ()) -> TrackStep:
+        """Track the live features into ``frame`` (grayscale uint8), then top up with new corners.
+
+        ``focus`` boxes (x0, y0, x1, y1, n pixels/count) get up to n more corners each, with Shi–Tomasi's
+        quality taken relative to the box: the estimator asks for them on obstacles, whose texture may be
+        weaker than the ground's and whose tracks carry the divergence.
+        Afterwards ``live`` lists the survivors first (in the order of the result) and the new corners last."""
         cfg = self.config
         if frame.ndim != 2 or frame.dtype != np.uint8:
             raise ValueError(f"expected a grayscale uint8 image, got {frame.dtype} {frame.shape}")
@@ -99,8 +109,11 @@ class Tracker:
         detected = 0
         if len(self._ids) < cfg.redetect_below:
             detected = self._detect(frame)
+        for x0, y0, x1, y1, n in focus:
+            detected += self._detect_in_box(frame, x0, y0, x1, y1, n)
         self._prev = frame
-        return TrackStep(result.ids, result.prev_px, result.curr_px, result.fb_error_px, result.lost, detected)
+        return TrackStep(result.ids, result.prev_px, result.curr_px, result.fb_error_px, result.prev_index,
+                         result.lost, detected)
 
     def _track(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None) -> TrackStep:
         cfg = self.config
@@ -137,14 +150,48 @@ class Tracker:
         curr = p1[ok].astype(np.float64)
         lost = int(len(ok) - ok.sum())
         self._ids, self._px = ids, p1[ok].astype(np.float32)
-        return TrackStep(ids, prev, curr, fb[ok].astype(np.float64), lost, 0)
+        return TrackStep(ids, prev, curr, fb[ok].astype(np.float64), np.flatnonzero(ok).astype(np.int64), lost, 0)
 
     def _detect(self, frame: NDArray[np.uint8]) -> int:
+        """Top up each cell of a grid to its share of ``max_tracks``: the strongest corners of a frame can all
+        sit on one high-contrast object (an obstacle), and the ground fit needs the ground to be the majority."""
         cfg = self.config
-        want = cfg.max_tracks - len(self._ids)
-        if want <= 0:
+        if len(self._ids) >= cfg.max_tracks:
             return 0
         h, w = frame.shape
+        mask = self._exclusion_mask(h, w)
+        gx, gy = cfg.grid
+        per_cell = max(1, cfg.max_tracks // (gx * gy))
+        cell_of = (np.minimum(gy - 1, (self._px[:, 1] * gy / h).astype(int)) * gx
+                   + np.minimum(gx - 1, (self._px[:, 0] * gx / w).astype(int)))
+        counts = np.bincount(cell_of, minlength=gx * gy) if len(self._px) else np.zeros(gx * gy, int)
+        found: list[NDArray[np.float32]] = []
+        for cy in range(gy):
+            y0, y1 = cy * h // gy, (cy + 1) * h // gy
+            for cx in range(gx):
+                want = per_cell - int(counts[cy * gx + cx])
+                if want <= 0:
+                    continue
+                x0, x1 = cx * w // gx, (cx + 1) * w // gx
+                sub_mask = mask[y0:y1, x0:x1]
+                if not sub_mask.any():
+                    continue
+                sub = frame[y0:y1, x0:x1]
+                corners = cv2.goodFeaturesToTrack(sub, want, cfg.quality_level, cfg.min_distance_px, mask=sub_mask,
+                                                  blockSize=cfg.block_size_px)
+                if corners is None:
+                    continue
+                pts = corners.reshape(-1, 2)
+                # Shi–Tomasi's quality level is relative to the cell's strongest corner, so on a flat patch it
+                # still returns noise; keep only corners whose absolute strength LK can track.
+                eig = cv2.cornerMinEigenVal(sub, cfg.block_size_px)
+                keep = eig[np.rint(pts[:, 1]).astype(int), np.rint(pts[:, 0]).astype(int)] >= cfg.min_corner_eigen
+                if keep.any():
+                    found.append((pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32))
+        return self._add(found)
+
+    def _exclusion_mask(self, h: int, w: int) -> NDArray[np.uint8]:
+        cfg = self.config
         mask = np.zeros((h, w), np.uint8)
         b = int(np.ceil(cfg.border_px)) + cfg.window_px // 2
         mask[b:h - b, b:w - b] = 255
@@ -153,17 +200,30 @@ class Tracker:
         r = max(1, int(round(cfg.min_distance_px)))
         for x, y in self._px:
             cv2.circle(mask, (int(round(float(x))), int(round(float(y)))), r, 0, -1)
-        corners = cv2.goodFeaturesToTrack(frame, want, cfg.quality_level, cfg.min_distance_px, mask=mask,
+        return mask
+
+    def _detect_in_box(self, frame: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int, n: int) -> int:
+        cfg = self.config
+        h, w = frame.shape
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+        if n <= 0 or x1 - x0 < 8 or y1 - y0 < 8:
+            return 0
+        mask = self._exclusion_mask(h, w)[y0:y1, x0:x1]
+        sub = frame[y0:y1, x0:x1]
+        corners = cv2.goodFeaturesToTrack(sub, n, cfg.quality_level, 0.75 * cfg.min_distance_px, mask=mask,
                                           blockSize=cfg.block_size_px)
         if corners is None:
             return 0
-        # Shi–Tomasi's quality level is relative to the strongest corner: on a flat image it still returns
-        # noise "corners"; drop those whose absolute min-eigenvalue is too small to track.
-        new = corners.reshape(-1, 2).astype(np.float32)
-        eig = cv2.cornerMinEigenVal(frame, cfg.block_size_px)
-        ix, iy = np.rint(new[:, 0]).astype(int), np.rint(new[:, 1]).astype(int)
-        new = new[eig[iy, ix] >= cfg.min_corner_eigen]
+        pts = corners.reshape(-1, 2)
+        eig = cv2.cornerMinEigenVal(sub, cfg.block_size_px)
+        keep = eig[np.rint(pts[:, 1]).astype(int), np.rint(pts[:, 0]).astype(int)] >= cfg.min_corner_eigen
+        return self._add([(pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32)])
+
+    def _add(self, found: list[NDArray[np.float32]]) -> int:
+        new = np.concatenate(found) if found else np.zeros((0, 2), np.float32)
         n = len(new)
+        if n == 0:
+            return 0
         self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + n, dtype=np.int64)])
         self._px = np.concatenate([self._px, new])
         self._next_id += n
