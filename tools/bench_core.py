@@ -14,23 +14,23 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import random  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import random
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-import yaml  # noqa: E402
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from machine import describe  # noqa: E402
+from machine import describe
 
-from offboard.config import load_law  # noqa: E402
-from offboard.sim.lockstep import SimConfig, fly  # noqa: E402
-from offboard.sim.sweep import run_sweep, source_factory  # noqa: E402
-from sitl_mock.scenario import parse_scenario  # noqa: E402
+from offboard.config import load_law
+from offboard.sim.lockstep import SimConfig, fly
+from offboard.sim.sweep import run_sweep, source_factory
+from sitl_mock.scenario import parse_scenario
 
 LONG_START = {"name": "bench-20s", "vehicle": {"position_ned_m": [-35.0, 0.0, -20.0]},
               "target": {"position_ned_m": [0.0, 0.0, 0.0]}}
