@@ -1,0 +1,675 @@
+"""The mock autopilot's state machine: modes, arming, offboard and its loss failsafe, auto-disarm.
+
+Pure: it takes decoded requests and the vehicle's true state with a time stamp (µs of the mock's boot
+clock) and returns values — a MAV_RESULT for a command, accepted/rejected for a setpoint, a
+``VehicleCommand`` for the physics each tick — and queues ``StatusText`` and ``ModeChange`` events for the
+I/O shell to send. No sockets, no clocks.
+
+PX4 behaviour imitated (from PX4's commander/navigator docs and sources, re-implemented):
+- boots disarmed in Hold (AUTO_LOITER); arming only on the ground, in Hold, Takeoff or Offboard, unless
+  forced with param2 = 21196; disarming only when landed, unless forced;
+- Takeoff climbs to MIS_TAKEOFF_ALT above home at MPC_TKO_SPEED, then switches to Hold; Land descends at
+  MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, at MPC_LAND_SPEED below MPC_LAND_ALT2 (linear between); Return
+  climbs to RTL_RETURN_ALT, flies home at MPC_XY_CRUISE and lands; DO_REPOSITION flies to the point in Hold;
+- Offboard is entered only while setpoints arrive (the last valid one younger than COM_OF_LOSS_T), else
+  TEMPORARILY_REJECTED; once the stream stops for COM_OF_LOSS_T the COM_OBL_RC_ACT action runs. Actions
+  that need a pilot's sticks (0 Position, 1 Altitude, 2 Manual) fall back to Hold: the mock has no RC;
+- the three-stage land detector (``land_detector``) and auto-disarm COM_DISARM_LAND after landing
+  (COM_DISARM_PRFLT after an arm without takeoff); after a landing disarm the mode returns to Hold;
+- modes that need RC or a mission (Manual, Stabilized, Acro, Altitude, Position, Mission) are refused.
+Setpoints carrying NaN/inf, a zero or non-unit quaternion or thrust outside 0..1 are rejected (checks in
+``sitl_mock.setpoints``) and counted; they neither reach the physics nor refresh the offboard timer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum, IntEnum
+
+from sitl_mock import poscontrol
+from sitl_mock.geodesy import GeoOrigin
+from sitl_mock.geometry import Vec3, euler_from_quat, quat_from_euler
+from sitl_mock.land_detector import LandDetector, LandDetectorInput, LandDetectorParams, LandStage
+from sitl_mock.poscontrol import PosControlState, PosGains, PosTarget
+from sitl_mock.px4_params import ParamStore
+from sitl_mock.setpoints import (
+    AttitudeTarget,
+    PositionTarget,
+    Rejected,
+    ValidAttitude,
+    validate_attitude,
+    validate_position,
+)
+from sitl_mock.vehicle import VehicleCommand, VehicleParams, VehicleState
+
+FORCE_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming
+TAKEOFF_ACCEPT_M = 0.3  # takeoff is complete within this height of its target
+RTL_LAND_RADIUS_M = 0.5  # return's horizontal leg is done this close to home
+
+
+class MavResult(IntEnum):
+    """MAV_RESULT values used in COMMAND_ACK."""
+
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class Severity(IntEnum):
+    """MAV_SEVERITY values used in STATUSTEXT."""
+
+    CRITICAL = 2
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+
+
+class MavCmd(IntEnum):
+    """The MAV_CMD ids the state machine handles."""
+
+    NAV_RETURN_TO_LAUNCH = 20
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    DO_SET_MODE = 176
+    DO_REPOSITION = 192
+    COMPONENT_ARM_DISARM = 400
+
+
+class LandedState(IntEnum):
+    """MAV_LANDED_STATE as EXTENDED_SYS_STATE reports it."""
+
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+class FlightMode(Enum):
+    """PX4 flight modes as (main mode, sub mode); ``custom_mode`` is HEARTBEAT's encoding."""
+
+    MANUAL = (1, 0)
+    ALTCTL = (2, 0)
+    POSCTL = (3, 0)
+    READY = (4, 1)
+    TAKEOFF = (4, 2)
+    HOLD = (4, 3)
+    MISSION = (4, 4)
+    RTL = (4, 5)
+    LAND = (4, 6)
+    ACRO = (5, 0)
+    OFFBOARD = (6, 0)
+    STABILIZED = (7, 0)
+
+    @property
+    def custom_mode(self) -> int:
+        """main << 16 | sub << 24, as PX4 puts it in HEARTBEAT.custom_mode."""
+        main, sub = self.value
+        return (main << 16) | (sub << 24)
+
+    @classmethod
+    def from_main_sub(cls, main: int, sub: int) -> FlightMode | None:
+        """The mode for DO_SET_MODE's param2/param3 (AUTO with sub 0 means Hold), None if unknown."""
+        if main == 4 and sub == 0:
+            return cls.HOLD
+        if main != 4:
+            sub = 0
+        for m in cls:
+            if m.value == (main, sub):
+                return m
+        return None
+
+
+_ARMABLE = frozenset({FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.OFFBOARD})
+_NEEDS_PILOT = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.ACRO,
+                          FlightMode.STABILIZED})
+
+
+@dataclass(frozen=True)
+class CommandRequest:
+    """A COMMAND_LONG or COMMAND_INT, decoded. ``params`` are param1..param7 (NaN where unused).
+
+    For COMMAND_INT, ``params[4]``/``params[5]`` hold x/y as sent (degE7 in global frames) and ``frame`` the
+    MAV_FRAME; for COMMAND_LONG ``frame`` is None and params 5/6 are plain floats (degrees).
+    """
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    frame: int | None = None
+
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """A STATUSTEXT to send."""
+
+    severity: Severity
+    text: str
+
+
+@dataclass(frozen=True)
+class ModeChange:
+    """The mode or arming state changed at ``time_us`` (boot clock); the shell sends a heartbeat at once."""
+
+    time_us: int
+    mode: FlightMode
+    armed: bool
+    reason: str
+
+
+Event = StatusText | ModeChange
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """What the state machine is told at boot: the vehicle (for g), the geodetic origin, the home point."""
+
+    vehicle: VehicleParams
+    origin: GeoOrigin
+    home_ned_m: Vec3
+
+
+@dataclass
+class Counters:
+    """Inputs refused by the state machine (they never reached the physics)."""
+
+    rejected_setpoints: int = 0
+    rejected_commands: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+
+    def count(self, reason: str) -> None:
+        self.rejected_setpoints += 1
+        self.reasons[reason] = self.reasons.get(reason, 0) + 1
+
+
+def _finite(values: tuple[float, ...]) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+_CLIMB_DEMAND_M = 0.3  # a setpoint this far above, or climbing this fast (m/s), lifts a landed vehicle
+
+
+def _demands_climb(v: VehicleState, target: PosTarget) -> bool:
+    """True when the target asks a vehicle on the ground to go up (PX4's takeoff trigger)."""
+    z = target.position_ned_m[2]
+    vz = target.velocity_ned_m_s[2]
+    above = z is not None and z < v.position_ned_m[2] - _CLIMB_DEMAND_M
+    return above or (vz is not None and vz < -_CLIMB_DEMAND_M)
+
+
+class _RtlPhase(Enum):
+    CLIMB = "climb"
+    RETURN = "return"
+    LAND = "land"
+
+
+class Autopilot:
+    """The state machine. Call ``update`` once per physics tick; the other methods as messages arrive."""
+
+    def __init__(self, config: AutopilotConfig, params: ParamStore, initial: VehicleState,
+                 armed: bool = False, time_us: int = 0) -> None:
+        self.config = config
+        self.params = params
+        self.counters = Counters()
+        self._events: list[Event] = []
+        self.mode_log: list[ModeChange] = []
+        self._vehicle = initial
+        self._now_us = time_us
+        self.mode = FlightMode.HOLD
+        self.armed = armed
+        self._detector = LandDetector(self._land_params(), landed=initial.on_ground or not armed)
+        self._pc = PosControlState()
+        self._hold_target: Vec3 = initial.position_ned_m
+        self._hold_yaw: float | None = euler_from_quat(initial.attitude_q)[2]
+        self._hold_speed_m_s: float | None = None
+        self._takeoff_target: Vec3 = initial.position_ned_m
+        self._land_xy: tuple[float, float] = (initial.position_ned_m[0], initial.position_ned_m[1])
+        self._rtl_phase = _RtlPhase.CLIMB
+        self._offboard_sp: ValidAttitude | PosTarget | None = None
+        self._last_sp_us: int | None = None
+        self.last_failsafe_us: int | None = None
+        self._last_thrust = initial.thrust_n / config.vehicle.max_thrust_n
+        self._landed_since_us: int | None = None
+        self._taken_off = armed and not initial.on_ground
+        self._last_vsp_down: float | None = None
+        self._climb_rate_control = True
+        self._log(ModeChange(time_us, self.mode, armed, "boot"))
+
+    # ----------------------------------------------------------------- status for telemetry
+    @property
+    def land_stage(self) -> LandStage:
+        """The land detector's stage."""
+        return self._detector.stage
+
+    @property
+    def landed(self) -> bool:
+        """True when the land detector says landed."""
+        return self._detector.landed
+
+    @property
+    def landed_state(self) -> LandedState:
+        """EXTENDED_SYS_STATE.landed_state."""
+        if self._detector.landed:
+            return LandedState.ON_GROUND
+        if self.mode is FlightMode.TAKEOFF:
+            return LandedState.TAKEOFF
+        rtl_landing = self.mode is FlightMode.RTL and self._rtl_phase is _RtlPhase.LAND
+        if self.mode is FlightMode.LAND or rtl_landing:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    @property
+    def base_mode(self) -> int:
+        """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, plus SAFETY_ARMED when armed."""
+        return 1 | (128 if self.armed else 0)
+
+    @property
+    def system_status(self) -> int:
+        """MAV_STATE: ACTIVE (4) when armed, STANDBY (3) otherwise."""
+        return 4 if self.armed else 3
+
+    @property
+    def last_setpoint_us(self) -> int | None:
+        """Boot time of the last valid offboard setpoint."""
+        return self._last_sp_us
+
+    def take_events(self) -> list[Event]:
+        """Return and clear the queued events, oldest first."""
+        out, self._events = self._events, []
+        return out
+
+    # ----------------------------------------------------------------- commands
+    def handle_command(self, req: CommandRequest, now_us: int) -> MavResult:
+        """Execute one command; the result goes into COMMAND_ACK. Unknown commands are UNSUPPORTED."""
+        self._now_us = now_us
+        handlers = {
+            MavCmd.COMPONENT_ARM_DISARM: self._cmd_arm,
+            MavCmd.DO_SET_MODE: self._cmd_set_mode,
+            MavCmd.NAV_TAKEOFF: self._cmd_takeoff,
+            MavCmd.NAV_LAND: self._cmd_land,
+            MavCmd.NAV_RETURN_TO_LAUNCH: self._cmd_rtl,
+            MavCmd.DO_REPOSITION: self._cmd_reposition,
+        }
+        try:
+            handler = handlers[MavCmd(req.command)]
+        except ValueError:
+            self.counters.rejected_commands += 1
+            return MavResult.UNSUPPORTED
+        result = handler(req)
+        if result is not MavResult.ACCEPTED:
+            self.counters.rejected_commands += 1
+        return result
+
+    def _cmd_arm(self, req: CommandRequest) -> MavResult:
+        arm = req.params[0]
+        force = req.params[1] == FORCE_MAGIC
+        if arm == 1.0:
+            if self.armed:
+                return MavResult.ACCEPTED
+            if not force:
+                if not self._detector.landed:
+                    return self._refuse("Arming denied: vehicle not landed")
+                if self.mode not in _ARMABLE:
+                    return self._refuse(f"Arming denied: not possible in {self.mode.name}")
+                if self.mode is FlightMode.OFFBOARD and not self._stream_live():
+                    return self._refuse("Arming denied: no offboard signal")
+            self._set_armed(True, "arm command" + (" (forced)" if force else ""))
+            return MavResult.ACCEPTED
+        if arm == 0.0:
+            if not self.armed:
+                return MavResult.ACCEPTED
+            if not force and not self._detector.landed:
+                return self._refuse("Disarming denied: not landed")
+            self._set_armed(False, "disarm command" + (" (forced)" if force else ""))
+            return MavResult.ACCEPTED
+        return MavResult.DENIED
+
+    def _cmd_set_mode(self, req: CommandRequest) -> MavResult:
+        base, main, sub = req.params[0], req.params[1], req.params[2]
+        if not (_finite((base, main)) and int(base) & 1):
+            return MavResult.DENIED
+        mode = FlightMode.from_main_sub(int(main), int(sub) if math.isfinite(sub) else 0)
+        if mode is None:
+            return MavResult.UNSUPPORTED
+        return self._request_mode(mode)
+
+    def _request_mode(self, mode: FlightMode) -> MavResult:
+        if mode is self.mode:
+            return MavResult.ACCEPTED
+        if mode in _NEEDS_PILOT:
+            return self._refuse(f"Switching to {mode.name} is not possible: no manual control input")
+        if mode in (FlightMode.MISSION, FlightMode.READY):
+            return self._refuse(f"Switching to {mode.name} is not possible: no mission")
+        if mode is FlightMode.OFFBOARD:
+            if not self._stream_live():
+                return self._refuse("Switching to Offboard is not possible: no offboard signal")
+            self._set_mode(mode, "offboard requested")
+            return MavResult.ACCEPTED
+        if mode is FlightMode.TAKEOFF:
+            return self._start_takeoff(math.nan)
+        if mode is FlightMode.LAND:
+            self._start_land(None)
+            return MavResult.ACCEPTED
+        if mode is FlightMode.RTL:
+            return self._start_rtl()
+        self._start_hold(None, "hold requested")
+        return MavResult.ACCEPTED
+
+    def _cmd_takeoff(self, req: CommandRequest) -> MavResult:
+        return self._start_takeoff(req.params[6])
+
+    def _start_takeoff(self, alt_amsl_m: float) -> MavResult:
+        if not self.armed:
+            return self._refuse("Takeoff denied: disarmed")
+        p = self._vehicle.position_ned_m
+        if math.isfinite(alt_amsl_m):
+            z = self.config.origin.alt_amsl_m - alt_amsl_m
+        else:
+            z = self.config.home_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
+        self._takeoff_target = (p[0], p[1], min(z, p[2]))
+        self._set_mode(FlightMode.TAKEOFF, "takeoff")
+        self._say(Severity.INFO, f"Takeoff to {-self._takeoff_target[2]:.1f} m")
+        return MavResult.ACCEPTED
+
+    def _cmd_land(self, req: CommandRequest) -> MavResult:
+        lat, lon = req.params[4], req.params[5]
+        xy = None
+        if _finite((lat, lon)):
+            scale = 1e-7 if req.frame is not None else 1.0
+            ned = self.config.origin.to_local(lat * scale, lon * scale, self.config.origin.alt_amsl_m)
+            xy = (ned[0], ned[1])
+        self._start_land(xy)
+        return MavResult.ACCEPTED
+
+    def _start_land(self, xy: tuple[float, float] | None, reason: str = "land") -> None:
+        p = self._vehicle.position_ned_m
+        self._land_xy = xy if xy is not None else (p[0], p[1])
+        self._set_mode(FlightMode.LAND, reason)
+
+    def _cmd_rtl(self, req: CommandRequest) -> MavResult:
+        return self._start_rtl()
+
+    def _start_rtl(self) -> MavResult:
+        if not self.armed or self._detector.landed:
+            return self._refuse("Return denied: not flying")
+        self._rtl_phase = _RtlPhase.CLIMB
+        self._set_mode(FlightMode.RTL, "return")
+        return MavResult.ACCEPTED
+
+    def _cmd_reposition(self, req: CommandRequest) -> MavResult:
+        if not self.armed or self._detector.landed:
+            return self._refuse("Reposition denied: not flying")
+        speed, _flags, _, yaw_deg, x, y, z = req.params
+        p = self._vehicle.position_ned_m
+        origin = self.config.origin
+        frame = req.frame if req.frame is not None else MAV_FRAME_GLOBAL
+        scale = 1e-7 if req.frame is not None else 1.0
+        if _finite((x, y)):
+            ned = origin.to_local(x * scale, y * scale, origin.alt_amsl_m)
+            nx, ny = ned[0], ned[1]
+        else:
+            nx, ny = p[0], p[1]
+        if math.isfinite(z):
+            relative = frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            nz = (self.config.home_ned_m[2] - z) if relative else (origin.alt_amsl_m - z)
+        else:
+            nz = p[2]
+        if not _finite((nx, ny, nz)):
+            return MavResult.DENIED
+        yaw = math.radians(yaw_deg) if math.isfinite(yaw_deg) else None
+        self._start_hold((nx, ny, nz), "reposition", yaw=yaw,
+                         speed=speed if math.isfinite(speed) and speed > 0.0 else None)
+        return MavResult.ACCEPTED
+
+    def _start_hold(self, target: Vec3 | None, reason: str, yaw: float | None = None,
+                    speed: float | None = None) -> None:
+        v = self._vehicle
+        if target is None:
+            # PX4 brakes and holds where it stops; a short look-ahead of the current velocity imitates it.
+            p, vel = v.position_ned_m, v.velocity_ned_m_s
+            brake_s = 0.5
+            target = (p[0] + vel[0] * brake_s, p[1] + vel[1] * brake_s, p[2] + vel[2] * brake_s)
+            if v.on_ground:
+                target = p
+        self._hold_target = target
+        self._hold_yaw = yaw if yaw is not None else euler_from_quat(v.attitude_q)[2]
+        self._hold_speed_m_s = speed
+        self._set_mode(FlightMode.HOLD, reason)
+
+    def crash(self, reason: str, now_us: int) -> None:
+        """The vehicle hit something: motors stop (a forced disarm), as a real crash would end the flight."""
+        self._now_us = now_us
+        self._say(Severity.CRITICAL, f"Crash: {reason}")
+        self._set_armed(False, "crash")
+
+    # ----------------------------------------------------------------- offboard setpoints
+    def offer_attitude_target(self, sp: AttitudeTarget, now_us: int) -> bool:
+        """Validate and store a SET_ATTITUDE_TARGET; True when accepted (refreshes the offboard timer)."""
+        last = self._offboard_sp.thrust if isinstance(self._offboard_sp, ValidAttitude) else None
+        valid = validate_attitude(sp, last if last is not None else self.params.get("MPC_THR_HOVER"))
+        return self._accept(valid, now_us)
+
+    def offer_position_target(self, sp: PositionTarget, now_us: int) -> bool:
+        """Validate and store a SET_POSITION_TARGET_LOCAL_NED; True when accepted."""
+        return self._accept(validate_position(sp, self._vehicle), now_us)
+
+    def _accept(self, valid: ValidAttitude | PosTarget | Rejected, now_us: int) -> bool:
+        if isinstance(valid, Rejected):
+            self.counters.count(valid.reason)
+            return False
+        self._offboard_sp = valid
+        self._last_sp_us = now_us
+        return True
+
+    def _stream_live(self) -> bool:
+        if self._last_sp_us is None or self._offboard_sp is None:
+            return False
+        return self._now_us - self._last_sp_us <= self.params.get("COM_OF_LOSS_T") * 1e6
+
+    # ----------------------------------------------------------------- the tick
+    def update(self, vehicle: VehicleState, now_us: int, dt_s: float) -> VehicleCommand:
+        """Advance to ``now_us`` with the vehicle's true state; return the command for the physics."""
+        self._vehicle = vehicle
+        self._now_us = now_us
+        self._detector.params = self._land_params()
+        was = self._detector.stage
+        stage = self._detector.update(LandDetectorInput(
+            time_us=now_us,
+            armed=self.armed,
+            velocity_ned_m_s=vehicle.velocity_ned_m_s,
+            rate_body_rad_s=vehicle.rate_body_rad_s,
+            thrust=self._last_thrust,
+            climb_rate_control=self._climb_rate_control,
+            velocity_sp_down_m_s=self._last_vsp_down,
+        ))
+        if self.armed:
+            if was is LandStage.LANDED and stage is not LandStage.LANDED:
+                self._taken_off = True
+                self._say(Severity.INFO, "Takeoff detected")
+            elif was is not LandStage.LANDED and stage is LandStage.LANDED:
+                self._say(Severity.INFO, "Landing detected")
+        self._check_offboard_loss()
+        self._check_auto_disarm()
+        cmd = self._control(vehicle, dt_s)
+        self._last_thrust = cmd.thrust
+        return cmd
+
+    def _check_offboard_loss(self) -> None:
+        if self.mode is not FlightMode.OFFBOARD or self._stream_live():
+            return
+        action = self.params.get_int("COM_OBL_RC_ACT")
+        self.last_failsafe_us = self._now_us
+        self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal")
+        if action in (6, 7):
+            self._set_armed(False, "offboard lost: " + ("terminate" if action == 6 else "disarm"))
+            self._start_hold(None, "offboard lost")
+        elif action == 3 and self.armed and not self._detector.landed:
+            self._rtl_phase = _RtlPhase.CLIMB
+            self._set_mode(FlightMode.RTL, "offboard lost")
+        elif action == 4:
+            self._start_land(None, "offboard lost")
+        else:
+            # 5 Hold, and 0/1/2 (Position/Altitude/Manual need RC, which the mock has not): Hold.
+            self._start_hold(None, "offboard lost")
+
+    def _check_auto_disarm(self) -> None:
+        if not self.armed:
+            self._landed_since_us = None
+            return
+        if not self._detector.landed:
+            self._landed_since_us = None
+            return
+        if self._landed_since_us is None:
+            self._landed_since_us = self._now_us
+        limit = self.params.get("COM_DISARM_LAND" if self._taken_off else "COM_DISARM_PRFLT")
+        if limit <= 0.0:
+            return
+        if self._now_us - self._landed_since_us >= limit * 1e6:
+            self._set_armed(False, "landing" if self._taken_off else "auto-disarm: no takeoff after arming")
+            if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.TAKEOFF):
+                self._start_hold(None, "landed")
+
+    def _control(self, v: VehicleState, dt_s: float) -> VehicleCommand:
+        _, _, yaw = euler_from_quat(v.attitude_q)
+        if not self.armed:
+            self._pc = PosControlState()
+            self._climb_rate_control = True
+            self._last_vsp_down = None
+            return VehicleCommand(thrust=0.0, attitude_q=quat_from_euler(0.0, 0.0, yaw))
+        stage = self._detector.stage
+        if self.mode is FlightMode.OFFBOARD:
+            sp = self._offboard_sp
+            if isinstance(sp, ValidAttitude):
+                self._climb_rate_control = False
+                self._last_vsp_down = None
+                self._pc = PosControlState()
+                if sp.attitude_q is not None:
+                    return VehicleCommand(thrust=sp.thrust, attitude_q=sp.attitude_q)
+                return VehicleCommand(thrust=sp.thrust, rate_body_rad_s=sp.rate_body_rad_s)
+            assert isinstance(sp, PosTarget)
+            return self._run_pos(v, sp, dt_s, allow_idle=True)
+        if self.mode is FlightMode.TAKEOFF:
+            tko = self.params.get("MPC_TKO_SPEED")
+            target = PosTarget(position_ned_m=self._takeoff_target, yaw_rad=self._hold_yaw,
+                               max_speed_up_m_s=tko)
+            if abs(v.position_ned_m[2] - self._takeoff_target[2]) < TAKEOFF_ACCEPT_M and not v.on_ground:
+                self._hold_target = self._takeoff_target
+                self._hold_speed_m_s = None
+                self._set_mode(FlightMode.HOLD, "takeoff complete")
+            return self._run_pos(v, target, dt_s, allow_idle=False)
+        if self.mode is FlightMode.LAND:
+            return self._run_pos(v, self._land_target(v, self._land_xy), dt_s, allow_idle=True)
+        if self.mode is FlightMode.RTL:
+            return self._run_pos(v, self._rtl_target(v), dt_s, allow_idle=True)
+        # HOLD: on the ground an armed vehicle idles (it takes off only when told to).
+        if stage is LandStage.LANDED:
+            self._climb_rate_control = True
+            self._last_vsp_down = None
+            self._pc = PosControlState((0.0, 0.0, 0.0), self._hold_yaw)
+            return VehicleCommand(thrust=0.0, attitude_q=quat_from_euler(0.0, 0.0, yaw))
+        speed = self._hold_speed_m_s or self.params.get("MPC_XY_CRUISE")
+        target = PosTarget(position_ned_m=self._hold_target, yaw_rad=self._hold_yaw, max_speed_xy_m_s=speed)
+        return self._run_pos(v, target, dt_s, allow_idle=False)
+
+    def _land_target(self, v: VehicleState, xy: tuple[float, float]) -> PosTarget:
+        h = self.config.home_ned_m[2] - v.position_ned_m[2]
+        alt1, alt2 = self.params.get("MPC_LAND_ALT1"), self.params.get("MPC_LAND_ALT2")
+        fast, slow = self.params.get("MPC_Z_V_AUTO_DN"), self.params.get("MPC_LAND_SPEED")
+        if h >= alt1:
+            speed = fast
+        elif h <= alt2 or alt1 <= alt2:
+            speed = slow
+        else:
+            speed = slow + (fast - slow) * (h - alt2) / (alt1 - alt2)
+        return PosTarget(position_ned_m=(xy[0], xy[1], None), velocity_ned_m_s=(None, None, speed),
+                         yaw_rad=self._hold_yaw, max_speed_down_m_s=max(speed, fast))
+
+    def _rtl_target(self, v: VehicleState) -> PosTarget:
+        home = self.config.home_ned_m
+        p = v.position_ned_m
+        return_z = home[2] - self.params.get("RTL_RETURN_ALT")
+        cruise = self.params.get("MPC_XY_CRUISE")
+        if self._rtl_phase is _RtlPhase.CLIMB:
+            if p[2] <= return_z + TAKEOFF_ACCEPT_M:
+                self._rtl_phase = _RtlPhase.RETURN
+                self._say(Severity.INFO, "RTL: return at %.0f m" % (home[2] - p[2]))
+            return PosTarget(position_ned_m=(p[0], p[1], min(return_z, self._hold_target[2])),
+                             yaw_rad=self._hold_yaw)
+        if self._rtl_phase is _RtlPhase.RETURN:
+            z = min(p[2], return_z) if p[2] < return_z else return_z
+            if math.hypot(p[0] - home[0], p[1] - home[1]) < RTL_LAND_RADIUS_M:
+                self._rtl_phase = _RtlPhase.LAND
+                self._say(Severity.INFO, "RTL: landing at home")
+            return PosTarget(position_ned_m=(home[0], home[1], z), yaw_rad=self._hold_yaw,
+                             max_speed_xy_m_s=cruise)
+        return self._land_target(v, (home[0], home[1]))
+
+    def _run_pos(self, v: VehicleState, target: PosTarget, dt_s: float, allow_idle: bool) -> VehicleCommand:
+        stage = self._detector.stage
+        climb = _demands_climb(v, target)
+        idle = allow_idle and not climb and stage in (LandStage.MAYBE_LANDED, LandStage.LANDED)
+        freeze = allow_idle and not climb and stage is LandStage.GROUND_CONTACT
+        out = poscontrol.update(self._gains(), self._pc, v, target, dt_s, idle=idle, freeze_xy=freeze)
+        self._pc = out.state
+        self._climb_rate_control = True
+        self._last_vsp_down = out.velocity_sp_ned_m_s[2]
+        return out.command
+
+    # ----------------------------------------------------------------- helpers
+    def _gains(self) -> PosGains:
+        g = self.params.get
+        return PosGains(
+            xy_p=g("MPC_XY_P"), z_p=g("MPC_Z_P"),
+            xy_vel_p=g("MPC_XY_VEL_P_ACC"), xy_vel_i=g("MPC_XY_VEL_I_ACC"),
+            z_vel_p=g("MPC_Z_VEL_P_ACC"), z_vel_i=g("MPC_Z_VEL_I_ACC"),
+            xy_vel_max_m_s=g("MPC_XY_VEL_MAX"),
+            z_vel_max_up_m_s=g("MPC_Z_VEL_MAX_UP"), z_vel_max_dn_m_s=g("MPC_Z_VEL_MAX_DN"),
+            tilt_max_rad=math.radians(g("MPC_TILTMAX_AIR")),
+            thr_min=g("MPC_THR_MIN"), thr_max=g("MPC_THR_MAX"), thr_hover=g("MPC_THR_HOVER"),
+            gravity_m_s2=self.config.vehicle.gravity_m_s2,
+        )
+
+    def _land_params(self) -> LandDetectorParams:
+        g = self.params.get
+        return LandDetectorParams(
+            z_vel_max_m_s=g("LNDMC_Z_VEL_MAX"), xy_vel_max_m_s=g("LNDMC_XY_VEL_MAX"),
+            rot_max_rad_s=math.radians(g("LNDMC_ROT_MAX")), trigger_time_s=g("LNDMC_TRIG_TIME"),
+            thr_min=g("MPC_THR_MIN"), thr_hover=g("MPC_THR_HOVER"), man_thr_min=g("MPC_MANTHR_MIN"),
+        )
+
+    def _set_mode(self, mode: FlightMode, reason: str) -> None:
+        if mode is self.mode:
+            return
+        self.mode = mode
+        self._log(ModeChange(self._now_us, mode, self.armed, reason))
+        self._say(Severity.INFO, f"Mode {mode.name} ({reason})")
+
+    def _set_armed(self, armed: bool, reason: str) -> None:
+        if armed == self.armed:
+            return
+        self.armed = armed
+        if armed:
+            self._taken_off = False
+            self._landed_since_us = None
+            self._say(Severity.INFO, f"Armed by {reason}")
+        else:
+            self._say(Severity.INFO, f"Disarmed by {reason}")
+        self._log(ModeChange(self._now_us, self.mode, armed, reason))
+
+    def _log(self, change: ModeChange) -> None:
+        self.mode_log.append(change)
+        self._events.append(change)
+
+    def _say(self, severity: Severity, text: str) -> None:
+        self._events.append(StatusText(severity, text))
+
+    def _refuse(self, text: str) -> MavResult:
+        self._say(Severity.WARNING, text)
+        return MavResult.TEMPORARILY_REJECTED

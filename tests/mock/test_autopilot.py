@@ -1,0 +1,261 @@
+"""The pure state machine flying the pure vehicle model: modes, arming, offboard, failsafe, auto-disarm."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink import mavutil
+
+from sitl_mock.autopilot import FlightMode, LandedState, MavResult, ModeChange
+from sitl_mock.geometry import euler_from_quat, quat_from_euler
+from sitl_mock.land_detector import LandStage
+from sitl_mock.setpoints import AttitudeTarget, PositionTarget
+
+from .helpers import NAN, TICK_US, Flight, cmd, make_flight
+
+ARM, SET_MODE, TAKEOFF, LAND, RTL, REPOSITION = 400, 176, 22, 21, 20, 192
+HOVER_ATT = AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)
+
+
+def velocity_target(vn: float, ve: float, vd: float) -> PositionTarget:
+    return PositionTarget(1, 0b0000_1101_1100_0111 & ~0b0100_0000_0000, (NAN,) * 3, (vn, ve, vd),  # type: ignore[arg-type]
+                          (NAN,) * 3, 0.0, NAN)  # type: ignore[arg-type]
+
+
+def stream_attitude(target: AttitudeTarget):
+    def each(f: Flight) -> None:
+        if f.time_us % 20_000 == 0:  # 50 Hz, like a client
+            f.ap.offer_attitude_target(target, f.time_us)
+    return each
+
+
+def test_that_it_boots_disarmed_in_hold_on_the_ground():
+    f = make_flight()
+    assert f.ap.mode is FlightMode.HOLD and not f.ap.armed
+    assert f.ap.landed_state is LandedState.ON_GROUND
+    assert f.ap.base_mode == 1
+
+
+def test_that_every_mode_decodes_with_pymavlinks_independent_oracle():
+    names = {FlightMode.HOLD: "LOITER", FlightMode.TAKEOFF: "TAKEOFF", FlightMode.LAND: "LAND",
+             FlightMode.RTL: "RTL", FlightMode.OFFBOARD: "OFFBOARD", FlightMode.POSCTL: "POSCTL",
+             FlightMode.ALTCTL: "ALTCTL", FlightMode.MANUAL: "MANUAL", FlightMode.MISSION: "MISSION",
+             FlightMode.STABILIZED: "STABILIZED", FlightMode.ACRO: "ACRO"}
+    for mode, name in names.items():
+        assert mavutil.interpret_px4_mode(1 | 128, mode.custom_mode) == name
+
+
+def test_that_takeoff_climbs_to_mis_takeoff_alt_then_holds():
+    f = make_flight(MIS_TAKEOFF_ALT=3.0)
+    assert f.command(cmd(TAKEOFF)) is MavResult.TEMPORARILY_REJECTED  # disarmed
+    assert f.command(cmd(ARM, 1.0)) is MavResult.ACCEPTED
+    assert f.command(cmd(TAKEOFF)) is MavResult.ACCEPTED
+    f.run_until(lambda f: f.ap.mode is FlightMode.HOLD, 10.0)
+    f.run(5.0)
+    assert f.state.height_m == pytest.approx(3.0, abs=0.1)
+    assert f.ap.landed_state is LandedState.IN_AIR
+    assert any(getattr(e, "text", "") == "Takeoff detected" for e in f.events)
+
+
+def test_that_land_descends_at_mpc_land_speed_and_disarms_after_com_disarm_land():
+    f = make_flight(air=True, height_m=4.0, COM_DISARM_LAND=1.5)
+    assert f.command(cmd(LAND)) is MavResult.ACCEPTED
+    f.run(2.0)
+    assert f.state.velocity_ned_m_s[2] == pytest.approx(0.7, abs=0.05)  # below MPC_LAND_ALT2 = 5 m
+    assert f.ap.landed_state is LandedState.LANDING
+    f.run_until(lambda f: f.state.on_ground, 10.0)
+    t_landed = f.run_until(lambda f: f.ap.landed, 6.0)
+    assert 0.3 < t_landed < 6.0
+    stages = []
+    t_disarm = f.run_until(lambda f: not f.ap.armed, 3.0, each=lambda f: stages.append(f.ap.land_stage))
+    assert t_disarm == pytest.approx(1.5, abs=2 * TICK_US * 1e-6)
+    assert f.ap.mode is FlightMode.HOLD  # after a landing disarm
+
+
+def test_that_the_land_detector_waits_for_low_thrust_in_attitude_offboard():
+    f = make_flight(air=True, height_m=1.0)
+    f.ap.offer_attitude_target(AttitudeTarget(7, (1, 0, 0, 0), (0, 0, 0), 0.4), f.time_us)  # type: ignore[arg-type]
+    assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.ACCEPTED
+    f.run_until(lambda f: f.state.on_ground, 5.0, each=stream_attitude(AttitudeTarget(7, (1, 0, 0, 0), (0, 0, 0), 0.4)))  # type: ignore[arg-type]
+    f.run(3.0, each=stream_attitude(AttitudeTarget(7, (1, 0, 0, 0), (0, 0, 0), 0.4)))  # type: ignore[arg-type]
+    assert not f.ap.landed and f.ap.armed  # thrust 0.4 is above MPC_MANTHR_MIN + 0.01
+    cut = AttitudeTarget(7, (1, 0, 0, 0), (0, 0, 0), 0.05)  # type: ignore[arg-type]
+    t = f.run_until(lambda f: f.ap.landed, 3.0, each=stream_attitude(cut))
+    assert t == pytest.approx(1.0, abs=0.05)  # LNDMC_TRIG_TIME through the three stages
+    f.run_until(lambda f: not f.ap.armed, 2.5, each=stream_attitude(cut))
+
+
+def test_that_offboard_is_refused_without_a_live_stream_and_accepted_with_one():
+    f = make_flight(air=True)
+    assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.TEMPORARILY_REJECTED
+    assert any("no offboard signal" in getattr(e, "text", "") for e in f.events)
+    f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
+    f.run(1.2)  # the setpoint is older than COM_OF_LOSS_T now
+    assert f.command(cmd(SET_MODE, 129, 6, 0)) is MavResult.TEMPORARILY_REJECTED
+    f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
+    assert f.command(cmd(SET_MODE, 129, 6, 0)) is MavResult.ACCEPTED
+    assert f.ap.mode is FlightMode.OFFBOARD
+
+
+@pytest.mark.parametrize(("action", "expected"), [
+    (0, FlightMode.HOLD), (1, FlightMode.HOLD), (2, FlightMode.HOLD), (3, FlightMode.RTL),
+    (4, FlightMode.LAND), (5, FlightMode.HOLD),
+])
+def test_that_offboard_loss_switches_to_com_obl_rc_act_within_com_of_loss_t_plus_a_tick(action, expected):
+    f = make_flight(air=True, COM_OBL_RC_ACT=action, COM_OF_LOSS_T=0.5)
+    f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
+    assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.ACCEPTED
+    f.run(1.0, each=stream_attitude(HOVER_ATT))
+    last = f.ap.last_setpoint_us
+    f.run_until(lambda f: f.ap.mode is not FlightMode.OFFBOARD, 1.0)
+    assert f.ap.mode is expected
+    switch = next(e for e in f.ap.mode_log if e.reason == "offboard lost")
+    assert last is not None and 0.5e6 < switch.time_us - last <= 0.5e6 + TICK_US
+
+
+def test_that_offboard_loss_with_land_action_lands_and_disarms():
+    f = make_flight(air=True, height_m=3.0, COM_OBL_RC_ACT=4)
+    f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    f.run(0.5, each=stream_attitude(HOVER_ATT))
+    f.run_until(lambda f: not f.ap.armed, 20.0)
+    assert f.state.on_ground and f.touchdowns == 1
+
+
+@pytest.mark.parametrize("bad", [
+    AttitudeTarget(7, (NAN, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5),
+    AttitudeTarget(7, (math.inf, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5),
+    AttitudeTarget(7, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5),
+    AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.5),
+    AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), -0.1),
+    AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), NAN),
+    AttitudeTarget(128, (1.0, 0.0, 0.0, 0.0), (NAN, 0.0, 0.0), 0.5),
+])
+def test_that_a_bad_attitude_setpoint_is_rejected_counted_and_does_not_refresh_the_timer(bad):
+    f = make_flight(air=True, COM_OF_LOSS_T=0.5)
+    f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    last = f.ap.last_setpoint_us
+
+    def each(f: Flight) -> None:
+        assert not f.ap.offer_attitude_target(bad, f.time_us)
+
+    f.run_until(lambda f: f.ap.mode is not FlightMode.OFFBOARD, 1.0, each=each)
+    assert f.ap.last_setpoint_us == last
+    assert f.ap.counters.rejected_setpoints > 100
+
+
+def test_that_a_bad_position_setpoint_is_rejected():
+    f = make_flight(air=True)
+    nan_v = velocity_target(NAN, 0.0, 0.0)
+    assert not f.ap.offer_position_target(nan_v, 0)
+    assert not f.ap.offer_position_target(PositionTarget(7, 0, (0, 0, 0), (0, 0, 0), (0, 0, 0), 0, 0), 0)  # type: ignore[arg-type]
+    assert f.ap.counters.rejected_setpoints == 2 and f.ap.last_setpoint_us is None
+
+
+def test_that_velocity_offboard_tracks_the_velocity():
+    f = make_flight(air=True)
+    sp = velocity_target(1.0, -0.5, 0.0)
+    f.ap.offer_position_target(sp, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    f.run(6.0, each=lambda f: f.ap.offer_position_target(sp, f.time_us))
+    v = f.state.velocity_ned_m_s
+    assert v[0] == pytest.approx(1.0, abs=0.05) and v[1] == pytest.approx(-0.5, abs=0.05)
+    assert abs(v[2]) < 0.05
+
+
+def test_that_attitude_offboard_tilts_the_vehicle_as_commanded():
+    f = make_flight(air=True)
+    sp = AttitudeTarget(7, quat_from_euler(0.0, math.radians(-5.0), 0.0), (0.0, 0.0, 0.0), 0.51)
+    f.ap.offer_attitude_target(sp, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    f.run(2.0, each=stream_attitude(sp))
+    assert f.state.velocity_ned_m_s[0] > 0.5  # nose down flies north
+
+
+def test_that_disarming_in_the_air_needs_the_force_code():
+    f = make_flight(air=True)
+    assert f.command(cmd(ARM, 0.0)) is MavResult.TEMPORARILY_REJECTED
+    assert f.ap.armed
+    assert f.command(cmd(ARM, 0.0, 21196.0)) is MavResult.ACCEPTED
+    assert not f.ap.armed
+
+
+def test_that_modes_needing_a_pilot_or_a_mission_are_refused_and_unknown_commands_unsupported():
+    f = make_flight()
+    for main in (1, 2, 3, 5, 7):
+        assert f.command(cmd(SET_MODE, 1, main, 0)) is MavResult.TEMPORARILY_REJECTED
+    assert f.command(cmd(SET_MODE, 1, 4, 4)) is MavResult.TEMPORARILY_REJECTED
+    assert f.command(cmd(SET_MODE, 1, 9, 0)) is MavResult.UNSUPPORTED
+    assert f.command(cmd(31000)) is MavResult.UNSUPPORTED
+    assert f.ap.mode is FlightMode.HOLD
+
+
+def test_that_return_climbs_flies_home_and_lands():
+    f = make_flight(air=True, height_m=5.0, RTL_RETURN_ALT=8.0)
+    f.ap.config = type(f.ap.config)(f.ap.config.vehicle, f.ap.config.origin, (6.0, -4.0, 0.0))
+    assert f.command(cmd(RTL)) is MavResult.ACCEPTED
+    f.run_until(lambda f: not f.ap.armed, 40.0)
+    p = f.state.position_ned_m
+    assert math.hypot(p[0] - 6.0, p[1] + 4.0) < 0.3 and f.state.on_ground
+
+
+def test_that_reposition_flies_to_the_global_point_in_hold():
+    f = make_flight(air=True, height_m=5.0)
+    lat, lon, _ = f.ap.config.origin.to_global((10.0, 5.0, 0.0))
+    r = f.command(cmd(REPOSITION, -1, 1, 0, NAN, lat * 1e7, lon * 1e7, 7.0, frame=6))
+    assert r is MavResult.ACCEPTED and f.ap.mode is FlightMode.HOLD
+    f.run(15.0)
+    p = f.state.position_ned_m
+    assert p[0] == pytest.approx(10.0, abs=0.2) and p[1] == pytest.approx(5.0, abs=0.2)
+    assert p[2] == pytest.approx(-7.0, abs=0.2)
+
+
+def test_that_arming_without_takeoff_disarms_after_com_disarm_prflt():
+    f = make_flight(COM_DISARM_PRFLT=2.0)
+    f.command(cmd(ARM, 1.0))
+    t = f.run_until(lambda f: not f.ap.armed, 3.0)
+    assert t == pytest.approx(2.0, abs=0.01)
+    assert [e.armed for e in f.events if isinstance(e, ModeChange)] == [False, True, False]  # boot, arm, disarm
+
+
+def test_that_land_detector_stages_run_in_order():
+    f = make_flight(air=True, height_m=1.0)
+    f.command(cmd(LAND))
+    seen: list[LandStage] = []
+    f.run_until(lambda f: f.ap.landed, 15.0,
+                each=lambda f: seen.append(f.ap.land_stage) if not seen or seen[-1] != f.ap.land_stage else None)
+    assert seen == [LandStage.IN_AIR, LandStage.GROUND_CONTACT, LandStage.MAYBE_LANDED]
+
+
+def test_that_body_rate_offboard_turns_at_the_commanded_rate():
+    f = make_flight(air=True)
+    sp = AttitudeTarget(128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.5), 0.5)  # attitude ignored: rates
+    f.ap.offer_attitude_target(sp, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    f.run(1.0, each=stream_attitude(sp))
+    assert f.state.rate_body_rad_s[2] == pytest.approx(0.5, abs=0.01)
+    yaw0 = euler_from_quat(f.state.attitude_q)[2]
+    f.run(1.0, each=stream_attitude(sp))
+    assert euler_from_quat(f.state.attitude_q)[2] - yaw0 == pytest.approx(0.5, abs=0.02)
+
+
+def test_that_position_offboard_flies_to_the_point_and_faces_the_yaw():
+    f = make_flight(air=True, height_m=5.0)
+    sp = PositionTarget(1, 0b1001_1111_1000, (3.0, -2.0, -6.0), (NAN,) * 3, (NAN,) * 3, 1.0, NAN)  # type: ignore[arg-type]
+    assert f.ap.offer_position_target(sp, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    f.run(12.0, each=lambda f: f.ap.offer_position_target(sp, f.time_us))
+    assert f.state.position_ned_m == pytest.approx((3.0, -2.0, -6.0), abs=0.1)
+    assert euler_from_quat(f.state.attitude_q)[2] == pytest.approx(1.0, abs=0.02)
+
+
+def test_that_a_second_flight_after_an_auto_disarm_works():
+    f = make_flight(air=True, height_m=2.0)
+    f.command(cmd(LAND))
+    f.run_until(lambda f: not f.ap.armed, 20.0)
+    assert f.command(cmd(ARM, 1.0)) is MavResult.ACCEPTED
+    assert f.command(cmd(TAKEOFF)) is MavResult.ACCEPTED
+    f.run_until(lambda f: f.ap.mode is FlightMode.HOLD and f.state.height_m > 2.3, 10.0)
+    assert f.ap.armed and not f.ap.landed and f.touchdowns == 1
