@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -34,33 +34,35 @@ def config_dir() -> Path:
 
 @dataclass(frozen=True)
 class _GainsFile:
+    """A preset's gains: every LawGains field, all required (the preset is the one source of the values)."""
+
     __pydantic_config__ = _STRICT
-    k_m_s: float = 1.0
-    lambda_xy_1_s: float = 1.0
-    lambda_z_1_s: float = 1.0
-    k_d_m_s: float = 1.0
-    k_r_m_s2: float = 0.1
-    use_damping: bool = True
-    use_repulsion: bool = True
-    lost_target: LostTarget = LostTarget.HOLD
-    lost_descent_fraction: float = 0.3
+    k_m_s: float
+    lambda_xy_1_s: float
+    lambda_z_1_s: float
+    k_d_m_s: float
+    k_r_m_s2: float
+    use_damping: bool
+    use_repulsion: bool
+    lost_target: LostTarget
+    lost_descent_fraction: float
 
 
 @dataclass(frozen=True)
 class _LimitsFile:
     __pydantic_config__ = _STRICT
-    min_thrust: float = 0.08
-    max_thrust: float = 0.95
-    max_tilt_deg: float = 35.0
+    min_thrust: float
+    max_thrust: float
+    max_tilt_deg: float
 
 
 @dataclass(frozen=True)
 class _LawFile:
     __pydantic_config__ = _STRICT
     name: str
+    gains: _GainsFile
+    limits: _LimitsFile
     description: str = ""
-    gains: _GainsFile = field(default_factory=_GainsFile)
-    limits: _LimitsFile = field(default_factory=_LimitsFile)
 
 
 @dataclass(frozen=True)
@@ -109,8 +111,15 @@ def parse_law(data: Any, source: str) -> LawConfig:
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: (top level): expected a mapping")
     raw: _LawFile = _validate(_LawFile, data, source)
-    return LawConfig(raw.name, _gains(raw.gains, source, "gains"), raw.limits.min_thrust, raw.limits.max_thrust,
-                     raw.limits.max_tilt_deg)
+    law = LawConfig(raw.name, _gains(raw.gains, source, "gains"), raw.limits.min_thrust, raw.limits.max_thrust,
+                    raw.limits.max_tilt_deg)
+    lim = raw.limits
+    # The vehicle's hover thrust, known only at flight time, must then fit between min and max as well.
+    if not 0.0 < lim.min_thrust < lim.max_thrust <= 1.0:
+        raise ConfigError(f"{source}: limits: need 0 < min_thrust < max_thrust <= 1")
+    if not 0.0 < lim.max_tilt_deg < 90.0:
+        raise ConfigError(f"{source}: limits.max_tilt_deg: must be in (0, 90)")
+    return law
 
 
 def load_law(name_or_path: str) -> LawConfig:

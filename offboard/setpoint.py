@@ -40,8 +40,10 @@ class ThrustLimits:
         """Raise ValueError when the limits contradict each other."""
         if not 0.0 < self.hover_thrust < 1.0:
             raise ValueError(f"hover_thrust must be in (0, 1), got {self.hover_thrust}")
-        if not 0.0 <= self.min_thrust < self.hover_thrust < self.max_thrust <= 1.0:
-            raise ValueError("need 0 <= min_thrust < hover_thrust < max_thrust <= 1")
+        # min_thrust > 0 keeps a thrust direction (and so an attitude) defined for every command.
+        if not 0.0 < self.min_thrust < self.hover_thrust < self.max_thrust <= 1.0:
+            raise ValueError(f"need 0 < min_thrust < hover_thrust < max_thrust <= 1, got {self.min_thrust}, "
+                             f"{self.hover_thrust}, {self.max_thrust}")
         if not 0.0 < self.max_tilt_deg < 90.0:
             raise ValueError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
         if not self.gravity_m_s2 > 0.0:

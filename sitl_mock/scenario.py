@@ -1,7 +1,8 @@
 """The scenario file: one landing, as every tool that flies one reads it (format in docs/architecture).
 
 A scenario gives the start, the target and the obstacles, and may override the defaults of configs/:
-``vehicle_params`` (keys of configs/vehicle.yaml), ``noise`` (the simulated measurement noise), ``wind``, and
+``vehicle_params`` (keys of configs/vehicle.yaml), ``noise`` (keys of configs/measurements/ideal.yaml, the
+simulated measurement noise; keys not given keep their defaults), ``wind``, and
 two sections this package carries without interpreting: ``gains`` (the controller's, validated by the
 client side) and ``camera`` (the camera model's). A scenario that cannot be flown — a missing, unknown or
 mistyped key, a start below the ground or inside an obstacle, an obstacle touching the ground, a target
@@ -84,7 +85,7 @@ class _ScenarioFile:
     target: Target
     obstacles: tuple[_Sphere, ...] = ()
     wind: _Wind = field(default_factory=_Wind)
-    noise: MeasurementNoise | None = None
+    noise: dict[str, Any] = field(default_factory=dict)
     vehicle_params: dict[str, Any] = field(default_factory=dict)
     gains: dict[str, Any] = field(default_factory=dict)
     camera: dict[str, Any] = field(default_factory=dict)
@@ -100,7 +101,7 @@ class Scenario:
     target_ned_m: Vec3
     obstacles: tuple[Sphere, ...]
     wind: Wind
-    noise: MeasurementNoise | None
+    noise: MeasurementNoise
     vehicle: VehicleParams
     gains: dict[str, Any]
     camera: dict[str, Any]
@@ -155,6 +156,16 @@ def load_vehicle_params() -> VehicleParams:
     return vehicle_params_from(default_vehicle_data(), str(config_dir() / "vehicle.yaml"))
 
 
+def default_noise_data() -> dict[str, Any]:
+    """configs/measurements/ideal.yaml: the noise a scenario's ``noise`` section is merged over."""
+    path = config_dir() / "measurements" / "ideal.yaml"
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: (top level): expected a mapping")
+    parse_as(MeasurementNoise, data, str(path))
+    return data
+
+
 def parse_scenario(data: Any, source: str, vehicle_defaults: dict[str, Any] | None = None) -> Scenario:
     """Validate a scenario document; raise ConfigError naming ``source`` and the offending key."""
     if not isinstance(data, dict):
@@ -165,6 +176,7 @@ def parse_scenario(data: Any, source: str, vehicle_defaults: dict[str, Any] | No
     if unknown:
         raise ConfigError(f"{source}: vehicle_params.{unknown[0]}: unknown key")
     vehicle = vehicle_params_from(merged(base, raw.vehicle_params), source, "vehicle_params")
+    noise = parse_as(MeasurementNoise, merged(default_noise_data(), raw.noise), source, "noise")
     obstacles = tuple(Sphere(o.center_ned_m, o.radius_m) for o in raw.obstacles)
     scenario = Scenario(
         name=raw.name,
@@ -172,7 +184,7 @@ def parse_scenario(data: Any, source: str, vehicle_defaults: dict[str, Any] | No
         target_ned_m=raw.target.position_ned_m,
         obstacles=obstacles,
         wind=Wind(raw.wind.velocity_ned_m_s, raw.wind.gust_amplitude_m_s, raw.wind.gust_period_s),
-        noise=raw.noise,
+        noise=noise,
         vehicle=vehicle,
         gains=raw.gains,
         camera=raw.camera,
@@ -198,12 +210,11 @@ def _check_geometry(s: Scenario) -> None:
     if s.wind.gust_period_s <= 0.0:
         raise ConfigError(f"{src}: wind.gust_period_s: must be > 0")
     n = s.noise
-    if n is not None:
-        for key in ("bearing_deg", "w_relative", "w_floor_1_s", "divergence_relative", "obstacle_bearing_deg"):
-            if getattr(n, key) < 0.0:
-                raise ConfigError(f"{src}: noise.{key}: must be >= 0")
-        if n.field_of_view_deg is not None and not 0.0 < n.field_of_view_deg <= 360.0:
-            raise ConfigError(f"{src}: noise.field_of_view_deg: must be in (0, 360]")
+    for key in ("bearing_deg", "w_relative", "w_floor_1_s", "divergence_relative", "obstacle_bearing_deg"):
+        if getattr(n, key) < 0.0:
+            raise ConfigError(f"{src}: noise.{key}: must be >= 0")
+    if n.field_of_view_deg is not None and not 0.0 < n.field_of_view_deg <= 360.0:
+        raise ConfigError(f"{src}: noise.field_of_view_deg: must be in (0, 360]")
     for i, o in enumerate(s.obstacles):
         if not o.radius_m > 0.0:
             raise ConfigError(f"{src}: obstacles.{i}.radius_m: must be > 0")

@@ -170,7 +170,10 @@ def step(
     """Advance the vehicle by dt_s; return the new state and the touchdown event if contact began."""
     # Inner loops.
     if command.rate_body_rad_s is not None:
-        demand = command.rate_body_rad_s
+        # A rate setpoint is clamped to the same limits the attitude loop's demands are (PX4's MC_*RATE_MAX).
+        rp, ry = params.max_rate_roll_pitch_rad_s, params.max_rate_yaw_rad_s
+        c0, c1, c2 = command.rate_body_rad_s
+        demand = (max(-rp, min(rp, c0)), max(-rp, min(rp, c1)), max(-ry, min(ry, c2)))
     elif command.attitude_q is not None:
         demand = _rate_demand(params, state.attitude_q, command.attitude_q)
     else:

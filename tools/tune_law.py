@@ -26,7 +26,6 @@ from pathlib import Path
 from offboard.config import LawConfig, load_law
 from offboard.sim.ideal import IdealSource
 from offboard.sim.lockstep import SimConfig, fly
-from offboard.sim.sweep import default_noise
 from sitl_mock.result import LandingResult
 from sitl_mock.scenario import Scenario, load_scenario, parse_scenario, scenario_files
 
@@ -45,8 +44,7 @@ def grid_scenarios() -> list[Scenario]:
 
 def _fly(args: tuple[Scenario, LawConfig]) -> LandingResult:
     s, law = args
-    noise = default_noise()
-    return fly(s, law, lambda sc: IdealSource(sc, sc.noise or noise), SimConfig(record_every_s=None)).result
+    return fly(s, law, lambda sc: IdealSource(sc, sc.noise), SimConfig(record_every_s=None)).result
 
 
 def _p95(xs: list[float]) -> float:

@@ -9,6 +9,8 @@ gains:
   k_r_m_s2: 0.1
   use_damping: true
   use_repulsion: true
+  lost_target: hold
+  lost_descent_fraction: 0.3
 limits:
   min_thrust: 0.08
   max_thrust: 0.95

@@ -20,6 +20,7 @@ from offboard.law import LandingLaw, LawMode
 from offboard.measurements import Measurements
 from offboard.setpoint import SetpointError, acceleration_to_setpoint
 from offboard.vec import Vec3
+from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
 from sitl_mock.sensors import gyro_body_rad_s
@@ -45,6 +46,8 @@ class SimConfig:
     measurement_rate_hz: float = 50.0
     divergence_margin_m: float = 50.0  # diverged once this much farther from the target than at the start
     record_every_s: float | None = 0.1  # trajectory sample period, None to record nothing
+    # The hover thrust the controller believes (PX4's MPC_THR_HOVER); None: the vehicle's true one.
+    assumed_hover_thrust: float | None = None
 
 
 @dataclass(frozen=True)
@@ -74,10 +77,15 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     cfg = config or SimConfig()
     law = with_gain_overrides(law, scenario.gains, scenario.source)
     params = scenario.vehicle
-    limits = law.limits(params.hover_thrust, params.gravity_m_s2)
+    hover = params.hover_thrust if cfg.assumed_hover_thrust is None else cfg.assumed_hover_thrust
+    try:
+        limits = law.limits(hover, params.gravity_m_s2)
+    except ValueError as exc:
+        raise ConfigError(f"{scenario.source}: vehicle_params.hover_thrust: {hover} does not fit the law "
+                          f"{law.name!r}'s thrust limits: {exc}") from None
     controller = LandingLaw(law.gains)
     source = make_source(scenario)
-    rng = random.Random(0 if scenario.noise is None else scenario.noise.seed + 1)
+    rng = random.Random(scenario.noise.seed + 1)
     start = scenario.start
     state = initial_state(params, start.position_ned_m, start.velocity_ned_m_s, math.radians(start.yaw_deg))
     dist0 = math.dist(start.position_ned_m, scenario.target_ned_m)

@@ -21,9 +21,9 @@ from offboard.config import ConfigError as ClientConfigError
 from offboard.config import LawConfig, load_law
 from offboard.sim.ideal import IdealSource
 from offboard.sim.lockstep import Flight, MeasurementSource, SimConfig, fly
-from sitl_mock.config import ConfigError, config_dir, parse_as, read_yaml
+from sitl_mock.config import ConfigError
 from sitl_mock.result import LandingResult, refused
-from sitl_mock.scenario import MeasurementNoise, Scenario, load_scenario, scenario_files
+from sitl_mock.scenario import Scenario, load_scenario, scenario_files
 
 log = logging.getLogger(__name__)
 
@@ -31,17 +31,10 @@ POOL_THRESHOLD = 8  # flights; below this a pool's start-up costs more than it s
 MEASUREMENT_SOURCES = ("ideal", "camera")
 
 
-def default_noise() -> MeasurementNoise:
-    """configs/measurements/ideal.yaml: the ideal source's noise for scenarios without their own."""
-    path = config_dir() / "measurements" / "ideal.yaml"
-    return parse_as(MeasurementNoise, read_yaml(path), str(path))
-
-
 def source_factory(kind: str) -> tuple[Callable[[Scenario], MeasurementSource], float]:
     """The measurement source factory for a kind, and the rate (Hz) it measures at."""
     if kind == "ideal":
-        noise = default_noise()
-        return (lambda s: IdealSource(s, s.noise if s.noise is not None else noise)), SimConfig.measurement_rate_hz
+        return (lambda s: IdealSource(s, s.noise)), SimConfig.measurement_rate_hz
     if kind == "camera":
         from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
 
@@ -67,7 +60,9 @@ def run_job(job: Job) -> Flight:
         make_source, rate_hz = source_factory(job.measurements)
         cfg = SimConfig(measurement_rate_hz=rate_hz, record_every_s=0.1 if job.record else None)
         flight = fly(scenario, law, make_source, cfg)
-    except (ConfigError, ClientConfigError) as exc:
+    except (ConfigError, ClientConfigError, ValueError) as exc:
+        # ValueError: a combination the loaders cannot see alone (e.g. a vehicle whose hover thrust does not
+        # fit the law's thrust limits); refused like a bad file, never a crash of the whole sweep.
         return Flight(replace(refused(job.path.stem, str(job.path), str(exc)), law=job.law,
                               measurements=job.measurements))
     return flight

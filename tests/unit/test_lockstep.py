@@ -11,10 +11,11 @@ import pytest
 from offboard.config import load_law
 from offboard.measurements import Measurements
 from offboard.sim.ideal import NO_NOISE, IdealSource
-from offboard.sim.lockstep import fly
-from offboard.sim.sweep import default_noise, source_factory
+from offboard.sim.lockstep import SimConfig, fly
+from offboard.sim.sweep import source_factory
+from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason
-from sitl_mock.scenario import load_scenario, parse_scenario, scenario_files
+from sitl_mock.scenario import load_scenario, load_vehicle_params, parse_scenario, scenario_files
 
 REPO = Path(__file__).resolve().parents[2]
 PRODUCT = load_law("product")
@@ -81,8 +82,26 @@ class _NoFlow:
 
 
 def test_that_a_source_that_gives_nan_leaves_the_vehicle_level_and_the_flight_ends_cleanly():
-    r = fly(scenario(time_limit_s=3.0), PRODUCT, lambda s: _NoFlow()).result
-    assert r.reason is EndReason.TIMED_OUT  # hovered blind, did not crash
+    f = fly(scenario(time_limit_s=3.0), PRODUCT, lambda s: _NoFlow())
+    assert f.result.reason is EndReason.TIMED_OUT  # hovered blind, did not crash
+    assert {t.mode for t in f.trajectory} == {"blind"}
+    hover = load_vehicle_params().hover_thrust
+    assert all(t.thrust == pytest.approx(hover) for t in f.trajectory)  # level at hover thrust: a = 0
+    start, end = f.trajectory[0], f.trajectory[-1]
+    assert math.dist(start.position_ned_m, end.position_ned_m) < 0.01
+
+
+def test_that_a_vehicle_whose_hover_thrust_does_not_fit_the_law_limits_is_refused_naming_the_key():
+    with pytest.raises(ConfigError, match=r"t\.yaml: vehicle_params\.hover_thrust"):
+        fly(scenario(vehicle_params={"hover_thrust": 0.96}), PRODUCT, ideal())
+
+
+def test_that_a_wrong_hover_thrust_belief_makes_a_harder_but_finished_landing():
+    s = scenario(vehicle_params={"hover_thrust": 0.6})
+    r = fly(s, PRODUCT, ideal(), SimConfig(assumed_hover_thrust=0.5)).result
+    r_true = fly(s, PRODUCT, ideal()).result
+    assert r.landed and r_true.landed
+    assert r.touchdown_vertical_speed_m_s > r_true.touchdown_vertical_speed_m_s
 
 
 def test_that_scenario_gains_override_the_preset():
@@ -94,8 +113,7 @@ def test_that_scenario_gains_override_the_preset():
 @pytest.mark.parametrize("path", scenario_files([REPO / "configs" / "scenarios"]), ids=lambda p: p.stem)
 def test_that_every_bundled_scenario_lands_on_target_softly_with_the_product_law_and_noise(path):
     s = load_scenario(path)
-    noise = default_noise()
-    r = fly(s, PRODUCT, lambda sc: IdealSource(sc, sc.noise or noise)).result
+    r = fly(s, PRODUCT, lambda sc: IdealSource(sc, sc.noise)).result
     assert r.landed and not r.collided, r
     assert r.touchdown_error_m < 0.05, r
     assert r.touchdown_vertical_speed_m_s < 0.3, r

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from offboard.config import ConfigError as LawConfigError
 from offboard.config import load_law, parse_law
@@ -87,18 +88,36 @@ def test_that_every_bundled_scenario_and_law_preset_loads():
         assert load_law(name).name == name
 
 
+PRESET = yaml.safe_load((REPO / "configs" / "law" / "product.yaml").read_text())
+
+
+def test_that_the_bundled_preset_parses():
+    assert parse_law(PRESET, "p.yaml").gains.k_m_s == PRESET["gains"]["k_m_s"]
+
+
+def test_that_a_partial_noise_section_keeps_the_other_defaults():
+    s = parse_scenario(variant(noise={"bearing_deg": 2.0}), "n.yaml")
+    assert s.noise.bearing_deg == 2.0
+    assert s.noise.w_relative == yaml.safe_load((REPO / "configs/measurements/ideal.yaml").read_text())["w_relative"]
+
+
 @pytest.mark.parametrize(
     ("doc", "key"),
     [
-        ({"gains": {"k_m_s": 1.0}}, "name"),
-        ({"name": "x", "gains": {"kk": 1.0}}, "gains.kk"),
-        ({"name": "x", "gains": {"k_m_s": "fast"}}, "gains.k_m_s"),
-        ({"name": "x", "gains": {"k_m_s": -1.0}}, "k_m_s"),
-        ({"name": "x", "gains": {"lost_target": "panic"}}, "gains.lost_target"),
-        ({"name": "x", "limits": {"max_tilt": 30}}, "limits.max_tilt"),
+        ({**PRESET, "name": KeyError}, "name"),
+        ({**PRESET, "gains": {**PRESET["gains"], "kk": 1.0}}, "gains.kk"),
+        ({**PRESET, "gains": {**PRESET["gains"], "k_m_s": "fast"}}, "gains.k_m_s"),
+        ({**PRESET, "gains": {**PRESET["gains"], "k_m_s": -1.0}}, "k_m_s"),
+        ({**PRESET, "gains": {k: v for k, v in PRESET["gains"].items() if k != "k_r_m_s2"}}, "gains.k_r_m_s2"),
+        ({**PRESET, "gains": {**PRESET["gains"], "lost_target": "panic"}}, "gains.lost_target"),
+        ({**PRESET, "limits": {**PRESET["limits"], "max_tilt": 30}}, "limits.max_tilt"),
+        ({**PRESET, "limits": {**PRESET["limits"], "min_thrust": 0.0}}, "limits"),
+        ({**PRESET, "limits": {**PRESET["limits"], "max_thrust": 0.05}}, "limits"),
+        ({**PRESET, "limits": {**PRESET["limits"], "max_tilt_deg": 95.0}}, "limits.max_tilt_deg"),
     ],
 )
 def test_that_a_bad_law_preset_is_refused_naming_file_and_key(doc, key):
+    doc = {k: v for k, v in doc.items() if v is not KeyError}
     with pytest.raises(LawConfigError) as err:
         parse_law(doc, "law.yaml")
     assert str(err.value).startswith("law.yaml: ") and key in str(err.value)

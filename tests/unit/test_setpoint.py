@@ -71,6 +71,14 @@ def test_that_non_finite_yaw_is_refused():
         acceleration_to_setpoint((0.0, 0.0, 0.0), math.nan, LIM)
 
 
-def test_that_contradictory_limits_are_refused():
-    with pytest.raises(ValueError, match="min_thrust"):
-        ThrustLimits(hover_thrust=0.5, min_thrust=0.6).validate()
+@pytest.mark.parametrize("lim", [ThrustLimits(hover_thrust=0.5, min_thrust=0.6), ThrustLimits(min_thrust=0.0),
+                                 ThrustLimits(hover_thrust=0.96), ThrustLimits(max_tilt_deg=90.0)])
+def test_that_contradictory_limits_are_refused(lim):
+    with pytest.raises(ValueError):
+        lim.validate()
+
+
+def test_that_a_free_fall_demand_still_gives_an_upright_minimum_thrust_setpoint():
+    sp = acceleration_to_setpoint((0.0, 0.0, 2 * G), 0.0, LIM)
+    assert sp.thrust == pytest.approx(LIM.min_thrust) and sp.saturated
+    assert (sp.roll_deg, sp.pitch_deg) == pytest.approx((0.0, 0.0))

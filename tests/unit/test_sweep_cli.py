@@ -43,6 +43,18 @@ def test_that_the_sweep_flies_the_good_scenarios_and_reports_the_refused_ones(tm
     assert png.stat().st_size > 10_000
 
 
+def test_that_a_vehicle_the_law_cannot_fly_is_refused_and_the_sweep_goes_on(tmp_path: Path, capsys):
+    for i in range(8):  # enough flights for the process pool
+        (tmp_path / f"g{i}.yaml").write_text(GOOD.replace("name: good", f"name: g{i}"))
+    (tmp_path / "heavy.yaml").write_text(GOOD.replace("name: good", "name: heavy")
+                                         + "vehicle_params:\n  hover_thrust: 0.96\n")
+    out = tmp_path / "out.json"
+    assert main(["sweep", str(tmp_path), "--json", str(out), "-q", "--law", "product", "--workers", "2"]) == 2
+    assert "heavy.yaml: vehicle_params.hover_thrust" in capsys.readouterr().err
+    results = json.loads(out.read_text())
+    assert sum(r["landed"] for r in results) == 8 and len(results) == 9
+
+
 def test_that_a_sweep_of_landable_scenarios_exits_zero_and_a_pool_gives_the_same_results(tmp_path: Path):
     for i in range(5):
         (tmp_path / f"g{i}.yaml").write_text(GOOD.replace("name: good", f"name: g{i}").replace("-4.0", str(-2.0 - i)))

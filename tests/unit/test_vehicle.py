@@ -41,13 +41,21 @@ def test_that_positive_roll_accelerates_east_and_loses_height_at_hover_thrust():
 
 def test_that_attitude_follows_with_the_configured_lag_and_rate_limit():
     s0 = initial_state(P, (0.0, 0.0, -50.0))
-    target = math.radians(30)
+    target = math.radians(60)  # a step whose P-loop demand (2·sin(30°)/τ ≈ 6.7 rad/s) exceeds the limit
     cmd = VehicleCommand(P.hover_thrust / math.cos(target), attitude_q=quat_from_euler(target, 0, 0))
-    s, _ = run(s0, cmd, 0.05)
-    # The rate limit bounds how far it can have turned.
-    assert euler_from_quat(s.attitude_q)[0] <= P.max_rate_roll_pitch_rad_s * 0.05 + 1e-9
-    s, _ = run(s0, cmd, 1.0)
+    s, peak = s0, 0.0
+    for _ in range(round(1.5 / DT)):
+        s, _ = step(P, s, cmd, DT)
+        peak = max(peak, abs(s.rate_body_rad_s[0]))
+    assert P.max_rate_roll_pitch_rad_s * 0.95 < peak <= P.max_rate_roll_pitch_rad_s + 1e-9
     assert euler_from_quat(s.attitude_q)[0] == pytest.approx(target, abs=math.radians(0.5))
+
+
+def test_that_a_body_rate_setpoint_is_clamped_to_the_rate_limits():
+    s0 = initial_state(P, (0.0, 0.0, -50.0))
+    s, _ = run(s0, VehicleCommand(P.hover_thrust, rate_body_rad_s=(1e30, -1e30, 1e30)), 0.5)
+    assert s.rate_body_rad_s == pytest.approx(
+        (P.max_rate_roll_pitch_rad_s, -P.max_rate_roll_pitch_rad_s, P.max_rate_yaw_rad_s), rel=1e-3)
 
 
 def test_that_thrust_follows_the_motor_lag():
