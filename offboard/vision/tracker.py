@@ -197,9 +197,9 @@ class Tracker:
         mask[b:h - b, b:w - b] = 255
         if self._mask is not None:
             mask &= self._mask
-        r = max(1, int(round(cfg.min_distance_px)))
+        r = max(1, round(cfg.min_distance_px))
         for x, y in self._px:
-            cv2.circle(mask, (int(round(float(x))), int(round(float(y)))), r, 0, -1)
+            cv2.circle(mask, (round(float(x)), round(float(y))), r, 0, -1)
         return mask
 
     def _detect_in_box(self, frame: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int, n: int) -> int:
