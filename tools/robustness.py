@@ -2,9 +2,9 @@
 
   python tools/robustness.py
 
-Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each condition with each preset and
-the ideal measurements' default noise (a wrong hover-thrust belief included), and prints landed count, worst touchdown error, worst vertical and
-total touchdown speed.
+Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each condition (a wrong hover-thrust
+belief included) with each preset and the ideal measurements' default noise, and prints landed count, worst
+touchdown error, worst vertical and total touchdown speed.
 """
 
 from __future__ import annotations
