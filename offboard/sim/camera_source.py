@@ -1,0 +1,87 @@
+"""The ``camera`` measurement source: the mock's renderer and the client's vision estimator in the loop.
+
+A composition root (it wires sitl_mock's Renderer to offboard's Estimator; neither package imports the
+other). Per measurement instant: the frame the camera sees at the true state is rendered, the true attitude
+is appended to an attitude history exactly as the autopilot's ATTITUDE_QUATERNION telemetry would give it
+(stamped with its time, together with the IMU's gyro sample, bias and noise included), and the estimator
+turns frame + history into Measurements. Nothing else of the truth reaches the law. Deterministic: the
+renderer is a pure function of the state (its noise is seeded by the state's time), the estimator has no
+clock.
+
+The scenario's ``camera:`` section picks the camera file and its overrides (both sides read it, each with
+its own loader) and the renderer's ``render:`` settings; the marker dictionary and id the estimator looks for
+are taken from those settings (on a real vehicle they come from the client's configuration).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from offboard.camera_model import camera_from_section as client_camera
+from offboard.measurements import Measurements
+from offboard.vec import Vec3
+from offboard.vision.attitude import AttitudeHistory
+from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
+from sitl_mock.camera_model import camera_from_section as mock_camera
+from sitl_mock.render import Renderer, RenderSettings, Scene, render_settings_from_section
+from sitl_mock.scenario import Scenario
+from sitl_mock.vehicle import VehicleState
+
+CAMERA_RATE_HZ = 30.0
+"""The rate the lockstep simulator runs this source at (the default camera files' frame rate)."""
+
+DEFAULT_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 3.0}}
+"""What a scenario's ``camera:`` section starts from in camera mode (its own keys, and its ``render`` keys one by
+one, replace these): the ~200° fisheye, the paper's spherical camera, so that a far target stays in view, and a
+3 m landing pad, the size at which the 320×240 fisheye decodes the marker from 15 m (a 0.5 m marker is
+first decoded below about 3 m; near touchdown the bearing is carried by the ground flow, see
+offboard/vision/target.py)."""
+
+
+def camera_section(scenario: Scenario) -> dict[str, Any]:
+    """The scenario's camera section over DEFAULT_SECTION (``render`` merged key by key)."""
+    own = dict(scenario.camera)
+    render = own.pop("render", {})
+    if isinstance(render, dict):  # anything else is left for the renderer's loader to refuse
+        render = {**DEFAULT_SECTION["render"], **render}
+    return {**DEFAULT_SECTION, **own, "render": render}
+
+
+@dataclass
+class CameraSource:
+    """Renders, then estimates. ``last_frame`` and ``last_diagnostics`` keep the latest for drawing."""
+
+    renderer: Renderer
+    estimator: Estimator
+    name: str = "camera"
+    history: AttitudeHistory = field(default_factory=AttitudeHistory)
+    last_frame: object | None = None
+    last_diagnostics: Diagnostics | None = None
+
+    def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
+        """Measurements from the frame at ``state.time_s`` (the telemetry attitude and the gyro sample)."""
+        frame = self.renderer.render(state)
+        self.history.add(state.time_s, state.attitude_q, gyro_body_rad_s)
+        meas, diag = self.estimator.process(frame, state.time_s, self.history)
+        self.last_frame = frame
+        self.last_diagnostics = diag
+        return meas
+
+
+def make_camera_source(scenario: Scenario, settings: RenderSettings | None = None,
+                       config: EstimatorConfig | None = None) -> CameraSource:
+    """The camera source for a scenario (raises the packages' ConfigError for a bad ``camera:`` section).
+
+    ``settings`` overrides the scenario's render settings (tests: texture off); ``config`` the estimator's.
+    """
+    section = camera_section(scenario)
+    mock_cam = mock_camera(section, scenario.source)
+    cam = client_camera(section, scenario.source)
+    rs = settings if settings is not None else render_settings_from_section(section, scenario.source)
+    renderer = Renderer(mock_cam, Scene(scenario.target_ned_m, scenario.obstacles), rs)
+    cfg = config or EstimatorConfig()
+    if (cfg.target.dictionary, cfg.target.marker_id) != (rs.marker_dictionary, rs.marker_id):
+        t = cfg.target
+        cfg = replace(cfg, target=replace(t, dictionary=rs.marker_dictionary, marker_id=rs.marker_id))
+    return CameraSource(renderer, Estimator(cam, cfg))

@@ -1,0 +1,277 @@
+"""The per-frame vision pipeline: a grayscale frame and the attitude in, the law's Measurements out.
+
+One call of ``Estimator.process(frame, time_s, attitude)``:
+1. attitude R(t) at the frame's time from the telemetry history (slerp between samples; past the newest
+   sample, extrapolated with the gyro rate — the gyro's role here: it bridges the telemetry's lag behind the
+   frame, and so also the inter-frame rotation used in step 2);
+2. the live tracks' bearings are rotated by the inter-frame rotation R_c(t)ᵀ R_c(t−dt) (and moved by the
+   last ground flow) to predict where LK should look — so rotation costs no tracking range;
+3. Lucas–Kanade + forward–backward check (tracker.py); pixels → unit bearings (camera_model) → NED with the
+   attitude of each frame, which removes the rotation: what is left between the two frames is the flow the
+   translation causes;
+4. w = v/h from the ground tracks (ground.py), the marker's bearing with the hold policy (target.py),
+   obstacles from the tracks that do not fit the ground (obstacles.py).
+
+Failure policy (what the law sees; its own lost-target policy acts on None, see offboard/law.py):
+- no attitude for the frame's time, or the first frame, or a gap longer than ``max_frame_gap_s`` (frames
+  lost, the stream stalled): the tracks are restarted and w, obstacles are None/empty for this frame; the
+  target bearing is still measured if the marker is seen (it needs no previous frame);
+- too few tracks or a bad ground fit (texture-less or washed-out ground, blur): w is None (→ law BLIND);
+- optionally (``w_median_frames`` > 1) w is the per-axis median of the last valid fits, a run broken by an
+  invalid frame restarting, so that one mistracked frame does not reach the law (off by default: lag);
+- marker not detected: the last bearing is moved by the ground flow for up to ``target.propagate_s`` while w
+  is valid, held unchanged for up to ``target.hold_s`` without it, then None (→ law HOLD or DESCEND, per
+  its preset);
+- obstacles: reported only while their cluster is seen moving against the ground; otherwise absent (γ_i
+  in the law keeps its integral for a known id).
+Nothing here reads a clock or does I/O; the same inputs give the same outputs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from offboard.camera_model import CameraModel
+from offboard.measurements import Measurements, ObstacleMeasurement
+from offboard.vision.attitude import AttitudeHistory, matrix
+from offboard.vision.ground import GroundFit, GroundFitConfig, cross, depth_scale, fit_ground_flow
+from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker
+from offboard.vision.target import MarkerDetector, TargetConfig, TargetSource, TargetTracker, centre_bearing
+from offboard.vision.tracker import Tracker, TrackerConfig
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+MAX_FRAME_GAP_S = 0.2  # a longer gap between frames restarts the tracks (≈ 6 frames lost at 30 Hz)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Every knob of the pipeline (see each part's module for its units)."""
+
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    ground: GroundFitConfig = field(default_factory=GroundFitConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    obstacles: ObstacleConfig = field(default_factory=ObstacleConfig)
+    max_frame_gap_s: float = MAX_FRAME_GAP_S
+    predict_translation: bool = True  # move LK's initial guess by the last ground flow too
+    # w reported = per-axis median of the last n valid fits. 1 (each frame's own fit) by default: with 3, the
+    # frame of lag was measured to unsettle the product law's last half metre (0.9 m/s touchdowns).
+    w_median_frames: int = 1
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """What the estimator saw in one frame, for plots and logs. Arrays are per track of this step (N).
+
+    ``status`` is "" in a normal frame, else why w is missing ("first frame", "frame gap 0.5 s", the ground
+    fit's reason, ...).
+    """
+
+    time_s: float
+    dt_s: float
+    track_ids: IntArray
+    prev_px: FloatArray
+    curr_px: FloatArray
+    ground_used: BoolArray
+    ground_inlier: BoolArray
+    residual_rad: FloatArray
+    obstacle_of_track: IntArray  # obstacle id of each track, −1 for none
+    ground: GroundFit | None
+    target_source: TargetSource
+    target_corners_px: FloatArray | None
+    target_age_s: float
+    obstacles: tuple[ObstacleEstimate, ...]
+    detected: int
+    lost: int
+    status: str
+
+
+def _vec(a: FloatArray) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+class Estimator:
+    """Stateful across frames (tracks, last target, obstacle ids); frames must come in time order."""
+
+    def __init__(self, camera: CameraModel, config: EstimatorConfig | None = None) -> None:
+        self.camera = camera
+        self.config = config or EstimatorConfig()
+        self._tracker = Tracker(self.config.tracker)
+        self._marker = MarkerDetector(self.config.target)
+        self._target = TargetTracker(self.config.target.hold_s, self.config.target.propagate_s)
+        self._obstacles = ObstacleTracker(self.config.obstacles)
+        self._r_bc = camera.body_from_camera
+        self._prev_time_s: float | None = None
+        self._prev_r_nc: FloatArray | None = None
+        self._live_cam = np.zeros((0, 3))  # bearings (camera frame) of Tracker.live, same order
+        self._last_u: FloatArray | None = None
+        self._focus: tuple[tuple[int, int, int, int, int], ...] = ()
+        self._obstacle_tracks = np.zeros(0, np.int64)
+        self._last_dt: float | None = None
+        self._w_window: deque[FloatArray] = deque(maxlen=max(1, self.config.w_median_frames))
+
+    def reset(self) -> None:
+        """Forget everything (tracks, target, obstacle ids)."""
+        self._tracker.reset()
+        self._marker.reset()
+        self._target.reset()
+        self._obstacles.reset()
+        self._prev_time_s = None
+        self._prev_r_nc = None
+        self._live_cam = np.zeros((0, 3))
+        self._last_u = None
+        self._focus = ()
+        self._obstacle_tracks = np.zeros(0, np.int64)
+        self._last_dt = None
+        self._w_window.clear()
+
+    def process(self, frame: NDArray[np.uint8], time_s: float, attitude: AttitudeHistory
+                ) -> tuple[Measurements, Diagnostics]:
+        """Measurements at the frame's time (autopilot clock, s) and what led to them."""
+        cfg = self.config
+        if frame.shape != (self.camera.height_px, self.camera.width_px):
+            raise ValueError(f"frame is {frame.shape[1]}×{frame.shape[0]}, the camera model "
+                             f"{self.camera.width_px}×{self.camera.height_px}")
+        q = attitude.at(time_s)
+        if q is None:
+            # Without the attitude nothing can be put into NED: restart, report nothing.
+            self.reset()
+            return Measurements(time_s, None, None), self._empty_diag(time_s, "no attitude for the frame time")
+        r_nc = matrix(q) @ self._r_bc
+        status = ""
+        dt = math.nan if self._prev_time_s is None else time_s - self._prev_time_s
+        if self._prev_time_s is None:
+            status = "first frame"
+        elif not 0.0 < dt <= cfg.max_frame_gap_s:
+            status = f"frame gap {dt:.3f} s"
+            self._tracker.reset()
+            self._live_cam = np.zeros((0, 3))
+            self._last_u = None
+        predicted = self._predict(r_nc) if not status else None
+        step = self._tracker.step(frame, predicted, self._focus)
+        _, px_live = self._tracker.live
+        cam_live = self.camera.unproject_interpolated(px_live)
+        n = len(step.ids)
+        p2_cam = cam_live[:n]
+        p1_cam = self._live_cam[step.prev_index] if n else np.zeros((0, 3))
+
+        fit: GroundFit | None = None
+        obstacles: list[ObstacleEstimate] = []
+        obstacle_of_track = np.full(n, -1, np.int64)
+        w: FloatArray | None = None
+        if not status and self._prev_r_nc is not None:
+            p1 = p1_cam @ self._prev_r_nc.T
+            p2 = p2_cam @ r_nc.T
+            prior = None if self._last_u is None or self._last_dt is None else self._last_u * (dt / self._last_dt)
+            # Started from the last frame's motion (it keeps the ground when an obstacle fills much of the
+            # view: a cold start with more obstacle tracks than ground ones was measured to lock onto the
+            # obstacle); from cold when there is no last motion or the warm start fails.
+            was_obstacle = np.isin(step.ids, self._obstacle_tracks)
+            fit = fit_ground_flow(p1, p2, dt, cfg.ground, was_obstacle, prior)
+            if not fit.valid and prior is not None:
+                fit = fit_ground_flow(p1, p2, dt, cfg.ground, was_obstacle)
+            if fit.valid:
+                w = self._median_w(fit.w_ned_1_s)
+                obstacles = self._find_obstacles(step.ids, p1, p2, fit, dt)
+                for ob in obstacles:
+                    obstacle_of_track[np.isin(step.ids, ob.member_ids)] = ob.obstacle_id
+            else:
+                status = fit.reason
+        if w is None:
+            self._w_window.clear()  # a gap in valid fits restarts the window: no stale value is reported
+        self._last_u = fit.u if fit is not None and fit.valid else None
+        self._last_dt = dt if self._last_u is not None else None
+        self._focus = self._focus_boxes(step.ids, step.curr_px, obstacles)
+        self._obstacle_tracks = step.ids[obstacle_of_track >= 0]
+
+        corners = self._marker.detect(frame)
+        detected_ned: FloatArray | None = None
+        if corners is not None:
+            c = centre_bearing(self.camera.unproject(corners) @ r_nc.T)
+            detected_ned = c
+        bearing, source, age = self._target.update(time_s, detected_ned, self._last_u)
+
+        self._prev_time_s = time_s
+        self._prev_r_nc = r_nc
+        self._live_cam = cam_live
+        meas = Measurements(
+            time_s,
+            None if bearing is None else _vec(bearing),
+            None if w is None else _vec(w),
+            tuple(ObstacleMeasurement(o.obstacle_id, o.bearing_ned, o.ddot_over_d_1_s) for o in obstacles if o.valid),
+        )
+        diag = Diagnostics(
+            time_s, dt, step.ids, step.prev_px, step.curr_px,
+            fit.used if fit is not None else np.zeros(n, bool),
+            fit.inliers if fit is not None else np.zeros(n, bool),
+            fit.residual_rad if fit is not None else np.full(n, np.nan),
+            obstacle_of_track, fit, source, corners, age, tuple(obstacles), step.detected, step.lost, status,
+        )
+        return meas, diag
+
+    def _median_w(self, w: FloatArray | None) -> FloatArray | None:
+        """The per-axis median of this and the last valid fits: a single mistracked frame (a texture-poor
+        view near touchdown) cannot jerk the law; it costs one frame of lag when w changes steadily."""
+        if w is None:
+            return None
+        self._w_window.append(w)
+        out: FloatArray = np.median(np.stack(self._w_window), axis=0)
+        return out
+
+    def _predict(self, r_nc: FloatArray) -> FloatArray | None:
+        """Where the live tracks should appear: rotated by the inter-frame rotation, moved by the last flow."""
+        if self._prev_r_nc is None or len(self._live_cam) == 0:
+            return None
+        p_ned = self._live_cam @ self._prev_r_nc.T
+        u = self._last_u
+        if self.config.predict_translation and u is not None:
+            down = p_ned[:, 2] > self.config.ground.min_ground_cos
+            moved = np.where(down[:, None], p_ned / np.where(down, p_ned[:, 2], 1.0)[:, None] - u, p_ned)
+            p_ned = moved / np.linalg.norm(moved, axis=1, keepdims=True)
+        px, ok = self.camera.project(p_ned @ r_nc)
+        _, live_px = self._tracker.live
+        out: FloatArray = np.where(ok[:, None], px, live_px)
+        return out
+
+    def _focus_boxes(self, ids: IntArray, px: FloatArray, obstacles: list[ObstacleEstimate]
+                     ) -> tuple[tuple[int, int, int, int, int], ...]:
+        """Pixel boxes around each obstacle's tracks where the next frame should add corners."""
+        want = self.config.obstacles.wanted_tracks
+        # Obstacle tracks stay a minority (≤ 1/4 of the tracks), so the ground remains what most tracks see.
+        budget = len(ids) // 3 - sum(len(ob.member_ids) for ob in obstacles)
+        out = []
+        for ob in obstacles:
+            sel = np.isin(ids, ob.member_ids)
+            missing = min(want - int(sel.sum()), budget)
+            if missing <= 0 or not sel.any():
+                continue
+            budget -= missing
+            lo, hi = px[sel].min(axis=0), px[sel].max(axis=0)
+            pad = 0.1 * (hi - lo) + 2.0
+            out.append((int(lo[0] - pad[0]), int(lo[1] - pad[1]), int(hi[0] + pad[0]) + 1, int(hi[1] + pad[1]) + 1,
+                        missing))
+        return tuple(out)
+
+    def _find_obstacles(self, ids: IntArray, p1: FloatArray, p2: FloatArray, fit: GroundFit, dt: float
+                        ) -> list[ObstacleEstimate]:
+        cfg = self.config.obstacles
+        assert fit.u is not None
+        motion = np.linalg.norm(cross(p1, p2), axis=1)
+        moving = motion >= cfg.min_motion_rad
+        with np.errstate(invalid="ignore"):
+            closer = fit.used & ~fit.inliers & (depth_scale(p1, p2, fit.u) < cfg.max_depth_scale)
+        above = p2[:, 2] < -0.05  # clearly above the horizon: nothing there is ground
+        return self._obstacles.update(ids, p1, p2, (closer | above) & moving, fit.u, dt, fit.residual_rad)
+
+    def _empty_diag(self, time_s: float, status: str) -> Diagnostics:
+        z = np.zeros(0)
+        return Diagnostics(time_s, math.nan, np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2)),
+                           np.zeros(0, bool), np.zeros(0, bool), z, np.zeros(0, np.int64), None,
+                           TargetSource.NONE, None, math.inf, (), 0, 0, status)

@@ -1,0 +1,203 @@
+"""The target bearing b from the landing marker (an ArUco marker of OpenCV's dictionaries).
+
+Detection: cv2.aruco's detector, first in a window around where the marker was last seen (cheap), then on
+the whole frame when that fails. The bearing of the marker's centre is computed on the sphere, which is
+exact for any central camera (distortion included): the centre of a planar square is where its diagonals
+cross, and a 3-D line through the camera's centre of projection images as a great circle, so with the four
+corner bearings c0..c3 (NED) the centre is the direction of (c0 × c2) × (c1 × c3), signed towards the
+corners.
+
+When the marker is not detected (out of view, too close to fit in the image near touchdown, too small far
+away, blurred), the last bearing is carried forward: moved with each frame's ground-flow fit while it is
+valid, for at most ``propagate_s`` since the last detection (the target is a ground point, whose bearing obeys
+p2 ∥ p1/(p1·η) − u, the same model as ground.py: dead reckoning on measured flow, with an error that grows
+with the time since the marker was seen and the distance flown — in units of height, about the flow's
+relative error times the path), and frozen for at most ``hold_s`` when there is no valid flow to move it.
+Every output says which it is (``TargetSource``); after that the bearing is None and the law's lost-target
+policy takes over.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+HOLD_S = 1.0  # how long a bearing is held unchanged (no valid flow to move it) after the last detection
+PROPAGATE_S = 8.0  # how long a bearing is moved by the ground flow after the last detection
+ROI_MARGIN = 0.6  # search window: the last marker's bounding box grown by this fraction of its size per side
+
+
+class TargetSource(StrEnum):
+    """Where this frame's target bearing came from."""
+
+    DETECTED = "detected"
+    PROPAGATED = "propagated"  # last detection moved by the ground flow
+    HELD = "held"  # last bearing, unchanged (no valid flow to move it)
+    NONE = "none"
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """The marker to look for and the hold policy."""
+
+    dictionary: str = "DICT_4X4_50"
+    marker_id: int = 0
+    hold_s: float = HOLD_S
+    propagate_s: float = PROPAGATE_S
+    roi_margin: float = ROI_MARGIN
+    min_marker_px: float = 8.0  # smaller detections are not trusted (ArUco misreads at this size)
+    upsample_below_px: float = 30.0  # a marker smaller than this is searched at twice the resolution
+    full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
+    upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
+
+
+@dataclass(frozen=True)
+class TargetEstimate:
+    """This frame's target: bearing (NED unit) or None, its source, the detected corners (pixels, 4×2) when
+    detected, and the age (s) of the detection it rests on."""
+
+    bearing_ned: tuple[float, float, float] | None
+    source: TargetSource
+    corners_px: FloatArray | None
+    age_s: float
+
+
+def centre_bearing(corner_bearings: FloatArray) -> FloatArray | None:
+    """The bearing of a planar square's centre from its four corner bearings (4×3, in order around it)."""
+    c = corner_bearings
+    d1 = np.cross(c[0], c[2])
+    d2 = np.cross(c[1], c[3])
+    x = np.cross(d1, d2)
+    n = float(np.linalg.norm(x))
+    if not n > 1e-12:
+        return None
+    x /= n
+    if float(x @ c.sum(axis=0)) < 0.0:
+        x = -x
+    return x
+
+
+class MarkerDetector:
+    """Finds one ArUco marker's corners in a grayscale frame."""
+
+    def __init__(self, config: TargetConfig) -> None:
+        if not config.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, config.dictionary):
+            raise ValueError(f"not a cv2.aruco dictionary: {config.dictionary}")
+        self.config = config
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # Bits are sampled on a warped grid of this many pixels per cell; OpenCV's 4 loses small, blurred
+        # markers (a 20-px marker seen at 9 m through the fisheye is not decoded at 4, is at 10).
+        params.perspectiveRemovePixelPerCell = 10
+        self._detector = cv2.aruco.ArucoDetector(
+            cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary)), params)
+        self._last_box: tuple[int, int, int, int] | None = None
+        self._last_side = 0.0
+        self._missed = 0
+
+    def reset(self) -> None:
+        """Forget where the marker was."""
+        self._last_box = None
+        self._missed = 0
+
+    def detect(self, frame: NDArray[np.uint8]) -> FloatArray | None:
+        """The marker's four corners (4×2 pixels, cv2.aruco's order) or None.
+
+        Small markers (a far target) decode only at twice the resolution: the window around a small last
+        detection is searched upsampled ×2, then the whole frame. Once the marker has been missed in a frame
+        the whole frame is searched only every ``full_search_every`` frames, and upsampled every
+        ``upsampled_search_every`` frames: the costly searches are spread out (the propagated bearing covers
+        the frames between)."""
+        if self._last_box is not None:
+            x0, y0, x1, y1 = self._last_box
+            up = 2 if self._last_side < self.config.upsample_below_px else 1
+            found = self._detect_in(frame[y0:y1, x0:x1], (x0, y0), up)
+            if found is not None:
+                return found
+        found = None
+        missed = self._missed  # frames in a row without the marker before this one
+        if missed % self.config.full_search_every == 0:
+            found = self._detect_in(frame, (0, 0), 1)
+        if found is None and missed % self.config.upsampled_search_every == 0:
+            found = self._detect_in(frame, (0, 0), 2)
+        if found is None:
+            self._last_box = None
+            self._missed += 1
+        else:
+            self._missed = 0
+        return found
+
+    def _detect_in(self, img: NDArray[np.uint8], offset: tuple[int, int], up: int) -> FloatArray | None:
+        if img.shape[0] < 8 or img.shape[1] < 8:
+            return None
+        search = cv2.resize(img, None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC) if up > 1 else img
+        corners, ids, _ = self._detector.detectMarkers(search)
+        if ids is None or len(ids) == 0:
+            return None
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            if int(i) != self.config.marker_id:
+                continue
+            # Pixel centres: x_up = up·x + (up − 1)/2 for cv2.resize's half-pixel convention.
+            pts = (c.reshape(4, 2).astype(np.float64) - (up - 1) / 2.0) / up + np.array(offset, np.float64)
+            side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+            if side < self.config.min_marker_px:
+                continue
+            self._remember(pts, side)
+            self._last_side = side
+            return pts
+        return None
+
+    def _remember(self, pts: FloatArray, side: float) -> None:
+        m = self.config.roi_margin * side + 4.0
+        x0, y0 = np.floor(pts.min(axis=0) - m).astype(int)
+        x1, y1 = np.ceil(pts.max(axis=0) + m).astype(int)
+        self._last_box = (max(0, int(x0)), max(0, int(y0)), int(x1), int(y1))
+
+
+@dataclass
+class TargetTracker:
+    """Applies the hold policy over time on top of per-frame detections (bearings in NED)."""
+
+    hold_s: float = HOLD_S
+    propagate_s: float = PROPAGATE_S
+
+    def __post_init__(self) -> None:
+        self._bearing: FloatArray | None = None
+        self._time_s = -math.inf
+        self._frozen_since_s: float | None = None
+
+    def reset(self) -> None:
+        """Forget the target."""
+        self._bearing = None
+        self._time_s = -math.inf
+
+    def update(self, time_s: float, detected_ned: FloatArray | None, ground_u: FloatArray | None
+               ) -> tuple[FloatArray | None, TargetSource, float]:
+        """(bearing, source, age) for this frame; ``ground_u`` = Δ/h of the ground fit since the last frame."""
+        if detected_ned is not None:
+            self._bearing, self._time_s, self._frozen_since_s = detected_ned, time_s, None
+            return detected_ned, TargetSource.DETECTED, 0.0
+        age = time_s - self._time_s
+        if self._bearing is None or age > self.propagate_s:
+            self._bearing = None
+            return None, TargetSource.NONE, age
+        b = self._bearing
+        if ground_u is not None and b[2] > 1e-3:
+            moved = b / b[2] - ground_u
+            self._bearing = moved / np.linalg.norm(moved)
+            self._frozen_since_s = None
+            return self._bearing, TargetSource.PROPAGATED, age
+        # No flow to move it: the bearing is only as good as the vehicle is still; keep it briefly.
+        if self._frozen_since_s is None:
+            self._frozen_since_s = time_s
+        if time_s - self._frozen_since_s > self.hold_s:
+            self._bearing = None
+            return None, TargetSource.NONE, age
+        return b, TargetSource.HELD, age

@@ -1,0 +1,102 @@
+"""Rendered test sequences: the mock's renderer (tests may import both packages) driven along known motions,
+with the truth kept beside the frames so the estimator can be held against it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard.camera_model import load_camera
+from offboard.measurements import Measurements
+from offboard.vision.attitude import AttitudeHistory
+from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
+from sitl_mock.camera_model import load_camera as load_mock_camera
+from sitl_mock.geometry import quat_from_euler
+from sitl_mock.render import Renderer, RenderSettings, Scene
+from sitl_mock.vehicle import VehicleState
+from sitl_mock.world import Sphere
+
+FRAME_DT_S = 1.0 / 30.0
+
+
+@dataclass(frozen=True)
+class Step:
+    """One frame's truth and what the estimator made of it."""
+
+    state: VehicleState
+    measurements: Measurements
+    diagnostics: Diagnostics
+
+    @property
+    def w_true(self) -> np.ndarray:
+        return np.array(self.state.velocity_ned_m_s) / self.state.height_m
+
+
+Attitude = Callable[[float], tuple[float, float, float]]  # time → (roll, pitch, yaw) rad
+
+
+def tilted_rotating(max_tilt_deg: float = 30.0, yaw_rate_deg_s: float = 40.0, period_s: float = 1.5) -> Attitude:
+    """A coning motion: roll and pitch of max_tilt in quadrature (so the tilt stays at about max_tilt while
+    its direction turns once per period), plus a steady yaw — rotation the estimator must remove (body rates
+    about 2 rad/s for 30° at 1.5 s)."""
+    a = math.radians(max_tilt_deg)
+
+    def att(t: float) -> tuple[float, float, float]:
+        ph = 2.0 * math.pi * t / period_s
+        return (a * math.sin(ph), a * math.cos(ph), math.radians(yaw_rate_deg_s) * t)
+
+    return att
+
+
+def level(t: float) -> tuple[float, float, float]:
+    return (0.0, 0.0, 0.0)
+
+
+def fly_straight(camera: str, start_ned_m: tuple[float, float, float], velocity_ned_m_s: tuple[float, float, float],
+                 frames: int, attitude: Attitude = level, target_ned_m: tuple[float, float, float] = (50.0, 50.0, 0.0),
+                 obstacles: tuple[Sphere, ...] = (), settings: RenderSettings | None = None,
+                 config: EstimatorConfig | None = None, frame_dt_s: float = FRAME_DT_S,
+                 frame_filter: Callable[[int, np.ndarray], np.ndarray] | None = None,
+                 stamp: Callable[[int, float], float] | None = None) -> list[Step]:
+    """Render ``frames`` frames along a straight constant-velocity path and run the estimator on them.
+
+    ``frame_filter(k, frame)`` may replace a frame; ``stamp(k, t)`` the timestamp the estimator and the
+    attitude history see (to fake a gap in the stream)."""
+    renderer = Renderer(load_mock_camera(camera), Scene(target_ned_m, obstacles), settings or RenderSettings())
+    est = Estimator(load_camera(camera), config)
+    history = AttitudeHistory()
+    p0, v = np.array(start_ned_m), np.array(velocity_ned_m_s)
+    out = []
+    for k in range(frames):
+        t = k * frame_dt_s
+        q = quat_from_euler(*attitude(t))
+        pos = p0 + v * t
+        state = VehicleState(t, (float(pos[0]), float(pos[1]), float(pos[2])), tuple(float(x) for x in v), q,
+                             (0.0, 0.0, 0.0), 0.0, False)
+        frame = renderer.render(state)
+        if frame_filter is not None:
+            frame = frame_filter(k, frame)
+        ts = t if stamp is None else stamp(k, t)
+        history.add(ts, q)
+        m, d = est.process(frame, ts, history)
+        out.append(Step(state, m, d))
+    return out
+
+
+def relative_w_errors(steps: list[Step]) -> list[float]:
+    return [float(np.linalg.norm(np.array(s.measurements.w_ned_1_s) - s.w_true) / np.linalg.norm(s.w_true))
+            for s in steps if s.measurements.w_ned_1_s is not None]
+
+
+def bearing_error_deg(steps: list[Step], target_ned_m: tuple[float, float, float]) -> list[float]:
+    out = []
+    for s in steps:
+        b = s.measurements.target_bearing_ned
+        if b is None or s.diagnostics.target_source.value != "detected":
+            continue
+        to = np.array(target_ned_m) - np.array(s.state.position_ned_m)
+        out.append(math.degrees(math.acos(min(1.0, float(np.dot(b, to / np.linalg.norm(to)))))))
+    return out

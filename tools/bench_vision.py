@@ -1,0 +1,150 @@
+"""Benchmark the vision estimator (ms per frame at 320×240, one core) and a camera-mode lockstep landing.
+
+    python tools/bench_vision.py [--frames N] [--camera NAME ...] [--landing] [--json OUT]
+
+Estimator: frames of a landing-like sequence (descent from 15 m to 0.5 m towards the marker, the attitude
+coning at up to 20° while the yaw turns; with three spheres beside the path, and without) are rendered first,
+then fed to ``Estimator.process`` — tracking, the ground fit, the marker and the obstacles — and only that call is timed
+(wall clock and thread CPU time, median and p90). Targets (issue 4): ≤ 3 ms median. One core: OpenBLAS and
+OpenCV are held to one thread and the process is pinned to one CPU where the OS allows it.
+
+Landing (--landing): one camera-mode lockstep flight (renderer + estimator + law + vehicle model) of
+configs/scenarios/fig1/fig1-v1-x-5-h7.yaml, real-time factor = simulated s / wall s. Target ≥ 5×.
+
+On a shared machine wall figures overstate (they include time waiting for the CPU); the CPU-time column does
+not. The machine is named in the output.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from machine import describe
+
+from offboard.camera_model import load_camera
+from offboard.vision.attitude import AttitudeHistory
+from offboard.vision.estimator import Estimator
+from sitl_mock.camera_model import load_camera as load_mock_camera
+from sitl_mock.geometry import Quat, quat_from_euler
+from sitl_mock.render import Renderer, RenderSettings, Scene
+from sitl_mock.vehicle import VehicleState
+from sitl_mock.world import Sphere
+
+SPHERES = (Sphere((-4.0, 2.5, -4.0), 1.0), Sphere((-1.5, -2.0, -2.5), 0.7), Sphere((-7.0, -1.0, -8.0), 1.2))
+LANDING = Path(__file__).resolve().parent.parent / "configs/scenarios/fig1/fig1-v1-x-5-h7.yaml"
+
+
+def _pin_one_core() -> str:
+    cv2.setNumThreads(1)
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        return "pinned to one CPU"
+    except (AttributeError, OSError):
+        return "not pinned"
+
+
+def sequence(camera: str, frames: int, spheres: bool = True
+             ) -> tuple[list[npt.NDArray[np.uint8]], list[tuple[float, Quat]]]:
+    """Rendered frames and their (time, attitude) along the benchmark path."""
+    renderer = Renderer(load_mock_camera(camera), Scene((0.0, 0.0, 0.0), SPHERES if spheres else ()),
+                        RenderSettings(marker_size_m=3.0))
+    out, att = [], []
+    for k in range(frames):
+        t = k / 30.0
+        f = k / max(1, frames - 1)
+        h = 15.0 * (1.0 - f) + 0.5 * f
+        pos = (-8.0 * (1.0 - f), 1.0 * (1.0 - f), -h)
+        tilt = math.radians(20.0)
+        q = quat_from_euler(tilt * math.sin(4.0 * t), tilt * math.cos(4.0 * t), 0.4 * t)
+        state = VehicleState(t, pos, (0.0, 0.0, 0.0), q, (0.0, 0.0, 0.0), 0.0, False)
+        out.append(renderer.render(state))
+        att.append((t, q))
+    return out, att
+
+
+def bench_estimator(camera: str, frames: int, spheres: bool = True) -> dict[str, float]:
+    """ms per frame (wall and CPU; median, p90) of Estimator.process over the sequence."""
+    imgs, att = sequence(camera, frames, spheres)
+    est = Estimator(load_camera(camera))
+    history = AttitudeHistory()
+    wall, cpu = [], []
+    for img, (t, q) in zip(imgs, att, strict=True):
+        history.add(t, q)
+        w0, c0 = time.perf_counter(), time.thread_time()
+        est.process(img, t, history)
+        cpu.append((time.thread_time() - c0) * 1e3)
+        wall.append((time.perf_counter() - w0) * 1e3)
+
+    def p90(x: list[float]) -> float:
+        return float(np.percentile(x, 90))
+
+    return {"median_ms": statistics.median(wall), "p90_ms": p90(wall), "cpu_median_ms": statistics.median(cpu),
+            "cpu_p90_ms": p90(cpu)}
+
+
+def bench_landing() -> dict[str, float | bool | None]:
+    """Real-time factor of one camera-mode lockstep landing."""
+    from offboard.config import load_law
+    from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
+    from offboard.sim.lockstep import SimConfig, fly
+    from sitl_mock.scenario import load_scenario
+
+    scenario = load_scenario(LANDING)
+    w0, c0 = time.perf_counter(), time.process_time()
+    flight = fly(scenario, load_law("product"), make_camera_source,
+                 SimConfig(measurement_rate_hz=CAMERA_RATE_HZ, record_every_s=None))
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    r = flight.result
+    return {"sim_s": r.time_s, "wall_s": wall, "real_time_factor": r.time_s / wall,
+            "cpu_real_time_factor": r.time_s / cpu,
+            "landed": r.landed, "touchdown_error_m": r.touchdown_error_m}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--camera", action="append", help="camera file(s) (default: pinhole-320 and fisheye-320)")
+    ap.add_argument("--landing", action="store_true", help="also time a camera-mode lockstep landing")
+    ap.add_argument("--json", type=Path)
+    args = ap.parse_args(argv)
+    pin = _pin_one_core()
+    print(f"machine: {describe()} ({pin}, load average {os.getloadavg()[0]:.2f})")
+    report: dict[str, object] = {"machine": describe()}
+    for cam in args.camera or ["pinhole-320", "fisheye-320"]:
+        for spheres in (True, False):
+            r = bench_estimator(cam, args.frames, spheres)
+            label = f"{cam}, {'3 spheres' if spheres else 'no obstacles'}"
+            report[label] = r
+            print(f"estimator {label:28s} {args.frames} frames: median {r['median_ms']:.2f} ms, p90 {r['p90_ms']:.2f} "
+                  f"ms (CPU: median {r['cpu_median_ms']:.2f} ms, p90 {r['cpu_p90_ms']:.2f} ms)  target <= 3 ms")
+    if args.landing:
+        r2 = bench_landing()
+        report["landing"] = r2
+        print(f"camera landing {LANDING.name}: {r2['sim_s']:.1f} s simulated in {r2['wall_s']:.1f} s wall: "
+              f"{r2['real_time_factor']:.1f}x real time (CPU: {r2['cpu_real_time_factor']:.1f}x), "
+              f"landed={r2['landed']}, error {r2['touchdown_error_m']} m  target >= 5x")
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
