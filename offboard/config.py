@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
-from offboard.law import LawGains, LostTarget
+from offboard.law import LawGains, LostTarget, UnseenTarget
 from offboard.setpoint import ThrustLimits
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -46,6 +46,9 @@ class _GainsFile:
     use_repulsion: bool
     lost_target: LostTarget
     lost_descent_fraction: float
+    unseen_target: UnseenTarget
+    acquire_climb_1_s: float
+    acquire_climb_s: float
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,7 @@ def with_gain_overrides(law: LawConfig, overrides: dict[str, Any], source: str) 
         return law
     base = {f.name: getattr(law.gains, f.name) for f in fields(LawGains)}
     base["lost_target"] = law.gains.lost_target.value
+    base["unseen_target"] = law.gains.unseen_target.value
     base.update(overrides)
     raw: _GainsFile = _validate(_GainsFile, base, source, "gains")
     return LawConfig(law.name, _gains(raw, source, "gains"), law.min_thrust, law.max_thrust, law.max_tilt_deg)

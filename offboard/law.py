@@ -18,6 +18,11 @@ When a measurement is missing the law does not invent it; ``lost_target`` says w
 - ``descend``: a = −k w + k λ_z c e3 with c = ``lost_descent_fraction``: a descent whose speed the flow
   scales with height (v_z → λ_z c h), so it still slows to a soft touchdown;
 and without w the law commands a = 0 (level, hover thrust) and says so in the output's mode.
+
+Before the target has ever been seen, ``unseen_target: climb`` first climbs on the flow for up to
+``acquire_climb_s`` seconds, a = −k (w + c e3) with c = ``acquire_climb_1_s`` (so h grows by a factor
+e^(c t): a gentle rise whose speed scales with height, no height needed), to look over what hides the target
+and see it less obliquely; then it holds. ``hold`` holds from the start.
 """
 
 from __future__ import annotations
@@ -38,12 +43,20 @@ class LostTarget(StrEnum):
     DESCEND = "descend"
 
 
+class UnseenTarget(StrEnum):
+    """Response before the target has been seen for the first time."""
+
+    HOLD = "hold"
+    CLIMB = "climb"
+
+
 class LawMode(StrEnum):
     """What the law did with this measurement."""
 
     TRACK = "track"  # target and flow: the full law
     HOLD = "hold"  # no target: brake on the flow
     DESCEND = "descend"  # no target: cautious descent on the flow
+    ACQUIRE = "acquire"  # target never seen yet: climbing on the flow to find it
     BLIND = "blind"  # no valid flow: level at hover thrust
 
 
@@ -60,6 +73,9 @@ class LawGains:
     use_repulsion: bool = True
     lost_target: LostTarget = LostTarget.HOLD
     lost_descent_fraction: float = 0.3
+    unseen_target: UnseenTarget = UnseenTarget.HOLD
+    acquire_climb_1_s: float = 0.1
+    acquire_climb_s: float = 15.0
 
     def validate(self) -> None:
         """Raise ValueError naming the first gain out of range."""
@@ -67,7 +83,7 @@ class LawGains:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
-        for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction"):
+        for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction", "acquire_climb_1_s", "acquire_climb_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -101,6 +117,8 @@ class LandingLaw:
 
     gains: LawGains
     _tracks: dict[int, _Track] = field(default_factory=dict)
+    _target_seen: bool = False
+    _first_time_s: float | None = None
 
     def __post_init__(self) -> None:
         self.gains.validate()
@@ -108,6 +126,8 @@ class LandingLaw:
     def reset(self) -> None:
         """Forget every obstacle (γ̄ restarts at 0 on next sight)."""
         self._tracks.clear()
+        self._target_seen = False
+        self._first_time_s = None
 
     def gamma(self, obstacle_id: int) -> float:
         """γ_i = min(0, γ̄_i) for a tracked obstacle, 0 for an unknown one."""
@@ -129,15 +149,23 @@ class LandingLaw:
                 track.gamma_bar += 0.5 * (track.last_rate_1_s + ob.ddot_over_d_1_s) * dt
                 track.last_time_s = m.time_s
                 track.last_rate_1_s = ob.ddot_over_d_1_s
-        return acceleration(self.gains, m, {i: t.gamma_bar for i, t in self._tracks.items()})
+        if self._first_time_s is None:
+            self._first_time_s = m.time_s
+        if m.target_bearing_ned is not None and finite(m.target_bearing_ned):
+            self._target_seen = True
+        acquiring = (not self._target_seen and self.gains.unseen_target is UnseenTarget.CLIMB
+                     and m.time_s - self._first_time_s < self.gains.acquire_climb_s)
+        return acceleration(self.gains, m, {i: t.gamma_bar for i, t in self._tracks.items()}, acquiring)
 
 
-def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float]) -> LawOutput:
+def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float],
+                 acquiring: bool = False) -> LawOutput:
     """The law's command for one measurement, given each obstacle's divergence integral γ̄_i (pure).
 
     ``gamma_bar`` maps obstacle ids to γ̄_i = ∫ ḋ_i/d_i dt (eq. 7; missing ids count as 0); the repulsion uses
     γ_i = min(0, γ̄_i) (eq. 8). LandingLaw.step is this function plus the bookkeeping of γ̄_i; a simulator
-    that integrates γ̄_i itself (e.g. as a state of an ODE) calls it directly.
+    that integrates γ̄_i itself (e.g. as a state of an ODE) calls it directly. ``acquiring``: the target has
+    never been seen and the acquisition climb is still allowed (LandingLaw keeps that state).
     """
     g = gains
     damping = ZERO
@@ -165,6 +193,9 @@ def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float
             -k * w[2] + k * g.lambda_z_1_s * b[2],
         )
         mode = LawMode.TRACK
+    elif acquiring:
+        landing = (-k * w[0], -k * w[1], -k * (w[2] + g.acquire_climb_1_s))
+        mode = LawMode.ACQUIRE
     elif g.lost_target is LostTarget.DESCEND:
         landing = (-k * w[0], -k * w[1], -k * w[2] + k * g.lambda_z_1_s * g.lost_descent_fraction)
         mode = LawMode.DESCEND

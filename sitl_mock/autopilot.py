@@ -15,7 +15,13 @@ PX4 behaviour imitated (from PX4's commander/navigator docs and sources, re-impl
   TEMPORARILY_REJECTED; once the stream stops for COM_OF_LOSS_T the COM_OBL_RC_ACT action runs. Actions
   that need a pilot's sticks (0 Position, 1 Altitude, 2 Manual) fall back to Hold: the mock has no RC;
 - the three-stage land detector (``land_detector``) and auto-disarm COM_DISARM_LAND after landing
-  (COM_DISARM_PRFLT after an arm without takeoff); after a landing disarm the mode returns to Hold;
+  (COM_DISARM_PRFLT after an arm without takeoff);
+- after any disarm the mode reverts to the last mode the user chose that does not prevent arming (Hold or
+  Offboard; Land, Return and Takeoff are never kept), as PX4's ``UserModeIntention::onDisarm`` does: a
+  vehicle that landed in Offboard stays in Offboard. The offboard-loss failsafe acts only while armed;
+- location commands (takeoff, land, reposition) take a global frame only: other COMMAND_INT frames are
+  DENIED, as are latitudes/longitudes out of range (PX4 main answers COMMAND_UNSUPPORTED_MAV_FRAME for the
+  frames, a result pymavlink 2.4.50's common.xml does not have);
 - modes that need RC or a mission (Manual, Stabilized, Acro, Altitude, Position, Mission) are refused.
 Setpoints carrying NaN/inf, a zero or non-unit quaternion or thrust outside 0..1 are rejected (checks in
 ``sitl_mock.setpoints``) and counted; they neither reach the physics nor refresh the offboard timer.
@@ -29,7 +35,7 @@ from enum import Enum, IntEnum
 
 from sitl_mock import poscontrol
 from sitl_mock.geodesy import GeoOrigin
-from sitl_mock.geometry import Vec3, euler_from_quat, quat_from_euler
+from sitl_mock.geometry import Vec3, euler_from_quat, is_finite, quat_from_euler
 from sitl_mock.land_detector import LandDetector, LandDetectorInput, LandDetectorParams, LandStage
 from sitl_mock.poscontrol import PosControlState, PosGains, PosTarget
 from sitl_mock.px4_params import ParamStore
@@ -131,8 +137,9 @@ _NEEDS_PILOT = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCT
 class CommandRequest:
     """A COMMAND_LONG or COMMAND_INT, decoded. ``params`` are param1..param7 (NaN where unused).
 
-    For COMMAND_INT, ``params[4]``/``params[5]`` hold x/y as sent (degE7 in global frames) and ``frame`` the
-    MAV_FRAME; for COMMAND_LONG ``frame`` is None and params 5/6 are plain floats (degrees).
+    ``params[4]``/``params[5]`` are latitude/longitude in degrees (NaN = not set) for both messages: the
+    codec has already scaled COMMAND_INT's x/y (degE7) and mapped its INT32_MAX marker to NaN. ``frame`` is
+    COMMAND_INT's MAV_FRAME, None for COMMAND_LONG (whose positions PX4 takes as global, altitude AMSL).
     """
 
     command: int
@@ -144,6 +151,9 @@ MAV_FRAME_GLOBAL = 0
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 MAV_FRAME_GLOBAL_INT = 5
 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+# The frames a location command may use here: altitude AMSL, or relative to home.
+_AMSL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT})
+_RELATIVE_FRAMES = frozenset({MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 
 
 @dataclass(frozen=True)
@@ -187,10 +197,6 @@ class Counters:
     def count(self, reason: str) -> None:
         self.rejected_setpoints += 1
         self.reasons[reason] = self.reasons.get(reason, 0) + 1
-
-
-def _finite(values: tuple[float, ...]) -> bool:
-    return all(math.isfinite(v) for v in values)
 
 
 _CLIMB_DEMAND_M = 0.3  # a setpoint this far above, or climbing this fast (m/s), lifts a landed vehicle
@@ -240,6 +246,8 @@ class Autopilot:
         self._taken_off = armed and not initial.on_ground
         self._last_vsp_down: float | None = None
         self._climb_rate_control = True
+        # PX4's UserModeIntention: the last user-chosen mode that allows arming, restored on disarm.
+        self._mode_after_disarm = FlightMode.HOLD
         self._log(ModeChange(time_us, self.mode, armed, "boot"))
 
     # ----------------------------------------------------------------- status for telemetry
@@ -333,7 +341,7 @@ class Autopilot:
 
     def _cmd_set_mode(self, req: CommandRequest) -> MavResult:
         base, main, sub = req.params[0], req.params[1], req.params[2]
-        if not (_finite((base, main)) and int(base) & 1):
+        if not (is_finite((base, main)) and int(base) & 1):
             return MavResult.DENIED
         mode = FlightMode.from_main_sub(int(main), int(sub) if math.isfinite(sub) else 0)
         if mode is None:
@@ -350,7 +358,7 @@ class Autopilot:
         if mode is FlightMode.OFFBOARD:
             if not self._stream_live():
                 return self._refuse("Switching to Offboard is not possible: no offboard signal")
-            self._set_mode(mode, "offboard requested")
+            self._set_mode(mode, "offboard requested", user=True)
             return MavResult.ACCEPTED
         if mode is FlightMode.TAKEOFF:
             return self._start_takeoff(math.nan)
@@ -359,18 +367,37 @@ class Autopilot:
             return MavResult.ACCEPTED
         if mode is FlightMode.RTL:
             return self._start_rtl()
-        self._start_hold(None, "hold requested")
+        self._start_hold(None, "hold requested", user=True)
         return MavResult.ACCEPTED
 
-    def _cmd_takeoff(self, req: CommandRequest) -> MavResult:
-        return self._start_takeoff(req.params[6])
+    def _location_refused(self, req: CommandRequest, name: str) -> MavResult | None:
+        """DENIED (with a STATUSTEXT) for a frame or a latitude/longitude the command cannot use, else None."""
+        if req.frame is not None and req.frame not in _AMSL_FRAMES | _RELATIVE_FRAMES:
+            return self._deny(f"{name} denied: frame {req.frame} not supported (global frames only)")
+        lat, lon = req.params[4], req.params[5]
+        if (math.isfinite(lat) and abs(lat) > 90.0) or (math.isfinite(lon) and abs(lon) > 180.0):
+            return self._deny(f"{name} denied: latitude/longitude out of range")
+        return None
 
-    def _start_takeoff(self, alt_amsl_m: float) -> MavResult:
+    def _ned_z_of(self, alt_m: float, frame: int | None) -> float:
+        """NED z of an altitude given in ``frame``: relative to home, or AMSL (COMMAND_LONG: AMSL)."""
+        if frame in _RELATIVE_FRAMES:
+            return self.config.home_ned_m[2] - alt_m
+        return self.config.origin.alt_amsl_m - alt_m
+
+    def _cmd_takeoff(self, req: CommandRequest) -> MavResult:
+        refused = self._location_refused(req, "Takeoff")
+        if refused is not None:
+            return refused
+        alt = req.params[6]
+        return self._start_takeoff(self._ned_z_of(alt, req.frame) if math.isfinite(alt) else math.nan)
+
+    def _start_takeoff(self, target_z_ned_m: float) -> MavResult:
         if not self.armed:
             return self._refuse("Takeoff denied: disarmed")
         p = self._vehicle.position_ned_m
-        if math.isfinite(alt_amsl_m):
-            z = self.config.origin.alt_amsl_m - alt_amsl_m
+        if math.isfinite(target_z_ned_m):
+            z = target_z_ned_m
         else:
             z = self.config.home_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
         self._takeoff_target = (p[0], p[1], min(z, p[2]))
@@ -379,11 +406,13 @@ class Autopilot:
         return MavResult.ACCEPTED
 
     def _cmd_land(self, req: CommandRequest) -> MavResult:
+        refused = self._location_refused(req, "Land")
+        if refused is not None:
+            return refused
         lat, lon = req.params[4], req.params[5]
         xy = None
-        if _finite((lat, lon)):
-            scale = 1e-7 if req.frame is not None else 1.0
-            ned = self.config.origin.to_local(lat * scale, lon * scale, self.config.origin.alt_amsl_m)
+        if is_finite((lat, lon)):
+            ned = self.config.origin.to_local(lat, lon, self.config.origin.alt_amsl_m)
             xy = (ned[0], ned[1])
         self._start_land(xy)
         return MavResult.ACCEPTED
@@ -404,32 +433,29 @@ class Autopilot:
         return MavResult.ACCEPTED
 
     def _cmd_reposition(self, req: CommandRequest) -> MavResult:
+        refused = self._location_refused(req, "Reposition")
+        if refused is not None:
+            return refused
         if not self.armed or self._detector.landed:
             return self._refuse("Reposition denied: not flying")
-        speed, _flags, _, yaw_deg, x, y, z = req.params
+        speed, _flags, _, yaw_deg, lat, lon, alt = req.params
         p = self._vehicle.position_ned_m
         origin = self.config.origin
-        frame = req.frame if req.frame is not None else MAV_FRAME_GLOBAL
-        scale = 1e-7 if req.frame is not None else 1.0
-        if _finite((x, y)):
-            ned = origin.to_local(x * scale, y * scale, origin.alt_amsl_m)
+        if is_finite((lat, lon)):
+            ned = origin.to_local(lat, lon, origin.alt_amsl_m)
             nx, ny = ned[0], ned[1]
-        else:
+        else:  # not set (NaN, or COMMAND_INT's INT32_MAX marker): keep the current position
             nx, ny = p[0], p[1]
-        if math.isfinite(z):
-            relative = frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-            nz = (self.config.home_ned_m[2] - z) if relative else (origin.alt_amsl_m - z)
-        else:
-            nz = p[2]
-        if not _finite((nx, ny, nz)):
-            return MavResult.DENIED
+        nz = self._ned_z_of(alt, req.frame) if math.isfinite(alt) else p[2]
+        if not is_finite((nx, ny, nz)):
+            return self._deny("Reposition denied: target not finite")
         yaw = math.radians(yaw_deg) if math.isfinite(yaw_deg) else None
         self._start_hold((nx, ny, nz), "reposition", yaw=yaw,
-                         speed=speed if math.isfinite(speed) and speed > 0.0 else None)
+                         speed=speed if math.isfinite(speed) and speed > 0.0 else None, user=True)
         return MavResult.ACCEPTED
 
     def _start_hold(self, target: Vec3 | None, reason: str, yaw: float | None = None,
-                    speed: float | None = None) -> None:
+                    speed: float | None = None, user: bool = False) -> None:
         v = self._vehicle
         if target is None:
             # PX4 brakes and holds where it stops; a short look-ahead of the current velocity imitates it.
@@ -441,7 +467,7 @@ class Autopilot:
         self._hold_target = target
         self._hold_yaw = yaw if yaw is not None else euler_from_quat(v.attitude_q)[2]
         self._hold_speed_m_s = speed
-        self._set_mode(FlightMode.HOLD, reason)
+        self._set_mode(FlightMode.HOLD, reason, user=user)
 
     def crash(self, reason: str, now_us: int) -> None:
         """The vehicle hit something: motors stop (a forced disarm), as a real crash would end the flight."""
@@ -458,7 +484,7 @@ class Autopilot:
 
     def offer_position_target(self, sp: PositionTarget, now_us: int) -> bool:
         """Validate and store a SET_POSITION_TARGET_LOCAL_NED; True when accepted."""
-        return self._accept(validate_position(sp, self._vehicle), now_us)
+        return self._accept(validate_position(sp, self._vehicle, self.config.home_ned_m), now_us)
 
     def _accept(self, valid: ValidAttitude | PosTarget | Rejected, now_us: int) -> bool:
         if isinstance(valid, Rejected):
@@ -502,14 +528,16 @@ class Autopilot:
         return cmd
 
     def _check_offboard_loss(self) -> None:
-        if self.mode is not FlightMode.OFFBOARD or self._stream_live():
+        # PX4's failsafes act only on an armed vehicle: a disarmed one sitting in Offboard (after landing
+        # there) just cannot arm until the stream is back.
+        if not self.armed or self.mode is not FlightMode.OFFBOARD or self._stream_live():
             return
         action = self.params.get_int("COM_OBL_RC_ACT")
         self.last_failsafe_us = self._now_us
         self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal")
         if action in (6, 7):
+            # The mode then reverts like after any disarm (the mock has no termination state).
             self._set_armed(False, "offboard lost: " + ("terminate" if action == 6 else "disarm"))
-            self._start_hold(None, "offboard lost")
         elif action == 3 and self.armed and not self._detector.landed:
             self._rtl_phase = _RtlPhase.CLIMB
             self._set_mode(FlightMode.RTL, "offboard lost")
@@ -533,8 +561,6 @@ class Autopilot:
             return
         if self._now_us - self._landed_since_us >= limit * 1e6:
             self._set_armed(False, "landing" if self._taken_off else "auto-disarm: no takeoff after arming")
-            if self.mode in (FlightMode.LAND, FlightMode.RTL, FlightMode.TAKEOFF):
-                self._start_hold(None, "landed")
 
     def _control(self, v: VehicleState, dt_s: float) -> VehicleCommand:
         _, _, yaw = euler_from_quat(v.attitude_q)
@@ -562,7 +588,7 @@ class Autopilot:
             if abs(v.position_ned_m[2] - self._takeoff_target[2]) < TAKEOFF_ACCEPT_M and not v.on_ground:
                 self._hold_target = self._takeoff_target
                 self._hold_speed_m_s = None
-                self._set_mode(FlightMode.HOLD, "takeoff complete")
+                self._set_mode(FlightMode.HOLD, "takeoff complete", user=True)
             return self._run_pos(v, target, dt_s, allow_idle=False)
         if self.mode is FlightMode.LAND:
             return self._run_pos(v, self._land_target(v, self._land_xy), dt_s, allow_idle=True)
@@ -644,7 +670,10 @@ class Autopilot:
             thr_min=g("MPC_THR_MIN"), thr_hover=g("MPC_THR_HOVER"), man_thr_min=g("MPC_MANTHR_MIN"),
         )
 
-    def _set_mode(self, mode: FlightMode, reason: str) -> None:
+    def _set_mode(self, mode: FlightMode, reason: str, user: bool = False) -> None:
+        """Switch modes; ``user``: the user chose it (a command, not a failsafe or a landing)."""
+        if user and mode in (FlightMode.HOLD, FlightMode.OFFBOARD):
+            self._mode_after_disarm = mode
         if mode is self.mode:
             return
         self.mode = mode
@@ -662,6 +691,12 @@ class Autopilot:
         else:
             self._say(Severity.INFO, f"Disarmed by {reason}")
         self._log(ModeChange(self._now_us, self.mode, armed, reason))
+        if not armed:
+            # PX4 (UserModeIntention::onDisarm) returns to the last armable mode the user chose.
+            if self._mode_after_disarm is FlightMode.HOLD:
+                self._start_hold(None, "disarmed")
+            else:
+                self._set_mode(self._mode_after_disarm, "disarmed")
 
     def _log(self, change: ModeChange) -> None:
         self.mode_log.append(change)
@@ -673,3 +708,7 @@ class Autopilot:
     def _refuse(self, text: str) -> MavResult:
         self._say(Severity.WARNING, text)
         return MavResult.TEMPORARILY_REJECTED
+
+    def _deny(self, text: str) -> MavResult:
+        self._say(Severity.WARNING, text)
+        return MavResult.DENIED

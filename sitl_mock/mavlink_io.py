@@ -1,7 +1,11 @@
 """The mock's MAVLink edge: pymavlink's generated codec (the only module that imports it) and UDP links.
 
 ``Codec`` turns datagrams into the project's own message types (``Inbound``) and ``OutMsg`` values into
-MAVLink 2 frames from system 1, component 1. It never raises on input: bad CRCs, truncated frames, junk
+MAVLink 2 frames from system 1, component 1. Like PX4's mavlink_receiver it applies COMMAND_INT's wire
+conventions here, so the autopilot sees one form for COMMAND_LONG and COMMAND_INT: x/y become degrees
+(global frames) or metres (others), x = y = INT32_MAX becomes NaN ("not set"), and x = y = 0x7ff80000 (a
+NaN sent as an integer) or a COMMAND_LONG with INT32_MAX in params 5 and 6 is flagged in
+``InCommand.wire_error`` for the shell to answer DENIED. It never raises on input: bad CRCs, truncated frames, junk
 bytes, unknown message ids and messages whose fields pymavlink cannot unpack are counted in
 ``DecodeStats`` and dropped. Each datagram is parsed with a fresh parser state, so a truncated frame cannot
 swallow the start of the next datagram.
@@ -17,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import time
 from collections.abc import Callable
@@ -38,6 +43,13 @@ SYSTEM_ID = 1
 COMPONENT_ID = 1
 _STATUSTEXT_MAX = 50
 
+# COMMAND_INT x/y conventions PX4's mavlink_receiver applies before anything else:
+INT32_MAX = 2**31 - 1  # x = y = INT32_MAX: "no position given" (PX4 turns both into NaN)
+NAN_BITS_AS_INT = 0x7FF80000  # x = y = this: a NaN that a sender wrote as an integer; PX4 answers DENIED
+# MAV_FRAMEs whose x/y are degE7 (global); other frames carry metres × 1e4 (local, body).
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+_INT32_MAX_AS_FLOAT32_ULP = 256.0  # float32 spacing at 2^31: COMMAND_LONG params 5/6 this close are INT32_MAX
+
 
 @dataclass(frozen=True)
 class Source:
@@ -56,13 +68,17 @@ class InHeartbeat:
 
 @dataclass(frozen=True)
 class InCommand:
-    """COMMAND_LONG (``is_int`` False) or COMMAND_INT."""
+    """COMMAND_LONG (``is_int`` False) or COMMAND_INT, with params 5/6 in degrees (see ``Codec``).
+
+    ``wire_error`` says why the frame is malformed by PX4's rules (the shell answers DENIED), else None.
+    """
 
     src: Source
     target_system: int
     target_component: int
     request: CommandRequest
     is_int: bool
+    wire_error: str | None = None
 
 
 @dataclass(frozen=True)
@@ -234,13 +250,18 @@ class Codec:
         if name == "HEARTBEAT":
             return InHeartbeat(src)
         if name == "COMMAND_LONG":
+            p5, p6 = float(m.param5), float(m.param6)
             req = CommandRequest(m.command, (float(m.param1), float(m.param2), float(m.param3), float(m.param4),
-                                             float(m.param5), float(m.param6), float(m.param7)))
-            return InCommand(src, m.target_system, m.target_component, req, False)
+                                             p5, p6, float(m.param7)))
+            error = None
+            if all(abs(p - 2.0**31) <= _INT32_MAX_AS_FLOAT32_ULP for p in (p5, p6)):
+                error = "params 5/6 are INT32_MAX: a COMMAND_INT marker sent in a COMMAND_LONG"
+            return InCommand(src, m.target_system, m.target_component, req, False, error)
         if name == "COMMAND_INT":
+            x, y, error = _command_int_xy(m.x, m.y, m.frame)
             req = CommandRequest(m.command, (float(m.param1), float(m.param2), float(m.param3), float(m.param4),
-                                             float(m.x), float(m.y), float(m.z)), m.frame)
-            return InCommand(src, m.target_system, m.target_component, req, True)
+                                             x, y, float(m.z)), m.frame)
+            return InCommand(src, m.target_system, m.target_component, req, True, error)
         if name == "SET_ATTITUDE_TARGET":
             if len(m.q) != 4:
                 raise ValueError("quaternion of the wrong length")
@@ -265,6 +286,20 @@ class Codec:
         if name == "PING":
             return InPing(src, m.time_usec, m.seq, m.target_system, m.target_component)
         return InOther(src, name)
+
+
+def _command_int_xy(x: int, y: int, frame: int) -> tuple[float, float, str | None]:
+    """COMMAND_INT x/y as the autopilot reads them, with PX4's markers (mavlink_receiver's rules).
+
+    x = y = INT32_MAX means "not set" (NaN, NaN); x = y = 0x7ff80000 is a NaN written as an integer and is
+    refused (the error text); otherwise degrees (x/1e7) in global frames and metres (x/1e4) in the others.
+    """
+    if x == NAN_BITS_AS_INT and y == NAN_BITS_AS_INT:
+        return math.nan, math.nan, "x/y are 0x7ff80000: a NaN sent as an integer"
+    if x == INT32_MAX and y == INT32_MAX:
+        return math.nan, math.nan, None
+    scale = 1e-7 if frame in GLOBAL_FRAMES else 1e-4
+    return x * scale, y * scale, None
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,10 @@ _LATTICE_STEP = 4  # px between lattice points
 _SMOOTH_WEIGHT = 2.5  # weight-ramp value (1 = full) from which an octave is smooth enough: ≥ 2^4.5 px per texel
 _MIN_RAY_DOWN = 1e-4  # a ray with a smaller downward component is treated as parallel to the ground
 _MARKER_CELL_TEXELS = 64  # texels per marker cell at pyramid level 0
+MARKER_TEXTURE_OCTAVES = 3
+"""The marker's print texture uses the finest ground octaves' texel sizes (1, 4, 16 mm: features 4 mm … 0.26 m),
+so it is seen only near touchdown (fisheye-320: below ~2 m; pinhole-320: below ~4 m) and averages out higher up."""
+_MARKER_TEXTURE_SEED = 0x4D4B  # second seed word of the marker texture's generator (the ground's draws stay as they were)
 _SPHERE_BANDS = 4  # sphere texture: wavelength bands of six waves each
 _SUN_NED = (0.3, 0.2, -0.93)  # towards the sun (up is −z), normalized below
 
@@ -69,12 +73,18 @@ class RenderSettings:
     ``exposure_gain`` multiplies the image; ``exposure_flicker``: relative amplitude of a sinusoidal gain
     change of period ``exposure_flicker_period_s``; ``blur_sigma_px``: Gaussian blur (0 = none);
     ``noise_sigma_dn``: Gaussian pixel noise; ``seed``: texture and noise seed.
+    ``marker_black_dn``/``marker_white_dn``: the printed marker's ink and paper (quiet zone too);
+    ``marker_texture_dn``: σ of each octave of the print's fine texture (0 = flat cells), which gives a
+    tracker corners on the pad near touchdown, where the marker fills the view.
     """
 
     __pydantic_config__ = STRICT
     marker_dictionary: str = "DICT_4X4_50"
     marker_id: int = 0
     marker_size_m: float = 0.5
+    marker_black_dn: float = 30.0
+    marker_white_dn: float = 230.0
+    marker_texture_dn: float = 12.0
     ground_mean_dn: float = 128.0
     ground_contrast_dn: float = 18.0
     sphere_contrast_dn: float = 35.0
@@ -100,9 +110,12 @@ def render_settings_from_section(section: dict[str, Any], source: str, prefix: s
     for key in ("marker_size_m", "exposure_gain", "exposure_flicker_period_s"):
         if not getattr(s, key) > 0.0:
             raise ConfigError(f"{source}: {p}.{key}: must be > 0")
-    for key in ("ground_contrast_dn", "sphere_contrast_dn", "blur_sigma_px", "noise_sigma_dn", "exposure_flicker"):
-        if getattr(s, key) < 0.0:
+    for key in ("ground_contrast_dn", "sphere_contrast_dn", "blur_sigma_px", "noise_sigma_dn", "exposure_flicker",
+                "marker_texture_dn"):
+        if not getattr(s, key) >= 0.0:  # NaN too
             raise ConfigError(f"{source}: {p}.{key}: must be >= 0")
+    if not 0.0 <= s.marker_black_dn < s.marker_white_dn <= 255.0:
+        raise ConfigError(f"{source}: {p}.marker_black_dn: need 0 <= marker_black_dn < marker_white_dn <= 255")
     return s
 
 
@@ -141,7 +154,16 @@ class Renderer:
             (np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]]) / s_m, off, s_m)
             for a, off, s_m in zip(angles, offsets, OCTAVE_TEXEL_M, strict=True)
         ]
-        self._marker_levels = _marker_pyramid(s.marker_dictionary, s.marker_id)
+        self._marker_levels = _marker_pyramid(s.marker_dictionary, s.marker_id, s.marker_black_dn, s.marker_white_dn)
+        # The print texture: the ground's tiles at its finest texel sizes, with their own rotations and offsets
+        # (from a generator of their own, so the ground's draws are unchanged), uncorrelated with the ground.
+        mrng = np.random.default_rng((s.seed, _MARKER_TEXTURE_SEED))
+        m_angles = mrng.uniform(0.0, 2.0 * math.pi, MARKER_TEXTURE_OCTAVES)
+        m_offsets = mrng.uniform(0.0, TILE_TEXELS, (MARKER_TEXTURE_OCTAVES, 2))
+        self._marker_octaves = [
+            (np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]]) / s_m, off, s_m, self._tiles[k])
+            for k, (a, off, s_m) in enumerate(zip(m_angles, m_offsets, OCTAVE_TEXEL_M, strict=False))
+        ]
         cells = self._marker_bits(s) + 2  # marker side in cells: the bits plus the black border
         self._marker_texel_m = s.marker_size_m / (cells * _MARKER_CELL_TEXELS)
         self._patch_half_m = self._marker_levels[0].shape[0] * self._marker_texel_m / 2.0  # incl. quiet zone
@@ -351,9 +373,33 @@ class Renderer:
                 lum += self._sample_level(lv, col, row) * wgt
             else:
                 lum[used] += self._sample_level(lv, col[used], row[used]) * wgt[used]
-        base = img[idx]
-        img[idx] = base + alpha * (lum - base)
+        if self.settings.marker_texture_dn > 0.0:
+            lum += self._marker_texture(rn, re, lfp)
+        # lum·α + base·(1 − α), not base + α·(lum − base): exact where α is 0 or 1 (a frame-filling marker then
+        # gives the same pixels whatever the ground under it).
+        lum *= alpha
+        img[idx] = lum + img[idx] * (np.float32(1.0) - alpha)
         return img
+
+    def _marker_texture(self, rn: F32, re: F32, lfp: F32) -> F32:
+        """The print texture (DN) at points (north, east of the target, m) with log2 footprints ``lfp``: the
+        ground's octave sum, each octave faded by the same footprint ramp, so it is continuous in the pose."""
+        q = lfp * np.float32(-1.0 / (_FADE_HI - _FADE_LO))
+        q_max = float(q.max())
+        tex = np.zeros(rn.size, np.float32)
+        for a, off, s_m, tile in self._marker_octaves:
+            beta = (math.log2(s_m) - _FADE_LO) / (_FADE_HI - _FADE_LO)
+            if q_max + beta <= 0.0:
+                continue  # too fine for every pixel's footprint: weight 0 everywhere
+            u = rn * np.float32(a[0, 0]) + re * np.float32(a[0, 1]) + np.float32(off[0])
+            v = rn * np.float32(a[1, 0]) + re * np.float32(a[1, 1]) + np.float32(off[1])
+            for c in (u, v):  # fold into one period (bilinear sampling stays inside the doubled tile)
+                c -= np.floor(c * np.float32(1.0 / TILE_TEXELS)) * np.float32(TILE_TEXELS)
+            w = q + np.float32(beta)
+            np.clip(w, 0.0, 1.0, out=w)
+            tex += w * _remap_points(tile, u, v)
+        tex *= np.float32(self.settings.marker_texture_dn)
+        return tex
 
     def _sample_level(self, level: int, col: F32, row: F32) -> F32:
         scale = np.float32(0.5**level)
@@ -361,7 +407,7 @@ class Renderer:
         # L's pixel i sits on level-0 pixel 2^L·i: the level-L coordinate of level-0 coordinate c is c·2^−L.
         mx = col * scale
         my = row * scale
-        return _remap_points(self._marker_levels[level], mx, my, border=255.0)
+        return _remap_points(self._marker_levels[level], mx, my, border=self.settings.marker_white_dn)
 
     def _draw_spheres(self, img: F32, d: F32, t_ground: F32, o: Vec3) -> None:
         depth = t_ground.copy()
@@ -484,14 +530,16 @@ def _band_limited_tile(rng: np.random.Generator) -> F32:
     return np.asarray(cv2.copyMakeBorder(tile.astype(np.float32), 0, n + 1, 0, n + 1, cv2.BORDER_WRAP), np.float32)
 
 
-def _marker_pyramid(dictionary: str, marker_id: int) -> list[F32]:
-    """A mip pyramid (level 0 first, float32 DN) of the marker with its one-cell white quiet zone."""
+def _marker_pyramid(dictionary: str, marker_id: int, black_dn: float, white_dn: float) -> list[F32]:
+    """A mip pyramid (level 0 first, float32 DN) of the marker with its one-cell white quiet zone, black cells at
+    ``black_dn`` and white ones at ``white_dn`` (a print's ink and paper: room for the texture on both)."""
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
     cells = int(d.markerSize) + 2
     side = cells * _MARKER_CELL_TEXELS
     marker = cv2.aruco.generateImageMarker(d, marker_id, side).astype(np.float32)
+    marker = black_dn + marker * np.float32((white_dn - black_dn) / 255.0)
     q = _MARKER_CELL_TEXELS
-    level = cv2.copyMakeBorder(marker, q, q, q, q, cv2.BORDER_CONSTANT, value=255.0)
+    level = cv2.copyMakeBorder(marker, q, q, q, q, cv2.BORDER_CONSTANT, value=white_dn)
     levels: list[F32] = [np.asarray(level, np.float32)]
     while min(levels[-1].shape) > 4:
         # Reflection at the border repeats the white quiet zone: what a larger white surround would give.
@@ -503,7 +551,10 @@ def _box_coverage(x: F32, width: F32, half: np.float32) -> F32:
     """Fraction of the box [x − w/2, x + w/2] inside [−half, half] (1-D, vectorized)."""
     hw = np.float32(0.5) * width
     overlap = np.minimum(x + hw, half) - np.maximum(x - hw, -half)
-    return np.clip(overlap / width, 0.0, 1.0)
+    cover = np.clip(overlap / width, 0.0, 1.0)
+    # Exactly 1 where the box lies inside (the quotient can round to 1 − 2⁻²⁴ there); the formula meets it.
+    np.putmask(cover, np.abs(x) + hw <= half, np.float32(1.0))
+    return cover
 
 
 def _sphere_waves(rng: np.random.Generator, radius_m: float) -> tuple[F32, F32, F32]:

@@ -5,7 +5,18 @@ faster than the wall clock; every ``1/physics_rate_hz`` of it, the autopilot (``
 the true vehicle state into a ``VehicleCommand``, ``vehicle.step`` advances the physics, the tick observers
 run, ``result.LandingMonitor`` judges the flight, and due telemetry goes out. Ticks that fall behind the
 clock are caught up (a backlog beyond ``CATCHUP_LIMIT_S`` of wall time slips the clock instead), and each
-tick's lateness (wall time between when it was due and when it ran) is recorded for the benchmark.
+tick's lateness (wall time between when it was due and when it ran) is recorded for the benchmark. Whatever
+the speed factor, a HEARTBEAT goes out at least every ``HEARTBEAT_WALL_PERIOD_S`` of wall time (MAVSDK drops
+a link after 3 s of wall time without one; at --speed 0.1 the 1 Hz boot-clock stream alone is 10 s apart).
+
+Ground truth (``--report``): a flight starts at liftoff (or at an air spawn) and ends at its touchdown or
+collision, judged by ``result.LandingMonitor`` on the true state. The live mock never ends a flight on the
+scenario's ``time_limit_s`` nor on distance (those are the lockstep simulator's notions): a result that
+came after the time limit carries ``extra["exceeded_time_limit_s"]``. A flight still airborne when the mock
+stops is reported ``aborted``.
+
+Home (``home_ned_m``) is the camera's resting point below the spawn, ``gear_height_m`` above the ground:
+telemetry's local frame has its origin there (PX4's EKF origin), the report uses the scenario frame.
 
 Use in tests (bind port 0 and let MAVSDK connect out with ``udpout://127.0.0.1:PORT``)::
 
@@ -30,7 +41,7 @@ import random
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
 
@@ -86,13 +97,16 @@ log = logging.getLogger(__name__)
 CATCHUP_LIMIT_S = 0.5  # wall seconds of backlog the loop catches up on; a longer stall slips the clock
 YIELD_EVERY_TICKS = 25  # while catching up, let the event loop handle datagrams this often
 LATENESS_SAMPLES = 20000  # ring buffer of tick lateness for the benchmark
-DIVERGENCE_RADIUS_M = 1000.0  # a flight this far from the target is judged diverged
+HEARTBEAT_WALL_PERIOD_S = 1.0  # longest wall-time gap between heartbeats (MAVSDK's link timeout is 3 s)
 UID = 0x4D4F434B  # "MOCK", AUTOPILOT_VERSION.uid
 
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+# Messages that name a target system and component; the mock acts only on those addressed to it (or to all).
+_ADDRESSED = (InCommand, InAttitudeTarget, InPositionTarget, InParamRequestList, InParamRequestRead, InParamSet)
 
 TickObserver = Callable[[VehicleState, int], None]
 InputFilter = Callable[[Inbound], bool]
@@ -136,6 +150,8 @@ class RuntimeStats:
     observer_errors: int = 0
     param_refusals: int = 0
     report_errors: int = 0
+    malformed_commands: int = 0  # COMMAND_INT/LONG frames PX4 refuses by their markers (answered DENIED)
+    wall_heartbeats: int = 0  # heartbeats sent because the boot-clock stream was slower than the wall limit
 
 
 def spawn_state(scenario: Scenario, spawn: str) -> VehicleState:
@@ -189,7 +205,9 @@ class MockRuntime:
         self.schedule = TelemetrySchedule(self.config.telemetry_rates_hz)
         self.state = spawn_state(scenario, spawn)
         p = self.state.position_ned_m
-        self.home_ned_m = (p[0], p[1], 0.0)
+        # Home = where the camera rests on the ground below the spawn (PX4 takes home, and its EKF origin,
+        # at the vehicle's position on the ground): a landed vehicle then reads z = 0, relative_alt = 0.
+        self.home_ned_m = (p[0], p[1], -scenario.vehicle.gear_height_m)
         self.autopilot = Autopilot(
             AutopilotConfig(scenario.vehicle, self.config.origin, self.home_ned_m),
             self.params, self.state, armed=(spawn == "air"),
@@ -206,6 +224,7 @@ class MockRuntime:
         self._tlog: TlogWriter | None = None
         self._task: asyncio.Task[None] | None = None
         self._unix0_us = 0
+        self._last_heartbeat_wall = -math.inf  # monotonic time of the last HEARTBEAT sent
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self) -> None:
@@ -309,9 +328,15 @@ class MockRuntime:
     async def _run(self) -> None:
         next_us = self.time_us + self.tick_us
         while True:
+            guard = self._heartbeat_needs_wall_guard()
+            if guard:
+                self._heartbeat_on_wall_clock()
             now_us = self.clock.now_us()
             if now_us < next_us:
-                await asyncio.sleep(max(0.0, self.clock.wall_of(next_us) - time.monotonic()))
+                wake = self.clock.wall_of(next_us)
+                if guard:
+                    wake = min(wake, self._last_heartbeat_wall + HEARTBEAT_WALL_PERIOD_S)
+                await asyncio.sleep(max(0.0, wake - time.monotonic()))
                 continue
             behind_s = (now_us - next_us) / (self.clock.speed * 1e6)
             if behind_s > CATCHUP_LIMIT_S:
@@ -356,10 +381,23 @@ class MockRuntime:
         for name in self.schedule.due(t_us):
             self._broadcast(self._build(name))
 
+    def _heartbeat_needs_wall_guard(self) -> bool:
+        """True when the boot-clock heartbeat stream is slower in wall time than HEARTBEAT_WALL_PERIOD_S
+        (speed factors below 1 at the 1 Hz default, or the stream switched off)."""
+        interval_us = self.schedule.interval_us("HEARTBEAT")
+        return interval_us is None or interval_us / (self.clock.speed * 1e6) > HEARTBEAT_WALL_PERIOD_S
+
+    def _heartbeat_on_wall_clock(self) -> None:
+        # The streams run on the boot clock; below speed 1 the heartbeat alone must keep wall-clock pace.
+        if time.monotonic() - self._last_heartbeat_wall >= HEARTBEAT_WALL_PERIOD_S:
+            self.stats.wall_heartbeats += 1
+            self._broadcast(heartbeat(self.autopilot))
+
     def _new_monitor(self) -> LandingMonitor:
         v = self.scenario.vehicle
+        # No divergence radius: a live vehicle may fly anywhere, and its touchdown there is still a result.
         return LandingMonitor(self.scenario.name, self.scenario.target_ned_m, self.scenario.obstacles,
-                              v.radius_m, DIVERGENCE_RADIUS_M, start_time_s=self.state.time_s)
+                              v.radius_m, math.inf, start_time_s=self.state.time_s)
 
     def _judge(self, was_on_ground: bool, event: StepEvent | None) -> None:
         if self._monitor is None and was_on_ground and not self.state.on_ground:
@@ -367,12 +405,12 @@ class MockRuntime:
         if self._monitor is None:
             return
         result = self._monitor.observe(self.state, event)
-        if result is None and self.state.time_s - self._monitor.start_time_s > self.scenario.time_limit_s:
-            result = self._monitor.end_without_landing(self.state.time_s, EndReason.TIMED_OUT,
-                                                       f"no touchdown within {self.scenario.time_limit_s} s")
         if result is None:
             return
         self._monitor = None
+        limit = self.scenario.time_limit_s
+        if result.time_s > limit:  # kept, not cut: the limit is the lockstep simulator's, not a live one's
+            result = replace(result, extra={**result.extra, "exceeded_time_limit_s": limit})
         self.results.append(result)
         log.info("flight ended: %s", result.to_json())
         if result.collided and self._crash_on_collision and self.autopilot.armed:
@@ -411,6 +449,8 @@ class MockRuntime:
 
     def _send_frame(self, frame: bytes, name: str, links: Sequence[UdpLink] | None = None,
                     addr: Address | None = None) -> None:
+        if name == "HEARTBEAT" and links is None:
+            self._last_heartbeat_wall = time.monotonic()
         self.stats.sent_by_name[name] = self.stats.sent_by_name.get(name, 0) + 1
         self.stats.bytes_sent += len(frame)
         if self._tlog is not None:
@@ -450,11 +490,17 @@ class MockRuntime:
 
     def _dispatch(self, link: UdpLink, msg: Inbound) -> None:
         reply = [link]
+        if isinstance(msg, _ADDRESSED) and not self._for_us(msg.target_system, msg.target_component):
+            self.stats.not_for_us += 1  # another system's or component's message: ignored, like PX4
+            return
         if isinstance(msg, InCommand):
-            if not self._for_us(msg.target_system, msg.target_component):
-                self.stats.not_for_us += 1
-                return
-            result, follow = self._command(msg.request)
+            follow: list[OutMsg] = []
+            if msg.wire_error is not None:
+                self.stats.malformed_commands += 1
+                log.warning("command %d denied: %s", msg.request.command, msg.wire_error)
+                result = MavResult.DENIED
+            else:
+                result, follow = self._command(msg.request)
             ack = OutMsg("COMMAND_ACK", {"command": msg.request.command, "result": int(result), "progress": 0,
                                          "result_param2": 0, "target_system": msg.src.sysid,
                                          "target_component": msg.src.compid})
@@ -462,30 +508,15 @@ class MockRuntime:
             for out in follow:
                 self._broadcast(out, reply)
         elif isinstance(msg, InAttitudeTarget):
-            if not self._for_us(msg.target_system, msg.target_component):
-                self.stats.not_for_us += 1
-                return
             self.autopilot.offer_attitude_target(msg.target, self.time_us)
         elif isinstance(msg, InPositionTarget):
-            if not self._for_us(msg.target_system, msg.target_component):
-                self.stats.not_for_us += 1
-                return
             self.autopilot.offer_position_target(msg.target, self.time_us)
         elif isinstance(msg, InParamRequestList):
-            if not self._for_us(msg.target_system, msg.target_component):
-                self.stats.not_for_us += 1
-                return
             for i, s in enumerate(self.params):
                 self._broadcast(param_value(s, self.params.raw(s.name), len(self.params), i), reply)
         elif isinstance(msg, InParamRequestRead):
-            if not self._for_us(msg.target_system, msg.target_component):
-                self.stats.not_for_us += 1
-                return
             self._param_read(msg, reply)
         elif isinstance(msg, InParamSet):
-            if not self._for_us(msg.target_system, msg.target_component):
-                self.stats.not_for_us += 1
-                return
             self._param_set(msg, reply)
         elif isinstance(msg, InTimesync):
             if msg.tc1 == 0:  # a request: answer with our boot clock in ns (never 0, that means "request")

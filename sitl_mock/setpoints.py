@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sitl_mock.geometry import Quat, Vec3, euler_from_quat, quat_from_euler, rotate
+from sitl_mock.geometry import Quat, Vec3, euler_from_quat, is_finite, quat_from_euler, rotate
 from sitl_mock.poscontrol import OptVec3, PosTarget
 from sitl_mock.vehicle import VehicleState
 
@@ -74,10 +74,6 @@ class Rejected:
     reason: str
 
 
-def _finite(values: tuple[float, ...]) -> bool:
-    return all(math.isfinite(v) for v in values)
-
-
 def validate_attitude(sp: AttitudeTarget, thrust_if_ignored: float) -> ValidAttitude | Rejected:
     """Check a SET_ATTITUDE_TARGET; with the thrust bit ignored, ``thrust_if_ignored`` is used."""
     m = sp.type_mask
@@ -92,7 +88,7 @@ def validate_attitude(sp: AttitudeTarget, thrust_if_ignored: float) -> ValidAtti
         if not math.isfinite(thrust) or not 0.0 <= thrust <= 1.0:
             return Rejected("thrust not finite or outside 0..1")
     if use_att:
-        if not _finite(sp.q):
+        if not is_finite(sp.q):
             return Rejected("quaternion not finite")
         n = math.sqrt(sum(c * c for c in sp.q))
         if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
@@ -100,7 +96,7 @@ def validate_attitude(sp: AttitudeTarget, thrust_if_ignored: float) -> ValidAtti
         return ValidAttitude(thrust, (sp.q[0] / n, sp.q[1] / n, sp.q[2] / n, sp.q[3] / n), None)
     r = sp.body_rate_rad_s
     rates = (0.0 if m & rate_bits[0] else r[0], 0.0 if m & rate_bits[1] else r[1], 0.0 if m & rate_bits[2] else r[2])
-    if not _finite(rates):
+    if not is_finite(rates):
         return Rejected("body rate not finite")
     return ValidAttitude(thrust, None, rates)
 
@@ -110,11 +106,14 @@ def _pick(values: Vec3, mask: int, bits: tuple[int, int, int]) -> OptVec3:
             None if mask & bits[2] else values[2])
 
 
-def validate_position(sp: PositionTarget, vehicle: VehicleState) -> PosTarget | Rejected:
-    """Check a SET_POSITION_TARGET_LOCAL_NED and express it in local NED.
+def validate_position(sp: PositionTarget, vehicle: VehicleState,
+                      local_origin_ned_m: Vec3 = (0.0, 0.0, 0.0)) -> PosTarget | Rejected:
+    """Check a SET_POSITION_TARGET_LOCAL_NED and express it in the true NED frame the vehicle flies in.
 
-    BODY_NED (what MAVSDK's velocity-body setpoints use): x forward, y right along the current heading,
-    z down; positions relative to the vehicle, yaw relative to its heading.
+    LOCAL_NED positions are relative to ``local_origin_ned_m`` (the mock's home, where LOCAL_POSITION_NED
+    reads zero, like PX4's EKF origin); velocities and accelerations need no shift. BODY_NED (what MAVSDK's
+    velocity-body setpoints use): x forward, y right along the current heading, z down; positions relative
+    to the vehicle, yaw relative to its heading.
     """
     m = sp.type_mask
     if sp.frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_NED):
@@ -129,7 +128,7 @@ def validate_position(sp: PositionTarget, vehicle: VehicleState) -> PosTarget | 
     yaw_rate = None if m & POS_IGNORE_YAW_RATE else sp.yaw_rate_rad_s
     if not used:
         return Rejected("position target with nothing to track")
-    if not _finite(used) or any(c is not None and not math.isfinite(c) for c in (yaw, yaw_rate)):
+    if not is_finite(used) or any(c is not None and not math.isfinite(c) for c in (yaw, yaw_rate)):
         return Rejected("position target not finite")
     if sp.frame == MAV_FRAME_BODY_NED:
         _, _, yaw_now = euler_from_quat(vehicle.attitude_q)
@@ -147,6 +146,9 @@ def validate_position(sp: PositionTarget, vehicle: VehicleState) -> PosTarget | 
         vel, acc = turn(vel), turn(acc)
         if yaw is not None:
             yaw = yaw_now + yaw
+    else:
+        o = local_origin_ned_m
+        pos = tuple(None if c is None else c + o[i] for i, c in enumerate(pos))  # type: ignore[assignment]
     return PosTarget(position_ned_m=pos, velocity_ned_m_s=vel,
                      acceleration_ned_m_s2=(acc[0] or 0.0, acc[1] or 0.0, acc[2] or 0.0),
                      yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)

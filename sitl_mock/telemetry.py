@@ -7,7 +7,10 @@ values in MAVLink units — which ``mavlink_io`` encodes. Sensor models that PX4
 (IMU with the vehicle's gyro noise and bias, barometer, magnetometer, a battery) are here too.
 
 Frames and units follow MAVLink: local NED m and m/s, body FRD rad/s, degE7, mm, cm/s, cdeg; time stamps
-are the mock's boot clock (``time_boot_ms`` and boot-µs ``time_usec``, as PX4 sends).
+are the mock's boot clock (``time_boot_ms`` and boot-µs ``time_usec``, as PX4 sends). The local frame
+(LOCAL_POSITION_NED, ODOMETRY, HOME_POSITION x/y/z) has its origin at home — the camera's resting point on
+the ground below the spawn — as PX4's EKF origin is where the vehicle booted, so a landed vehicle reads
+z = 0 and relative_alt = 0. Global positions are the true ones (scenario frame through ``GeoOrigin``).
 """
 
 from __future__ import annotations
@@ -213,7 +216,7 @@ class Snapshot:
     state: VehicleState
     autopilot: Autopilot
     origin: GeoOrigin
-    home_ned_m: Vec3
+    home_ned_m: Vec3  # true (scenario-frame) NED of home, the origin of the local frame
     imu: ImuSample | None  # drawn only for HIGHRES_IMU (each draw consumes noise)
     battery: BatteryModel
     errors_comm: int
@@ -270,6 +273,8 @@ def build(name: str, s: Snapshot) -> OutMsg:
     q = st.attitude_q
     w = st.rate_body_rad_s
     p, v = st.position_ned_m, st.velocity_ned_m_s
+    h = s.home_ned_m
+    local = (p[0] - h[0], p[1] - h[1], p[2] - h[2])  # position in the home-origin local frame
     if name == "HEARTBEAT":
         return heartbeat(ap)
     if name == "ATTITUDE":
@@ -280,14 +285,14 @@ def build(name: str, s: Snapshot) -> OutMsg:
         return OutMsg(name, {"time_boot_ms": ms, "q1": q[0], "q2": q[1], "q3": q[2], "q4": q[3],
                              "rollspeed": w[0], "pitchspeed": w[1], "yawspeed": w[2]})
     if name == "LOCAL_POSITION_NED":
-        return OutMsg(name, {"time_boot_ms": ms, "x": p[0], "y": p[1], "z": p[2],
+        return OutMsg(name, {"time_boot_ms": ms, "x": local[0], "y": local[1], "z": local[2],
                              "vx": v[0], "vy": v[1], "vz": v[2]})
     if name == "ODOMETRY":
         vb = rotate_inverse(q, v)
         cov = [0.0] * 21
         return OutMsg(name, {
             "time_usec": s.time_us, "frame_id": 1, "child_frame_id": 12,  # LOCAL_NED pose, BODY_FRD twist
-            "x": p[0], "y": p[1], "z": p[2], "q": list(q), "vx": vb[0], "vy": vb[1], "vz": vb[2],
+            "x": local[0], "y": local[1], "z": local[2], "q": list(q), "vx": vb[0], "vy": vb[1], "vz": vb[2],
             "rollspeed": w[0], "pitchspeed": w[1], "yawspeed": w[2],
             "pose_covariance": cov, "velocity_covariance": cov, "reset_counter": 0, "estimator_type": 0,
             "quality": 100,
@@ -297,16 +302,15 @@ def build(name: str, s: Snapshot) -> OutMsg:
         hdg = math.degrees(euler_from_quat(q)[2]) % 360.0
         return OutMsg(name, {
             "time_boot_ms": ms, "lat": round(lat * 1e7), "lon": round(lon * 1e7), "alt": round(alt * 1000.0),
-            "relative_alt": round((s.home_ned_m[2] - p[2]) * 1000.0),
+            "relative_alt": round((h[2] - p[2]) * 1000.0),
             "vx": round(v[0] * 100.0), "vy": round(v[1] * 100.0), "vz": round(v[2] * 100.0),
             "hdg": round(hdg * 100.0) % 36000,
         })
     if name == "HOME_POSITION":
-        h = s.home_ned_m
         lat, lon, alt = s.origin.to_global(h)
         return OutMsg(name, {
             "latitude": round(lat * 1e7), "longitude": round(lon * 1e7), "altitude": round(alt * 1000.0),
-            "x": h[0], "y": h[1], "z": h[2], "q": [1.0, 0.0, 0.0, 0.0],
+            "x": 0.0, "y": 0.0, "z": 0.0, "q": [1.0, 0.0, 0.0, 0.0],  # home is the local frame's origin
             "approach_x": 0.0, "approach_y": 0.0, "approach_z": 0.0, "time_usec": s.time_us,
         })
     if name == "EXTENDED_SYS_STATE":

@@ -11,7 +11,7 @@ Reported:
 - tick lateness p50/p99/max (ms): wall time between when a physics tick was due and when it began, over
   all ticks (one stall of S ms makes S/4 ms-ticks late, so a single platform stall dominates p99) and over
   wake-ups only (the first tick of each batch), next to the platform's own timer overshoot measured by a
-  probe thread in the same window;
+  probe thread in the same window, and to an empty asyncio loop on the same 4 ms grid measured just before;
 - per speed: whether MAVSDK stayed connected, the achieved physics and ATTITUDE rates per simulated second
   against their targets, clock slips, and lateness; the largest speed where all hold (rates within 5 %,
   no slips, MAVSDK connected throughout). Whether offboard survived is shown apart: MAVSDK re-sends the
@@ -169,6 +169,25 @@ def holds(r: dict[str, Any]) -> bool:
                 and r["attitude_hz_per_sim_s"] >= 0.95 * r["attitude_hz_target"])
 
 
+def asyncio_grid_lateness_ms(seconds: float = 5.0, period_s: float = 0.004) -> tuple[float, float, float]:
+    """An empty asyncio loop waking on the physics tick's grid, as the mock's loop does but with no work:
+    (p50, p99, max) lateness, the floor for the mock's wake-up lateness on this machine at this moment."""
+
+    async def run() -> list[float]:
+        late = []
+        t0 = time.monotonic()
+        k = 1
+        while time.monotonic() - t0 < seconds:
+            due = t0 + k * period_s
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+            late.append(time.monotonic() - due)
+            k += 1
+        return late
+
+    late = asyncio.run(run())
+    return 1e3 * _percentile(late, 50), 1e3 * _percentile(late, 99), 1e3 * max(late)
+
+
 def sleep_overshoot_ms(n: int = 1000, period_s: float = 0.004) -> tuple[float, float]:
     """The platform's own timer jitter (p50, p99 of time.sleep overshoot): the floor under tick lateness."""
     over = []
@@ -205,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {machine()}")
     j50, j99 = sleep_overshoot_ms()
     print(f"platform timer: time.sleep(4 ms) overshoot p50 {j50:.2f} ms, p99 {j99:.2f} ms")
+    a50, a99, amax = asyncio_grid_lateness_ms()
+    print(f"empty asyncio loop on the 4 ms tick grid (5 s): lateness p50 {a50:.2f} ms, p99 {a99:.2f} ms, "
+          f"max {amax:.2f} ms")
     cpu = run_one(1.0, args.cpu_seconds)
     print(f"1x, all default streams, MAVSDK offboard client: mock CPU {cpu['cpu_percent_of_one_core']:.1f} % "
           f"of one core over {cpu['wall_s']:.0f} s; tick lateness p50 {cpu['lateness_ms_p50']:.2f} ms, "
@@ -234,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"largest speed factor that holds (all slower ones too): {largest:g}x; holding: {ok}")
     if args.json:
         args.json.write_text(json.dumps({"machine": machine(), "sleep_overshoot_ms": [j50, j99],
+                                         "empty_asyncio_grid_lateness_ms": [a50, a99, amax],
                                          "cpu_1x": cpu, "sweep": sweep,
                                          "largest_speed": largest}, indent=2) + "\n")
     return 0

@@ -11,6 +11,9 @@ gains:
   use_repulsion: true
   lost_target: hold
   lost_descent_fraction: 0.3
+  unseen_target: hold          # before the first sight of the target: hold, or climb to look for it
+  acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
+  acquire_climb_s: 15.0          # at most this long, then hold
 limits:
   min_thrust: 0.08
   max_thrust: 0.95

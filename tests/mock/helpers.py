@@ -71,7 +71,8 @@ def make_flight(air: bool = False, height_m: float = 10.0, **params: float) -> F
     vp = load_vehicle_params()
     pos = (0.0, 0.0, -height_m) if air else (0.0, 0.0, -vp.gear_height_m)
     st = initial_state(vp, pos)
-    ap = Autopilot(AutopilotConfig(vp, ORIGIN, (0.0, 0.0, 0.0)), ParamStore(params), st, armed=air)
+    home = (0.0, 0.0, -vp.gear_height_m)  # the camera's resting point, as MockRuntime takes it
+    ap = Autopilot(AutopilotConfig(vp, ORIGIN, home), ParamStore(params), st, armed=air)
     return Flight(ap, st)
 
 

@@ -53,7 +53,8 @@ def test_that_takeoff_climbs_to_mis_takeoff_alt_then_holds():
     assert f.command(cmd(TAKEOFF)) is MavResult.ACCEPTED
     f.run_until(lambda f: f.ap.mode is FlightMode.HOLD, 10.0)
     f.run(5.0)
-    assert f.state.height_m == pytest.approx(3.0, abs=0.1)
+    gear = f.ap.config.vehicle.gear_height_m
+    assert f.state.height_m == pytest.approx(3.0 + gear, abs=0.1)  # 3 m above home, the resting point
     assert f.ap.landed_state is LandedState.IN_AIR
     assert any(getattr(e, "text", "") == "Takeoff detected" for e in f.events)
 
@@ -204,12 +205,12 @@ def test_that_return_climbs_flies_home_and_lands():
 def test_that_reposition_flies_to_the_global_point_in_hold():
     f = make_flight(air=True, height_m=5.0)
     lat, lon, _ = f.ap.config.origin.to_global((10.0, 5.0, 0.0))
-    r = f.command(cmd(REPOSITION, -1, 1, 0, NAN, lat * 1e7, lon * 1e7, 7.0, frame=6))
+    r = f.command(cmd(REPOSITION, -1, 1, 0, NAN, lat, lon, 7.0, frame=6))  # degrees: the codec scaled degE7
     assert r is MavResult.ACCEPTED and f.ap.mode is FlightMode.HOLD
     f.run(15.0)
     p = f.state.position_ned_m
     assert p[0] == pytest.approx(10.0, abs=0.2) and p[1] == pytest.approx(5.0, abs=0.2)
-    assert p[2] == pytest.approx(-7.0, abs=0.2)
+    assert p[2] == pytest.approx(-7.0 + f.ap.config.home_ned_m[2], abs=0.2)  # 7 m above home
 
 
 def test_that_arming_without_takeoff_disarms_after_com_disarm_prflt():
@@ -247,7 +248,8 @@ def test_that_position_offboard_flies_to_the_point_and_faces_the_yaw():
     assert f.ap.offer_position_target(sp, f.time_us)
     f.command(cmd(SET_MODE, 1, 6, 0))
     f.run(12.0, each=lambda f: f.ap.offer_position_target(sp, f.time_us))
-    assert f.state.position_ned_m == pytest.approx((3.0, -2.0, -6.0), abs=0.1)
+    home = f.ap.config.home_ned_m  # LOCAL_NED setpoints are relative to home, the local frame's origin
+    assert f.state.position_ned_m == pytest.approx((3.0 + home[0], -2.0 + home[1], -6.0 + home[2]), abs=0.1)
     assert euler_from_quat(f.state.attitude_q)[2] == pytest.approx(1.0, abs=0.02)
 
 

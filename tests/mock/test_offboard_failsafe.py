@@ -10,7 +10,6 @@ then connects a second, fresh MAVSDK client to watch the vehicle land and disarm
 from __future__ import annotations
 
 import asyncio
-import time
 
 import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -51,15 +50,17 @@ async def failsafe() -> None:
             assert ap.mode is MockMode.OFFBOARD
         finally:
             first.destroy()  # the stream's source is gone
-        stopped_wall = time.monotonic()
+        stopped_us = mock.time_us  # mock time once the client is gone
         await mock.wait_until(lambda: ap.mode is not MockMode.OFFBOARD, 5.0, "failsafe mode switch")
         switch = next(e for e in ap.mode_log if e.reason == "offboard lost")
         last = ap.last_setpoint_us
         assert last is not None
         assert switch.mode is MockMode.LAND
         assert LOSS_T_S * 1e6 < switch.time_us - last <= LOSS_T_S * 1e6 + mock.tick_us
-        # The switch came from the loss timer, not from anything else the client did.
-        assert (time.monotonic() - stopped_wall) * SPEED >= LOSS_T_S * 0.9
+        # The switch came from the loss timer after the client was gone, not from anything it did. (Measured
+        # on the mock's clock: a wall-time bound from after destroy() flaked under load, since the last
+        # setpoint can precede destroy() by a 50 ms streaming period plus destroy()'s own latency.)
+        assert switch.time_us > stopped_us
 
         async with mavsdk_to(mock.port) as watcher:
             tel2 = TelemetryAsync(watcher)

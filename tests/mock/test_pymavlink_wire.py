@@ -6,6 +6,7 @@ commands for another system — is counted and dropped without reaching the phys
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import random
@@ -73,11 +74,15 @@ async def modes() -> None:
                     await asyncio.sleep(0.05)
 
             streamer = asyncio.create_task(stream())
-            await asyncio.sleep(0.06)
-            t = time.monotonic()
-            assert (await gcs.command_long(176, 129, 6, 0)).result == 0
-            await expect("OFFBOARD", t)
-            streamer.cancel()
+            try:
+                await asyncio.sleep(0.06)
+                t = time.monotonic()
+                assert (await gcs.command_long(176, 129, 6, 0)).result == 0
+                await expect("OFFBOARD", t)
+            finally:  # stopped even when an assertion above fails, so no task outlives the test
+                streamer.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await streamer
             t = time.monotonic()
             assert (await gcs.command_long(176, 1, 3, 0)).result == 1  # POSCTL needs a pilot
             assert (await gcs.command_long(20)).result == 0

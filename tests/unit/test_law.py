@@ -95,3 +95,22 @@ def test_that_non_finite_obstacle_measurements_are_ignored():
 def test_that_non_positive_gains_are_refused(field):
     with pytest.raises(ValueError, match=field):
         LawGains(**{field: 0.0}).validate()
+
+
+def test_that_an_unseen_target_is_looked_for_by_climbing_on_the_flow_for_a_bounded_time():
+    from offboard.law import UnseenTarget
+
+    lw = law(k_m_s=2.0, unseen_target=UnseenTarget.CLIMB, acquire_climb_1_s=0.1, acquire_climb_s=5.0)
+    out = lw.step(Measurements(0.0, None, (0.0, 0.0, 0.0)))
+    assert out.mode is LawMode.ACQUIRE and out.accel_ned_m_s2 == pytest.approx((0.0, 0.0, -0.2))
+    # Climbing at w_z = −0.1 (h grows 10 %/s) is the equilibrium: no more acceleration.
+    assert lw.step(Measurements(1.0, None, (0.0, 0.0, -0.1))).accel_ned_m_s2 == pytest.approx((0.0, 0.0, 0.0))
+    assert lw.step(Measurements(6.0, None, (0.0, 0.0, -0.1))).mode is LawMode.HOLD  # climb window over
+
+
+def test_that_once_the_target_was_seen_losing_it_holds_instead_of_climbing():
+    from offboard.law import UnseenTarget
+
+    lw = law(unseen_target=UnseenTarget.CLIMB)
+    assert lw.step(Measurements(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0))).mode is LawMode.TRACK
+    assert lw.step(Measurements(0.1, None, (0.0, 0.0, 0.0))).mode is LawMode.HOLD
