@@ -109,10 +109,11 @@ class _Track:
 
 @dataclass
 class LandingLaw:
-    """The law with its one piece of state: the per-obstacle divergence integral γ̄_i.
+    """The law with its state: the per-obstacle divergence integrals γ̄_i, and whether (and since when) the
+    target has been seen, for the acquisition climb.
 
     Deterministic and free of I/O: ``step`` takes a Measurements and returns a LawOutput. Measurements must
-    arrive in time order; ``reset`` forgets the obstacles.
+    arrive in time order; ``reset`` forgets the obstacles and the target.
     """
 
     gains: LawGains
@@ -124,7 +125,7 @@ class LandingLaw:
         self.gains.validate()
 
     def reset(self) -> None:
-        """Forget every obstacle (γ̄ restarts at 0 on next sight)."""
+        """Forget every obstacle (γ̄ restarts at 0 on next sight) and the target's first sight."""
         self._tracks.clear()
         self._target_seen = False
         self._first_time_s = None

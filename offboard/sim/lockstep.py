@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 from offboard.config import LawConfig, with_gain_overrides
@@ -100,7 +100,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     yaw_deg = start.yaw_deg
     trajectory: list[TrajectorySample] = []
     latest: Measurements | None = None
-    command = VehicleCommand(thrust=params.hover_thrust, attitude_q=state.attitude_q)
+    command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
     mode = LawMode.BLIND
     result: LandingResult | None = None
     for i in range(n_steps):
@@ -127,11 +127,5 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                                              f"still flying after {scenario.time_limit_s:g} s")
     trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, command.thrust,
                                        mode.value))
-    result = _named(result, law.name, source.name, scenario.source)
+    result = replace(result, law=law.name, measurements=source.name, source=scenario.source)
     return Flight(result, tuple(trajectory))
-
-
-def _named(r: LandingResult, law: str, measurements: str, source: str) -> LandingResult:
-    from dataclasses import replace
-
-    return replace(r, law=law, measurements=measurements, source=source)
