@@ -9,7 +9,6 @@ Validation is pydantic's (strict mode over the JSON form of the document, so YAM
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
@@ -82,9 +81,3 @@ def merged(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, A
     out.update(overrides)
     return out
 
-
-def require_finite(value: float, source: str, key: str) -> float:
-    """Reject NaN/inf that slipped past the schema (computed values)."""
-    if not math.isfinite(value):
-        raise ConfigError(f"{source}: {key}: must be finite, got {value}")
-    return value

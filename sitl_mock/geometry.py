@@ -20,11 +20,6 @@ def norm(v: Vec3) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-def sub(a: Vec3, b: Vec3) -> Vec3:
-    """a − b."""
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
 def quat_mul(a: Quat, b: Quat) -> Quat:
     """Hamilton product a ⊗ b."""
     aw, ax, ay, az = a

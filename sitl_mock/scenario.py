@@ -11,7 +11,6 @@ off the ground plane — raises one ConfigError naming the file and the key.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -241,7 +240,3 @@ def scenario_files(paths: list[Path]) -> list[Path]:
             out.append(p)
     return out
 
-
-def start_speed_m_s(s: Scenario) -> float:
-    """Initial speed (m/s)."""
-    return math.sqrt(sum(v * v for v in s.start.velocity_ned_m_s))
