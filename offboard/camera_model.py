@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
 
@@ -46,6 +47,7 @@ FloatArray = NDArray[np.float64]
 
 _TABLES: dict[CameraModel, FloatArray] = {}  # bearing tables by camera (frozen dataclass: hashable)
 _NEWTON_ITERATIONS = 12  # θ converges to 1e-12 rad in < 8 for any realistic k1..k4
+_SCALAR_MAX_POINTS = 16  # fisheye unprojection of fewer points runs in float arithmetic (see below)
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,8 @@ class CameraModel:
         return out
 
     def _unproject_fisheye(self, pts: FloatArray) -> FloatArray:
+        if len(pts) <= _SCALAR_MAX_POINTS:
+            return self._unproject_fisheye_scalar(pts)
         k_inv = np.linalg.inv(self.K)
         xy = (np.column_stack([pts, np.ones(len(pts))]) @ k_inv.T)[:, :2]
         theta_d = np.hypot(xy[:, 0], xy[:, 1])
@@ -133,6 +137,29 @@ class CameraModel:
         with np.errstate(invalid="ignore", divide="ignore"):
             s = np.where(theta_d > 1e-12, np.sin(theta) / theta_d, 1.0)
         out: FloatArray = np.column_stack([xy[:, 0] * s, xy[:, 1] * s, np.cos(theta)])
+        return out
+
+    def _unproject_fisheye_scalar(self, pts: FloatArray) -> FloatArray:
+        """The same Newton inversion per point in float arithmetic: for a marker's four corners numpy's
+        per-call overhead over 12 iterations costs ~0.1 ms, this ~10 µs."""
+        fx, skew, cx, _, fy, cy = self.camera_matrix[:6]
+        k1, k2, k3, k4 = self.distortion
+        out = np.empty((len(pts), 3))
+        for i, (u, v) in enumerate(pts.tolist()):
+            y = (v - cy) / fy
+            x = (u - cx - skew * y) / fx
+            theta_d = math.hypot(x, y)
+            theta = theta_d
+            for _ in range(_NEWTON_ITERATIONS):
+                t2 = theta * theta
+                f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
+                df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+                theta = theta - f / df
+                if abs(f) < 1e-13:
+                    break
+            theta = min(max(theta, 0.0), math.pi)
+            sc = math.sin(theta) / theta_d if theta_d > 1e-12 else 1.0
+            out[i] = (x * sc, y * sc, math.cos(theta))
         return out
 
     # -- bearings to pixels -------------------------------------------------------------------------------
@@ -176,10 +203,15 @@ class CameraModel:
             _TABLES[self] = table
         return table
 
+    @cached_property
+    def _table(self) -> FloatArray:
+        # Per instance: the shared cache's lookup hashes every field of the model (~20 µs a call).
+        return self.bearing_table()
+
     def unproject_interpolated(self, pixels: FloatArray) -> FloatArray:
         """``unproject`` by bilinear interpolation in ``bearing_table`` (renormalized): ~10× faster for the
         estimator's hundred points a frame; the error is below 1e-5 rad (0.002 px) for these lenses."""
-        table = self.bearing_table()
+        table = self._table
         pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         x = np.clip(pts[:, 0], 0.0, self.width_px - 1.000001)
         y = np.clip(pts[:, 1], 0.0, self.height_px - 1.000001)

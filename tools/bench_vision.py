@@ -1,6 +1,6 @@
 """Benchmark the vision estimator (ms per frame at 320×240, one core) and a camera-mode lockstep landing.
 
-    python tools/bench_vision.py [--frames N] [--camera NAME ...] [--landing] [--json OUT]
+    python tools/bench_vision.py [--frames N] [--camera NAME ...] [--landing] [--passes N] [--json OUT]
 
 Estimator: frames of a landing-like sequence (descent from 15 m to 0.5 m towards the marker, the attitude
 coning at up to 20° while the yaw turns; with three spheres beside the path, and without) are rendered first,
@@ -12,7 +12,8 @@ Landing (--landing): one camera-mode lockstep flight (renderer + estimator + law
 configs/scenarios/fig1/fig1-v1-x-5-h7.yaml, real-time factor = simulated s / wall s. Target ≥ 5×.
 
 On a shared machine wall figures overstate (they include time waiting for the CPU); the CPU-time column does
-not. The machine is named in the output.
+less so, and ``--passes N`` adds the median of each frame's best of N runs (least disturbed by other jobs).
+The machine is named in the output.
 """
 
 from __future__ import annotations
@@ -79,24 +80,34 @@ def sequence(camera: str, frames: int, spheres: bool = True
     return out, att
 
 
-def bench_estimator(camera: str, frames: int, spheres: bool = True) -> dict[str, float]:
-    """ms per frame (wall and CPU; median, p90) of Estimator.process over the sequence."""
+def bench_estimator(camera: str, frames: int, spheres: bool = True, passes: int = 1) -> dict[str, float]:
+    """ms per frame (wall and CPU; median, p90) of Estimator.process over the sequence.
+
+    With ``passes`` > 1 the sequence is run that many times by a fresh estimator (the same work each time:
+    the pipeline is deterministic); the wall/CPU figures are over the first pass, and ``best_median_ms`` is
+    the median over frames of each frame's fastest wall time — what the machine gives without the other
+    jobs' interference, for comparisons on a shared machine."""
     imgs, att = sequence(camera, frames, spheres)
-    est = Estimator(load_camera(camera))
-    history = AttitudeHistory()
     wall, cpu = [], []
-    for img, (t, q) in zip(imgs, att, strict=True):
-        history.add(t, q)
-        w0, c0 = time.perf_counter(), time.thread_time()
-        est.process(img, t, history)
-        cpu.append((time.thread_time() - c0) * 1e3)
-        wall.append((time.perf_counter() - w0) * 1e3)
+    best = [math.inf] * len(imgs)
+    for n in range(max(1, passes)):
+        est = Estimator(load_camera(camera))
+        history = AttitudeHistory()
+        for k, (img, (t, q)) in enumerate(zip(imgs, att, strict=True)):
+            history.add(t, q)
+            w0, c0 = time.perf_counter(), time.thread_time()
+            est.process(img, t, history)
+            c1, w1 = time.thread_time(), time.perf_counter()
+            best[k] = min(best[k], (w1 - w0) * 1e3)
+            if n == 0:
+                cpu.append((c1 - c0) * 1e3)
+                wall.append((w1 - w0) * 1e3)
 
     def p90(x: list[float]) -> float:
         return float(np.percentile(x, 90))
 
     return {"median_ms": statistics.median(wall), "p90_ms": p90(wall), "cpu_median_ms": statistics.median(cpu),
-            "cpu_p90_ms": p90(cpu)}
+            "cpu_p90_ms": p90(cpu), "best_median_ms": statistics.median(best)}
 
 
 def bench_landing() -> dict[str, float | bool | None]:
@@ -123,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--camera", action="append", help="camera file(s) (default: pinhole-320 and fisheye-320)")
     ap.add_argument("--landing", action="store_true", help="also time a camera-mode lockstep landing")
+    ap.add_argument("--passes", type=int, default=1,
+                    help="run each sequence N times and also report the median of per-frame best times")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     pin = _pin_one_core()
@@ -130,11 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     report: dict[str, object] = {"machine": describe()}
     for cam in args.camera or ["pinhole-320", "fisheye-320"]:
         for spheres in (True, False):
-            r = bench_estimator(cam, args.frames, spheres)
+            r = bench_estimator(cam, args.frames, spheres, args.passes)
             label = f"{cam}, {'3 spheres' if spheres else 'no obstacles'}"
             report[label] = r
+            best = f", best of {args.passes}: median {r['best_median_ms']:.2f} ms" if args.passes > 1 else ""
             print(f"estimator {label:28s} {args.frames} frames: median {r['median_ms']:.2f} ms, p90 {r['p90_ms']:.2f} "
-                  f"ms (CPU: median {r['cpu_median_ms']:.2f} ms, p90 {r['cpu_p90_ms']:.2f} ms)  target <= 3 ms")
+                  f"ms (CPU: median {r['cpu_median_ms']:.2f} ms, p90 {r['cpu_p90_ms']:.2f} ms{best})  target <= 3 ms")
     if args.landing:
         r2 = bench_landing()
         report["landing"] = r2

@@ -181,7 +181,7 @@ class Estimator:
                 w = self._median_w(fit.w_ned_1_s)
                 obstacles = self._find_obstacles(step.ids, p1, p2, fit, dt)
                 for ob in obstacles:
-                    obstacle_of_track[np.isin(step.ids, ob.member_ids)] = ob.obstacle_id
+                    obstacle_of_track[ob.member_index] = ob.obstacle_id
             else:
                 status = fit.reason
         if w is None:
@@ -222,6 +222,8 @@ class Estimator:
         if w is None:
             return None
         self._w_window.append(w)
+        if len(self._w_window) == 1:  # the default (w_median_frames = 1): np.median would cost ~40 µs
+            return w
         out: FloatArray = np.median(np.stack(self._w_window), axis=0)
         return out
 
@@ -248,9 +250,9 @@ class Estimator:
         budget = len(ids) // 3 - sum(len(ob.member_ids) for ob in obstacles)
         out = []
         for ob in obstacles:
-            sel = np.isin(ids, ob.member_ids)
-            missing = min(want - int(sel.sum()), budget)
-            if missing <= 0 or not sel.any():
+            sel = ob.member_index  # indices into this step's tracks (ids, px)
+            missing = min(want - len(sel), budget)
+            if missing <= 0 or len(sel) == 0:
                 continue
             budget -= missing
             lo, hi = px[sel].min(axis=0), px[sel].max(axis=0)

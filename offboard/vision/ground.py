@@ -80,6 +80,16 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
+_EYE3 = np.eye(3)
+
+
+def cross_const(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise a × b for N×3 ``a`` and one 3-vector ``b``: a @ [b]×ᵀ, one matrix product."""
+    x, y, z = b.tolist()
+    out: FloatArray = a @ np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return out
+
+
 class _Problem:
     """The linear model r_j(u) = p2_j × (p1_j − (p1_j·η) u), in closed form.
 
@@ -89,27 +99,52 @@ class _Problem:
     def __init__(self, p1: FloatArray, p2: FloatArray) -> None:
         self.p1, self.p2 = p1, p2
         self.pz = p1[:, 2]
-        self.g = p1 - np.einsum("ni,ni->n", p2, p1)[:, None] * p2  # p1 − (p2·p1) p2
+        c12 = np.einsum("ni,ni->n", p2, p1)[:, None]
+        self.g = p1 - c12 * p2  # p1 − (p2·p1) p2
+        # For the residuals: with a = p2 × p1, r = a − (p1·η) p2 × u, and
+        # |r|² = a·a − 2 (p1·η) u·(a × p2) + (p1·η)² (|p2|² |u|² − (p2·u)²): two mat-vec products per
+        # evaluation instead of an N×3 cross product (the fit evaluates them ~10 times a frame).
+        a = cross(p2, p1)
+        self.aa = np.einsum("ni,ni->n", a, a)
+        self.pp2 = np.einsum("ni,ni->n", p2, p2)
+        self.b = p1 * self.pp2[:, None] - c12 * p2  # a × p2 = (p2 × p1) × p2
+        self.two_pz = 2.0 * self.pz
+        self.pz2 = self.pz * self.pz
 
     def residuals(self, u: FloatArray) -> FloatArray:
-        r = cross(self.p2, self.p1 - self.pz[:, None] * u)
-        out: FloatArray = np.sqrt(np.einsum("ni,ni->n", r, r))
+        p2u = self.p2 @ u
+        r2 = self.aa - self.two_pz * (self.b @ u) + self.pz2 * (self.pp2 * float(u @ u) - p2u * p2u)
+        out: FloatArray = np.sqrt(np.maximum(r2, 0.0))
         return out
 
     def solve(self, wts: FloatArray, condition: bool = False) -> tuple[FloatArray, float] | None:
         """Weighted least squares; with ``condition`` also the normal matrix's eigenvalue ratio (else 1)."""
-        wz = wts * self.pz * self.pz
-        N = np.sum(wz) * np.eye(3) - (self.p2 * wz[:, None]).T @ self.p2
+        wz = wts * self.pz2
+        N = np.sum(wz) * _EYE3 - (self.p2 * wz[:, None]).T @ self.p2
         rhs = (wts * self.pz) @ self.g
+        cond = 1.0
         if condition:
             ev = np.linalg.eigvalsh(N)
             if not ev[-1] > 0.0 or not ev[0] > 0.0:
                 return None
-            return np.linalg.solve(N, rhs), float(ev[0] / ev[-1])
-        try:
-            return np.linalg.solve(N, rhs), 1.0
-        except np.linalg.LinAlgError:
-            return None
+            cond = float(ev[0] / ev[-1])
+        x = solve3(N, rhs)
+        return None if x is None else (x, cond)
+
+
+def solve3(a: FloatArray, b: FloatArray) -> FloatArray | None:
+    """x with a x = b for one 3×3 system, by cofactors in float arithmetic (np.linalg.solve's overhead is
+    ~10× the arithmetic at this size); None when a is singular (or not finite)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a.tolist()
+    b0, b1, b2 = b.tolist()
+    c00, c01, c02 = a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not math.isfinite(det) or det == 0.0:
+        return None
+    x0 = (b0 * c00 + a01 * (a12 * b2 - b1 * a22) + a02 * (b1 * a21 - a11 * b2)) / det
+    x1 = (a00 * (b1 * a22 - a12 * b2) + b0 * c01 + a02 * (a10 * b2 - b1 * a20)) / det
+    x2 = (a00 * (a11 * b2 - b1 * a21) + a01 * (b1 * a20 - a10 * b2) + b0 * c02) / det
+    return np.array([x0, x1, x2])
 
 
 def fast_median(x: FloatArray) -> float:
@@ -223,7 +258,7 @@ def depth_scale(p1_ned: FloatArray, p2_ned: FloatArray, u: FloatArray) -> FloatA
     pz = p1_ned[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         a = cross(p2_ned, p1_ned) / pz[:, None]
-        c = cross(p2_ned, np.broadcast_to(u, p2_ned.shape))
+        c = cross_const(p2_ned, u)
         # p2 × (k p1/pz − u) = 0  ⇔  k a = c  →  least squares k.
         k = np.einsum("ni,ni->n", a, c) / np.einsum("ni,ni->n", a, a)
     out: FloatArray = np.where(pz > 0.0, k, np.nan)

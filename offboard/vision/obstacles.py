@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from offboard.vision.ground import cross, fast_median
+from offboard.vision.ground import cross, cross_const, fast_median
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -67,30 +67,70 @@ class ObstacleEstimate:
     member_ids: IntArray
     residual_rms_rad: float
     valid: bool
+    member_index: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # indices into this frame's tracks
 
 
 def _clusters(p: FloatArray, link_cos: float) -> list[IntArray]:
-    """Single-linkage groups of unit vectors closer than the link angle."""
+    """Single-linkage groups of unit vectors closer than the link angle, each sorted, in the order of their
+    first member.
+
+    Connected components by squaring the reachability matrix (each product doubles the path length that it
+    covers, so a chain of n links takes ⌈log2 n⌉ products): a few BLAS calls instead of a Python
+    breadth-first search over every candidate."""
     n = len(p)
     if n == 0:
         return []
-    adj = (p @ p.T) >= link_cos
-    label = np.full(n, -1)
-    groups: list[IntArray] = []
-    for s in range(n):
-        if label[s] >= 0:
-            continue
-        label[s] = len(groups)
-        frontier = [s]
-        members = [s]
-        while frontier:
-            i = frontier.pop()
-            for j in np.flatnonzero(adj[i] & (label < 0)):
-                label[j] = len(groups)
-                frontier.append(int(j))
-                members.append(int(j))
-        groups.append(np.array(sorted(members), dtype=np.int64))
-    return groups
+    reach = ((p @ p.T) >= link_cos).astype(np.float32)  # reflexive: the diagonal is 1
+    links = int(np.count_nonzero(reach))
+    while True:
+        reach = ((reach @ reach) > 0.0).astype(np.float32)
+        now = int(np.count_nonzero(reach))
+        if now == links:
+            break
+        links = now
+    first = np.argmax(reach, axis=1)  # the lowest index of each one's component names it
+    order = np.argsort(first, kind="stable")
+    cuts = np.flatnonzero(np.diff(first[order])) + 1
+    return [g.astype(np.int64) for g in np.split(order, cuts)]
+
+
+@dataclass(frozen=True)
+class _Terms:
+    """Per-track scalars of the sphere-flow misfit, computed once per frame.
+
+    With a = p2 × p1 and c = p2 × u, a track whose range (over h1) along p1 is ρ has the misfit vector
+    p2 × (ρ p1 − u)/|ρ p1 − u| = (ρ a − c)/|ρ p1 − u| = s a − t c with t = 1/|ρ p1 − u|, s = ρ t, and
+    |ρ p1 − u|² = ρ² (p1·p1) − 2ρ (p1·u) + u·u; so the misfit's square, s² a·a − 2 s t a·c + t² c·c, and
+    its Gauss–Newton normal equations need only these scalars per track and no N×3 array per trial."""
+
+    p1: FloatArray
+    aa: FloatArray
+    ac: FloatArray
+    cc: FloatArray
+    pp: FloatArray
+    pu: FloatArray
+    uu: float
+
+    @staticmethod
+    def of(p1: FloatArray, p2: FloatArray, u: FloatArray) -> _Terms:
+        a = cross(p2, p1)
+        c = cross_const(p2, u)
+        return _Terms(p1, np.einsum("ni,ni->n", a, a), np.einsum("ni,ni->n", a, c), np.einsum("ni,ni->n", c, c),
+                      np.einsum("ni,ni->n", p1, p1), p1 @ u, float(u @ u))
+
+    def take(self, index: IntArray) -> _Terms:
+        return _Terms(self.p1[index], self.aa[index], self.ac[index], self.cc[index], self.pp[index],
+                      self.pu[index], self.uu)
+
+    def st(self, rng: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(s, t) of the misfit s a − t c for ranges ``rng`` (…×N, over h1) along p1."""
+        t = 1.0 / np.sqrt(rng * (rng * self.pp - 2.0 * self.pu) + self.uu)
+        return rng * t, t
+
+    def squared(self, s: FloatArray, t: FloatArray) -> FloatArray:
+        """|s a − t c|² (rad²), never negative."""
+        out: FloatArray = np.maximum(s * (s * self.aa - 2.0 * t * self.ac) + t * t * self.cc, 0.0)
+        return out
 
 
 def _ranges(p1: FloatArray, centre: FloatArray, radius: float) -> FloatArray:
@@ -98,13 +138,6 @@ def _ranges(p1: FloatArray, centre: FloatArray, radius: float) -> FloatArray:
     pc = p1 @ centre
     disc = pc * pc - float(centre @ centre) + radius * radius
     out: FloatArray = pc - np.sqrt(np.maximum(disc, 0.0))
-    return out
-
-
-def _misfit(params: FloatArray, p1: FloatArray, p2: FloatArray, u: FloatArray) -> FloatArray:
-    """Angular misfit vectors (N×3) of the tracks for a sphere (cx, cy, cz, R), in units of h1."""
-    x = _ranges(p1, params[:3], float(params[3]))[:, None] * p1 - u
-    out: FloatArray = cross(p2, x / np.sqrt(np.einsum("ni,ni->n", x, x))[:, None])
     return out
 
 
@@ -122,7 +155,11 @@ class SphereFit:
 
     def misfit(self, p1: FloatArray, p2: FloatArray, u: FloatArray) -> FloatArray:
         """Each track's angular misfit (rad) to this sphere."""
-        out: FloatArray = np.linalg.norm(_misfit(np.concatenate([self.centre, [self.radius]]), p1, p2, u), axis=1)
+        return self._misfit(_Terms.of(p1, p2, u))
+
+    def _misfit(self, terms: _Terms) -> FloatArray:
+        s, t = terms.st(_ranges(terms.p1, self.centre, self.radius))
+        out: FloatArray = np.sqrt(terms.squared(s, t))
         return out
 
     def covers(self, p1: FloatArray, margin: float = 1.05) -> BoolArray:
@@ -133,13 +170,9 @@ class SphereFit:
         return out
 
 
-def _sphere(params: FloatArray, base: FloatArray, t1: FloatArray, t2: FloatArray, sin_b: float
-            ) -> tuple[FloatArray, float]:
-    """Centre (over h1) and radius of the sphere (a, b, d): direction base + a t1 + b t2, closest range d."""
-    direction = base + params[0] * t1 + params[1] * t2
-    direction = direction / np.linalg.norm(direction)
-    dist = float(params[2]) / (1.0 - sin_b)
-    return direction * dist, dist * sin_b
+def _unit3(x: float, y: float, z: float) -> tuple[float, float, float]:
+    n = math.sqrt(x * x + y * y + z * z)
+    return x / n, y / n, z / n
 
 
 def fit_sphere_flow(p1: FloatArray, p2: FloatArray, u: FloatArray, dt_s: float, cfg: ObstacleConfig,
@@ -153,81 +186,115 @@ def fit_sphere_flow(p1: FloatArray, p2: FloatArray, u: FloatArray, dt_s: float, 
     kept within β/2 of the cluster's mean (beyond that the tracks do not constrain it). ``start`` (centre
     direction, closest range over h1), e.g. a first fit on fewer tracks, starts the iterations there, and
     then ``warm_iterations`` suffice; ``free_direction`` False holds the direction at the start/mean."""
-    a = cross(p2, p1)
-    c = cross(p2, np.broadcast_to(u, p2.shape))
-    aa = np.einsum("ni,ni->n", a, a)
-    ok = aa > 1e-14
+    return _fit_sphere(_Terms.of(p1, p2, u), u, dt_s, cfg, free_direction, start)
+
+
+def _fit_sphere(terms: _Terms, u: FloatArray, dt_s: float, cfg: ObstacleConfig, free_direction: bool = True,
+                start: tuple[FloatArray, float] | None = None) -> SphereFit | None:
+    """``fit_sphere_flow`` on precomputed per-track terms (see _Terms).
+
+    Cost: every parameter set to evaluate (the point, its finite-difference neighbours, the damped trials
+    and their neighbours) is one row of a K×N array of scalars, so an iteration is one batched evaluation
+    and one 3×3 solve stack, whatever the number of tracks."""
+    p1 = terms.p1
+    ok = terms.aa > 1e-14
     if int(ok.sum()) < 4:
         return None
-    z = np.einsum("ni,ni->n", a, c)[ok] / aa[ok]  # per-track range / h1 (noisy near the focus of expansion)
+    z = terms.ac[ok] / terms.aa[ok]  # per-track range / h1 (noisy near the focus of expansion)
     z = z[z > 0.0]
     if len(z) < 4:
         return None
     if start is not None:
-        base = start[0] / np.linalg.norm(start[0])
+        bx, by, bz = _unit3(float(start[0][0]), float(start[0][1]), float(start[0][2]))
     else:
-        base = p1.mean(axis=0)
-        base /= np.linalg.norm(base)
-    t1 = np.cross(base, [1.0, 0.0, 0.0] if abs(base[0]) < 0.9 else [0.0, 1.0, 0.0])
-    t1 /= np.linalg.norm(t1)
-    t2 = np.cross(base, t1)
-    cos_pairs = np.clip(p1 @ p1.T, -1.0, 1.0)
-    beta = 0.5 * float(np.arccos(cos_pairs.min())) * (1.0 + 1.0 / len(p1))
+        m = p1.sum(axis=0)
+        bx, by, bz = _unit3(float(m[0]), float(m[1]), float(m[2]))
+    # t1 = base × (e1, or e2 when base is near e1), t2 = base × t1: the tangent plane at base.
+    if abs(bx) < 0.9:
+        t1x, t1y, t1z = _unit3(0.0, bz, -by)
+    else:
+        t1x, t1y, t1z = _unit3(-bz, 0.0, bx)
+    frame = np.array([[bx, by, bz], [t1x, t1y, t1z],
+                      [by * t1z - bz * t1y, bz * t1x - bx * t1z, bx * t1y - by * t1x]])
+    base = frame[0]
+    cos_min = min(1.0, max(-1.0, float((p1 @ p1.T).min())))
+    beta = 0.5 * math.acos(cos_min) * (1.0 + 1.0 / len(p1))
     sin_b = min(math.sin(max(beta, math.radians(1.0))), 0.95)
-    d0 = start[1] if start is not None and start[1] > 0.0 else float(np.sort(z)[len(z) // 5])  # 20th pct.
+    d0 = start[1] if start is not None and start[1] > 0.0 else float(np.partition(z, len(z) // 5)[len(z) // 5])
     params = np.array([0.0, 0.0, d0])
     lam = 1e-3
-    wts = np.ones(len(p1))
     free = 3 if free_direction else 1
+    cols = np.arange(3)[3 - free:]
     max_offset = math.tan(0.5 * beta)
+    cos2_b = 1.0 - sin_b * sin_b
+    lam_levels = np.array([1.0, 10.0, 100.0])
+    eye = np.eye(3)
 
-    def misfits(batch: FloatArray) -> FloatArray:
-        """Misfit vectors (K×N×3) for K parameter sets (a, b, d) at once (one numpy pass, not K)."""
-        direction = base + batch[:, :1] * t1 + batch[:, 1:2] * t2
-        direction /= np.sqrt(np.einsum("ki,ki->k", direction, direction))[:, None]
+    def evaluate(batch: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(s, t), K×N, for K parameter sets (a, b, d): one numpy pass for all of them."""
+        direction = batch[:, :2] @ frame[1:] + base
         dist = batch[:, 2] / (1.0 - sin_b)
-        centre = direction * dist[:, None]
+        centre = direction * (dist / np.sqrt(np.einsum("ki,ki->k", direction, direction)))[:, None]
         pc = centre @ p1.T  # K×N
-        disc = pc * pc - (dist * dist * (1.0 - sin_b * sin_b))[:, None]
-        rng = pc - np.sqrt(np.maximum(disc, 0.0))
-        x = rng[:, :, None] * p1[None] - u
-        x /= np.sqrt(np.einsum("kni,kni->kn", x, x))[:, :, None]
-        return cross(np.broadcast_to(p2, x.shape), x)
+        rng = pc - np.sqrt(np.maximum(pc * pc - (dist * dist * cos2_b)[:, None], 0.0))
+        return terms.st(rng)
 
-    r = misfits(params[None])[0]
+    def with_neighbours(points: FloatArray) -> FloatArray:
+        """Each point (M×3) followed by its ``free`` finite-difference neighbours: M(1 + free)×3."""
+        steps = 1e-6 * np.maximum(1.0, np.abs(points))
+        out = np.repeat(points, 1 + free, axis=0).reshape(len(points), 1 + free, 3)
+        out[:, 1 + np.arange(free), cols] += steps[:, cols]
+        return out.reshape(-1, 3)
+
+    def split(s: FloatArray, t: FloatArray, point: FloatArray, i: int
+              ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The point's (s, t) and their finite-difference derivatives (free×N) from block i of an evaluation."""
+        k = i * (1 + free)
+        steps = (1e-6 * np.maximum(1.0, np.abs(point)))[cols][:, None]
+        return s[k], t[k], (s[k + 1:k + 1 + free] - s[k]) / steps, (t[k + 1:k + 1 + free] - t[k]) / steps
+
+    s_all, t_all = evaluate(with_neighbours(params[None]))
+    s0, t0, ds, dt = split(s_all, t_all, params, 0)
     for _ in range(cfg.iterations if start is None else cfg.warm_iterations):
-        e = np.sqrt(np.einsum("nk,nk->n", r, r))
+        e2 = terms.squared(s0, t0)
+        e = np.sqrt(e2)
         k = cfg.huber_sigmas * max(cfg.noise_floor_rad, 1.4826 * fast_median(e))
         wts = np.where(e <= k, 1.0, k / np.maximum(e, 1e-15))
-        steps = 1e-6 * np.maximum(1.0, np.abs(params))
-        batch = np.repeat(params[None], free, axis=0)
-        cols = np.arange(3)[3 - free:]
-        batch[np.arange(free), cols] += steps[cols]
-        J = np.zeros((len(p1), 3, 3))
-        J[:, :, cols] = np.moveaxis((misfits(batch) - r[None]) / steps[cols][:, None, None], 0, 2)
-        JtJ = np.einsum("n,nki,nkj->ij", wts, J, J)
-        if not free_direction:
-            JtJ[0, 0] = JtJ[1, 1] = 1.0  # the direction's rows are zero: keep the system regular
-        Jtr = np.einsum("n,nki,nk->i", wts, J, r)
-        cost = float(wts @ np.einsum("nk,nk->n", r, r))
+        # Gauss–Newton on the misfit vectors s a − t c (see _Terms), with J = ds a − dt c:
+        # JᵀWJ = P dsᵀ + Q dtᵀ and JᵀWr = P s + Q t, P = w (a·a ds − a·c dt), Q = w (c·c dt − a·c ds).
+        wa, wac, wc = wts * terms.aa, wts * terms.ac, wts * terms.cc
+        pm, qm = ds * wa - dt * wac, dt * wc - ds * wac
+        if free_direction:
+            JtJ = pm @ ds.T + qm @ dt.T
+            Jtr = pm @ s0 + qm @ t0
+        else:  # only d is fitted: the direction's rows are zero, identity keeps the system regular
+            JtJ = eye.copy()
+            JtJ[2, 2] = float((pm @ ds.T + qm @ dt.T)[0, 0])
+            Jtr = np.array([0.0, 0.0, float((pm @ s0 + qm @ t0)[0])])
+        cost = float(wts @ e2)
         # Levenberg–Marquardt: try three damping levels in one pass, keep the best that lowers the cost.
-        lams = lam * np.array([1.0, 10.0, 100.0])
-        trials = np.stack([params - np.linalg.solve(JtJ + lm * np.diag(np.diag(JtJ) + 1e-12), Jtr) for lm in lams])
+        lams = lam * lam_levels
+        systems = JtJ + lams[:, None, None] * (np.diag(JtJ) + 1e-12)[None, None, :] * eye
+        trials = params - np.linalg.solve(systems, Jtr[:, None])[:, :, 0]  # Jtr broadcast over the 3 systems
         trials[:, 2] = np.maximum(trials[:, 2], 1e-6)
         # The centre stays within β/2 of the cluster's mean direction: beyond, the tracks do not constrain it.
         off = np.hypot(trials[:, 0], trials[:, 1])
-        shrink = np.minimum(1.0, max_offset / np.maximum(off, 1e-12))
-        trials[:, :2] *= shrink[:, None]
-        rt = misfits(trials)
-        costs = np.einsum("n,kn->k", wts, np.einsum("knj,knj->kn", rt, rt))
+        trials[:, :2] *= np.minimum(1.0, max_offset / np.maximum(off, 1e-12))[:, None]
+        s_all, t_all = evaluate(with_neighbours(trials))
+        rows = np.arange(3) * (1 + free)
+        costs = terms.squared(s_all[rows], t_all[rows]) @ wts
         best = int(np.argmin(costs))
         if costs[best] < cost:
-            params, r = trials[best], rt[best]
+            params = trials[best]
+            s0, t0, ds, dt = split(s_all, t_all, params, best)
             lam = lams[best] * 0.3
         else:
             lam *= 1000.0
-    e = np.linalg.norm(r, axis=1)
-    centre, radius = _sphere(params, base, t1, t2, sin_b)
+    e2 = terms.squared(s0, t0)
+    direction = base + params[0] * frame[1] + params[1] * frame[2]
+    dist = float(params[2]) / (1.0 - sin_b)
+    centre = direction * (dist / float(np.linalg.norm(direction)))
+    radius = dist * sin_b
     c1 = float(np.linalg.norm(centre))
     moved = centre - u
     c2 = float(np.linalg.norm(moved))
@@ -235,7 +302,7 @@ def fit_sphere_flow(p1: FloatArray, p2: FloatArray, u: FloatArray, dt_s: float, 
     if not d2 > 0.0:
         return None
     rate = (c2 - c1) / (dt_s * d2)
-    return SphereFit(centre, radius, moved / c2, rate, math.asin(min(1.0, radius / c2)), float(np.sqrt(np.mean(e * e))))
+    return SphereFit(centre, radius, moved / c2, rate, math.asin(min(1.0, radius / c2)), float(np.sqrt(np.mean(e2))))
 
 
 @dataclass
@@ -263,6 +330,8 @@ class ObstacleTracker:
         fit, yet those tracks carry most of its divergence."""
         cfg = self.config
         idx = np.flatnonzero(candidates)
+        if len(idx) < cfg.min_cluster_tracks:
+            idx = idx[:0]  # no cluster could be large enough: skip the clustering
         g_res = np.full(len(p1), np.inf) if ground_residual_rad is None else np.where(
             np.isnan(ground_residual_rad), np.inf, ground_residual_rad)
         claimed = np.zeros(len(p1), bool)
@@ -270,23 +339,28 @@ class ObstacleTracker:
         owner: dict[int, int] = {}
         taken: set[int] = set()
         groups = _clusters(p2[idx], math.cos(cfg.link_angle_rad))
+        terms: _Terms | None = None  # per-track misfit terms, computed once for every cluster's fits
         for g in sorted(groups, key=len, reverse=True):
             if len(g) < cfg.min_cluster_tracks:
                 continue
             members = idx[g]
             votes = Counter(self._owner[int(t)] for t in track_ids[members] if int(t) in self._owner)
             oid = next((o for o, _ in votes.most_common() if o not in taken), None)
+            if terms is None:
+                terms = _Terms.of(p1, p2, u)
             # A cold start each frame: starting from the previous frame's sphere was measured to bias ḋ/d
             # (fisheye, head-on: −12 % against −6 %), so the previous fit only seeds the refit below.
-            fit = fit_sphere_flow(p1[members], p2[members], u, dt_s, cfg)
+            fit = _fit_sphere(terms.take(members), u, dt_s, cfg)
             if fit is None:
                 continue
-            join = fit.covers(p1) & ~claimed & (fit.misfit(p1, p2, u) < g_res)
+            on_disc = np.flatnonzero(fit.covers(p1) & ~claimed)
+            join = np.zeros(len(p1), bool)
+            join[on_disc[fit._misfit(terms.take(on_disc)) < g_res[on_disc]]] = True
             join[members] = True
-            if int(join.sum()) > len(members) + 2:  # refit only for a real gain (a fit costs ~0.5 ms)
+            if int(join.sum()) > len(members) + 2:  # refit only for a real gain
                 members = np.flatnonzero(join)
                 again = (fit.centre, float(np.linalg.norm(fit.centre)) - fit.radius)
-                fit = fit_sphere_flow(p1[members], p2[members], u, dt_s, cfg, start=again) or fit
+                fit = _fit_sphere(terms.take(members), u, dt_s, cfg, start=again) or fit
             claimed[members] = True
             ids = track_ids[members]
             if oid is None:
@@ -297,7 +371,8 @@ class ObstacleTracker:
                 owner[int(t)] = oid
             c = fit.bearing
             out.append(ObstacleEstimate(oid, (float(c[0]), float(c[1]), float(c[2])), fit.rate_1_s,
-                                        fit.angular_radius_rad, ids, fit.rms_rad, math.isfinite(fit.rate_1_s)))
+                                        fit.angular_radius_rad, ids, fit.rms_rad, math.isfinite(fit.rate_1_s),
+                                        members))
         alive = set(track_ids.tolist())
         self._owner = {t: o for t, o in self._owner.items() if t in alive}
         self._owner.update(owner)

@@ -56,6 +56,11 @@ class TargetConfig:
     upsample_below_px: float = 30.0  # a marker smaller than this is searched at twice the resolution
     full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
     upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
+    # In the window around the last detection the marker spans about 1/(1 + 2 roi_margin) of it, so contours
+    # shorter than this fraction of the window's size (ground texture, the marker's own cells) cannot be it;
+    # skipping them halves the window search (0.5 → 0.25 ms). A marker's contour has ≥ 2.8 points per side
+    # pixel, so it is kept down to ~0.2× the last side (OpenCV's default rate is 0.03).
+    roi_min_perimeter_rate: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -69,19 +74,21 @@ class TargetEstimate:
     age_s: float
 
 
+def _cross(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 def centre_bearing(corner_bearings: FloatArray) -> FloatArray | None:
     """The bearing of a planar square's centre from its four corner bearings (4×3, in order around it)."""
-    c = corner_bearings
-    d1 = np.cross(c[0], c[2])
-    d2 = np.cross(c[1], c[3])
-    x = np.cross(d1, d2)
-    n = float(np.linalg.norm(x))
+    c0, c1, c2, c3 = (tuple(r) for r in np.asarray(corner_bearings, dtype=np.float64).tolist())
+    # On 3-vectors, float arithmetic beats np.cross's generality by ~10×.
+    x = _cross(_cross(c0, c2), _cross(c1, c3))
+    n = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
     if not n > 1e-12:
         return None
-    x /= n
-    if float(x @ c.sum(axis=0)) < 0.0:
-        x = -x
-    return x
+    toward = sum(x[i] * (c0[i] + c1[i] + c2[i] + c3[i]) for i in range(3))
+    sign = -1.0 if toward < 0.0 else 1.0
+    return np.array([sign * x[0] / n, sign * x[1] / n, sign * x[2] / n])
 
 
 class MarkerDetector:
@@ -91,16 +98,23 @@ class MarkerDetector:
         if not config.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, config.dictionary):
             raise ValueError(f"not a cv2.aruco dictionary: {config.dictionary}")
         self.config = config
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary))
+        self._detector = cv2.aruco.ArucoDetector(dictionary, self._parameters())
+        roi = self._parameters()
+        roi.minMarkerPerimeterRate = config.roi_min_perimeter_rate
+        self._roi_detector = cv2.aruco.ArucoDetector(dictionary, roi)
+        self._last_box: tuple[int, int, int, int] | None = None
+        self._last_side = 0.0
+        self._missed = 0
+
+    @staticmethod
+    def _parameters() -> cv2.aruco.DetectorParameters:
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         # Bits are sampled on a warped grid of this many pixels per cell; OpenCV's 4 loses small, blurred
         # markers (a 20-px marker seen at 9 m through the fisheye is not decoded at 4, is at 10).
         params.perspectiveRemovePixelPerCell = 10
-        self._detector = cv2.aruco.ArucoDetector(
-            cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary)), params)
-        self._last_box: tuple[int, int, int, int] | None = None
-        self._last_side = 0.0
-        self._missed = 0
+        return params
 
     def reset(self) -> None:
         """Forget where the marker was."""
@@ -118,7 +132,7 @@ class MarkerDetector:
         if self._last_box is not None:
             x0, y0, x1, y1 = self._last_box
             up = 2 if self._last_side < self.config.upsample_below_px else 1
-            found = self._detect_in(frame[y0:y1, x0:x1], (x0, y0), up)
+            found = self._detect_in(frame[y0:y1, x0:x1], (x0, y0), up, window=True)
             if found is not None:
                 return found
         found = None
@@ -134,11 +148,12 @@ class MarkerDetector:
             self._missed = 0
         return found
 
-    def _detect_in(self, img: NDArray[np.uint8], offset: tuple[int, int], up: int) -> FloatArray | None:
+    def _detect_in(self, img: NDArray[np.uint8], offset: tuple[int, int], up: int, window: bool = False
+                   ) -> FloatArray | None:
         if img.shape[0] < 8 or img.shape[1] < 8:
             return None
         search = cv2.resize(img, None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC) if up > 1 else img
-        corners, ids, _ = self._detector.detectMarkers(search)
+        corners, ids, _ = (self._roi_detector if window else self._detector).detectMarkers(search)
         if ids is None or len(ids) == 0:
             return None
         for c, i in zip(corners, ids.ravel(), strict=True):

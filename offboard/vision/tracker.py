@@ -38,6 +38,10 @@ class TrackerConfig:
     lk_iterations: int = 10
     lk_epsilon_px: float = 0.03
     fb_threshold_px: float = 0.5
+    # Pyramid levels of the backward pass (None: as the forward pass). It starts at the forward pass's origin,
+    # so 0 halves its cost (0.46 → 0.23 ms for 120 tracks), but was measured to accept more tracks that slide
+    # along edges (w's median error up ~0.05 points in 6 of 8 rendered landings): off by default.
+    fb_pyramid_levels: int | None = None
     border_px: float = 4.0  # tracks closer than this to the image edge are dropped
     min_eigen_threshold: float = 1e-3  # LK's own rejection of flat windows
     grid: tuple[int, int] = (4, 3)  # detection cells across × down, each with an equal share of max_tracks
@@ -78,6 +82,7 @@ class Tracker:
         self._ids = np.zeros(0, np.int64)
         self._px = np.zeros((0, 2), np.float32)
         self._next_id = 0
+        self._step_mask: NDArray[np.uint8] | None = None
 
     def reset(self) -> None:
         """Forget every track (after a frame gap: the old positions no longer predict the new ones)."""
@@ -104,6 +109,7 @@ class Tracker:
         if self._prev is not None and self._prev.shape != frame.shape:
             self.reset()
         result = _empty_step()
+        self._step_mask = None  # the detection mask of this step, built on first use
         if self._prev is not None and len(self._ids) > 0:
             result = self._track(frame, predicted_px)
         detected = 0
@@ -130,7 +136,8 @@ class Tracker:
                                               criteria=crit, flags=flags, minEigThreshold=cfg.min_eigen_threshold)
         back_guess = p0.copy()
         pb, st2, _ = cv2.calcOpticalFlowPyrLK(frame, self._prev, p1, back_guess, winSize=win,
-                                              maxLevel=cfg.pyramid_levels, criteria=crit,
+                                              maxLevel=cfg.pyramid_levels if cfg.fb_pyramid_levels is None
+                                              else cfg.fb_pyramid_levels, criteria=crit,
                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
                                               minEigThreshold=cfg.min_eigen_threshold)
         p1 = p1.reshape(-1, 2)
@@ -191,16 +198,46 @@ class Tracker:
         return self._add(found)
 
     def _exclusion_mask(self, h: int, w: int) -> NDArray[np.uint8]:
+        """Where new corners may go: inside the border, off every live track. Built once per step and kept
+        up to date by ``_add`` (the grid and each focus box share it; drawing ~100 discs costs ~0.1 ms)."""
+        if self._step_mask is not None and self._step_mask.shape == (h, w):
+            return self._step_mask
         cfg = self.config
         mask = np.zeros((h, w), np.uint8)
         b = int(np.ceil(cfg.border_px)) + cfg.window_px // 2
         mask[b:h - b, b:w - b] = 255
         if self._mask is not None:
             mask &= self._mask
-        r = max(1, round(cfg.min_distance_px))
-        for x, y in self._px:
-            cv2.circle(mask, (round(float(x)), round(float(y))), r, 0, -1)
+        self._step_mask = mask
+        self._exclude(self._px)
         return mask
+
+    def _box_mask(self, h: int, w: int, x0: int, y0: int, x1: int, y1: int) -> NDArray[np.uint8]:
+        """The exclusion mask's window [y0:y1, x0:x1]: sliced from this step's mask when there is one, else
+        drawn for the window alone (only the tracks near it), ~4× cheaper than the whole mask for a box."""
+        if self._step_mask is not None and self._step_mask.shape == (h, w):
+            return self._step_mask[y0:y1, x0:x1]
+        cfg = self.config
+        mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        b = int(np.ceil(cfg.border_px)) + cfg.window_px // 2
+        ya, yb, xa, xb = max(b, y0) - y0, min(h - b, y1) - y0, max(b, x0) - x0, min(w - b, x1) - x0
+        if ya < yb and xa < xb:
+            mask[ya:yb, xa:xb] = 255
+        if self._mask is not None:
+            mask &= self._mask[y0:y1, x0:x1]
+        r = max(1, round(cfg.min_distance_px))
+        ip = np.rint(self._px).astype(np.int64)
+        near = (ip[:, 0] >= x0 - r) & (ip[:, 0] < x1 + r) & (ip[:, 1] >= y0 - r) & (ip[:, 1] < y1 + r)
+        for x, y in (ip[near] - np.array([x0, y0])).tolist():
+            cv2.circle(mask, (x, y), r, 0, -1)
+        return mask
+
+    def _exclude(self, px: NDArray[np.float32]) -> None:
+        if self._step_mask is None:
+            return
+        r = max(1, round(self.config.min_distance_px))
+        for x, y in np.rint(px).astype(np.int64).tolist():  # rint rounds half to even, as round() does
+            cv2.circle(self._step_mask, (x, y), r, 0, -1)
 
     def _detect_in_box(self, frame: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int, n: int) -> int:
         cfg = self.config
@@ -208,7 +245,7 @@ class Tracker:
         x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
         if n <= 0 or x1 - x0 < 8 or y1 - y0 < 8:
             return 0
-        mask = self._exclusion_mask(h, w)[y0:y1, x0:x1]
+        mask = self._box_mask(h, w, x0, y0, x1, y1)
         sub = frame[y0:y1, x0:x1]
         corners = cv2.goodFeaturesToTrack(sub, n, cfg.quality_level, 0.75 * cfg.min_distance_px, mask=mask,
                                           blockSize=cfg.block_size_px)
@@ -227,4 +264,5 @@ class Tracker:
         self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + n, dtype=np.int64)])
         self._px = np.concatenate([self._px, new])
         self._next_id += n
+        self._exclude(new)
         return n
