@@ -17,8 +17,12 @@ Why the textures look the way they do — they must not fake optical flow:
 - Landing marker: an ArUco marker (cv2.aruco, DICT_4X4_50 id 0 by default) of side ``marker_size_m`` (the
   black square, ArUco's convention) centred on the target, axis-aligned: marker image right = east, image
   down = south, so a level camera at yaw 0 with the default mounting sees it upright. A white quiet zone one
-  cell wide surrounds it. It is sampled from a premultiplied-alpha mip pyramid with trilinear blending by
-  footprint (continuous again), so its edges antialias into the ground.
+  cell wide surrounds it; cells and quiet zone are printed at ``marker_black_dn``/``marker_white_dn``. It is
+  sampled from a mip pyramid (one atlas image) with trilinear blending by footprint (continuous again), and
+  blended over the ground by the exact box coverage of the pixel's footprint, so its edges antialias into
+  the ground. The print has a fine texture (``marker_texture_dn``): the ground's tiles at the three finest
+  texel sizes, own rotations and offsets, faded by footprint like the ground, so that near touchdown, where
+  the marker fills the view, a tracker finds corners on it; higher up it averages out.
 - Spheres: a texture fixed to the sphere — a sum of 3-D cosines of the hit point relative to the centre, in
   four wavelength bands from r/24 to r/1.5 with six evenly spread directions each (no stripes), each faded by
   the footprint like the ground octaves — on a Lambert-shaded base with a fixed sun (the shading moves with
@@ -47,6 +51,10 @@ from sitl_mock.world import Sphere
 
 F32 = npt.NDArray[np.float32]
 U8 = npt.NDArray[np.uint8]
+_Layer = tuple[tuple[slice, slice], "npt.NDArray[np.float32]", "npt.NDArray[np.float32]"]
+"""A layer over the image: its box (rows, columns), α·luminance and 1 − α on it."""
+_Octave = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float, F32]
+"""A texture octave: ground → texel matrix (2×2), texel offset (2), weight offset beta, tile."""
 
 TILE_TEXELS = 256
 OCTAVE_TEXEL_M = (0.001, 0.004, 0.016, 0.064, 0.256, 1.024, 4.096)
@@ -57,10 +65,11 @@ _LATTICE_STEP = 4  # px between lattice points
 _SMOOTH_WEIGHT = 2.5  # weight-ramp value (1 = full) from which an octave is smooth enough: ≥ 2^4.5 px per texel
 _MIN_RAY_DOWN = 1e-4  # a ray with a smaller downward component is treated as parallel to the ground
 _MARKER_CELL_TEXELS = 64  # texels per marker cell at pyramid level 0
+_ATLAS_PAD = 3  # white texels around each pyramid level in the atlas (bilinear reads one beyond the clamp)
 MARKER_TEXTURE_OCTAVES = 3
 """The marker's print texture uses the finest ground octaves' texel sizes (1, 4, 16 mm: features 4 mm … 0.26 m),
 so it is seen only near touchdown (fisheye-320: below ~2 m; pinhole-320: below ~4 m) and averages out higher up."""
-_MARKER_TEXTURE_SEED = 0x4D4B  # second seed word of the marker texture's generator (the ground's draws stay as they were)
+_MARKER_TEXTURE_SEED = 0x4D4B  # second seed word of the marker texture's generator (the ground's draws stay)
 _SPHERE_BANDS = 4  # sphere texture: wavelength bands of six waves each
 _SUN_NED = (0.3, 0.2, -0.93)  # towards the sun (up is −z), normalized below
 
@@ -112,7 +121,7 @@ def render_settings_from_section(section: dict[str, Any], source: str, prefix: s
             raise ConfigError(f"{source}: {p}.{key}: must be > 0")
     for key in ("ground_contrast_dn", "sphere_contrast_dn", "blur_sigma_px", "noise_sigma_dn", "exposure_flicker",
                 "marker_texture_dn"):
-        if not getattr(s, key) >= 0.0:  # NaN too
+        if not getattr(s, key) >= 0.0:
             raise ConfigError(f"{source}: {p}.{key}: must be >= 0")
     if not 0.0 <= s.marker_black_dn < s.marker_white_dn <= 255.0:
         raise ConfigError(f"{source}: {p}.marker_black_dn: need 0 <= marker_black_dn < marker_white_dn <= 255")
@@ -144,29 +153,37 @@ class Renderer:
         rays_cam = camera.pixel_rays().reshape(-1, 3).astype(np.float64)
         self._rays_body = np.ascontiguousarray((camera.body_from_camera @ rays_cam.T).astype(np.float32))  # 3×N
         pa = camera.pixel_angle_rad().reshape(-1).astype(np.float64)
-        self._log2_pa = np.log2(np.maximum(pa, 1e-9)).astype(np.float32)
+        self._q_pa = (-np.log2(np.maximum(pa, 1e-9)) / (_FADE_HI - _FADE_LO)).astype(np.float32)  # see render
         self._pa = pa.astype(np.float32)
+        self._pa_min = float(np.maximum(pa, 1e-9).min())
         rng = np.random.default_rng(s.seed)
         self._tiles = [_band_limited_tile(rng) for _ in OCTAVE_TEXEL_M]
         angles = rng.uniform(0.0, 2.0 * math.pi, len(OCTAVE_TEXEL_M))
         offsets = rng.uniform(0.0, TILE_TEXELS, (len(OCTAVE_TEXEL_M), 2))
-        self._octaves = [
-            (np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]]) / s_m, off, s_m)
-            for a, off, s_m in zip(angles, offsets, OCTAVE_TEXEL_M, strict=True)
+        self._octaves: list[_Octave] = [
+            (_octave_matrix(a, s_m), off, _octave_beta(s_m), tile)
+            for a, off, s_m, tile in zip(angles, offsets, OCTAVE_TEXEL_M, self._tiles, strict=True)
         ]
         self._marker_levels = _marker_pyramid(s.marker_dictionary, s.marker_id, s.marker_black_dn, s.marker_white_dn)
+        self._atlas, atlas_tabs = _marker_atlas(self._marker_levels, s.marker_white_dn)
+        self._atlas_luts = _atlas_luts(atlas_tabs)
         # The print texture: the ground's tiles at its finest texel sizes, with their own rotations and offsets
         # (from a generator of their own, so the ground's draws are unchanged), uncorrelated with the ground.
         mrng = np.random.default_rng((s.seed, _MARKER_TEXTURE_SEED))
         m_angles = mrng.uniform(0.0, 2.0 * math.pi, MARKER_TEXTURE_OCTAVES)
         m_offsets = mrng.uniform(0.0, TILE_TEXELS, (MARKER_TEXTURE_OCTAVES, 2))
-        self._marker_octaves = [
-            (np.array([[math.cos(a), math.sin(a)], [-math.sin(a), math.cos(a)]]) / s_m, off, s_m, self._tiles[k])
-            for k, (a, off, s_m) in enumerate(zip(m_angles, m_offsets, OCTAVE_TEXEL_M, strict=False))
+        self._marker_octaves: list[_Octave] = [
+            (_octave_matrix(a, s_m), off, _octave_beta(s_m), tile)
+            for a, off, s_m, tile in zip(m_angles, m_offsets, OCTAVE_TEXEL_M, self._tiles, strict=False)
         ]
         cells = self._marker_bits(s) + 2  # marker side in cells: the bits plus the black border
         self._marker_texel_m = s.marker_size_m / (cells * _MARKER_CELL_TEXELS)
         self._patch_half_m = self._marker_levels[0].shape[0] * self._marker_texel_m / 2.0  # incl. quiet zone
+        # The marker is not drawn where a pixel's footprint is more than 16 patches wide (its coverage α is then
+        # < 1/256, < 0.4 DN): that keeps the box it is computed on small.
+        self._marker_max_footprint_m = 32.0 * self._patch_half_m
+        # The footprint from which on every ground octave's weight is 0 (see render).
+        self._dead_footprint_m = OCTAVE_TEXEL_M[-1] * 2.0**-_FADE_LO
         sun = np.array(_SUN_NED)
         self._sun = sun / np.linalg.norm(sun)
         self._sphere_waves = [_sphere_waves(rng, o.radius_m) for o in scene.obstacles]
@@ -179,8 +196,6 @@ class Renderer:
         lrays = camera.unproject(np.column_stack([gx.ravel(), gy.ravel()]))
         self._lattice_shape = gx.shape
         self._lattice_rays_body = np.ascontiguousarray((camera.body_from_camera @ lrays.T).astype(np.float32))
-        ux, uy = np.meshgrid((np.arange(w) - lx[0]) / st, (np.arange(h) - ly[0]) / st)
-        self._lattice_up = (ux.astype(np.float32), uy.astype(np.float32))
 
     @staticmethod
     def _marker_bits(s: RenderSettings) -> int:
@@ -213,70 +228,125 @@ class Renderer:
         ground = dz > _MIN_RAY_DOWN
         if height <= 0.0:
             ground[:] = False  # at or below the ground plane nothing but the plane's edge-on line is visible
+        h_pos = max(height, 0.0)
         dz_c = np.maximum(dz, np.float32(_MIN_RAY_DOWN))
-        t = np.float32(max(height, 0.0)) / dz_c  # range to the ground (finite everywhere; sky masked later)
-        # log2 footprint = log2(h · pa / dz²): range h/dz over cos(incidence) dz.
-        log2_fp = np.log2(dz_c)
-        log2_fp *= np.float32(-2.0)
-        log2_fp += self._log2_pa
-        log2_fp += np.float32(math.log2(max(height, 1e-9)))
-        gn, ge = d[0] * t, d[1] * t  # ground point − camera, north and east (m)
+        # q = −log2(footprint) / (hi − lo), footprint = h · pa / dz² (range h/dz over cos(incidence) dz): every
+        # texture weight is clip(beta_k + q, 0, 1). Pixels off the ground (dz clamped) get weight 0 everywhere.
+        inv_ramp = np.float32(1.0 / (_FADE_HI - _FADE_LO))
+        q = np.log2(dz_c)
+        q *= np.float32(2.0) * inv_ramp
+        q += self._q_pa
+        q += np.float32(-math.log2(max(height, 1e-9)) / (_FADE_HI - _FADE_LO))
+        t = np.float32(h_pos) / dz_c  # range to the ground (finite everywhere; sky masked later)
+        gn = (d[0] * t).reshape(h_img, w_img)  # ground point − camera, north and east (m)
+        ge = (d[1] * t).reshape(h_img, w_img)
+        # The ground texture's copy of them: rays whose footprint is too large for any octave to count are cut at
+        # the range where that begins (their weights are 0 anyway), so the coordinates stay bounded and most
+        # octaves need no per-pixel fold into the tile period.
+        dz_dead = self._dead_dz(h_pos)
+        if dz_dead > _MIN_RAY_DOWN:
+            t_g = np.minimum(t, np.float32(h_pos / dz_dead))  # = h / max(dz, dz_dead)
+            gn_g, ge_g = (d[0] * t_g).reshape(h_img, w_img), (d[1] * t_g).reshape(h_img, w_img)
+        else:
+            gn_g, ge_g = gn, ge
+        q2 = q.reshape(h_img, w_img)
+        ground2 = ground.reshape(h_img, w_img)
         o_ne = (float(o[0]), float(o[1]))
-        if self._marker_covers_frame(gn, ge, log2_fp, ground, o_ne):
+        layer = self._marker_layer(gn, ge, q2, ground2, o_ne)
+        if self._marker_covers_frame(gn, ge, q2, ground2, o_ne):
             # Near touchdown over the target the marker and its quiet zone fill the view: the ground under
             # them (weight 1 − alpha = 0 everywhere) need not be computed.
-            img = np.full(gn.size, np.float32(s.ground_mean_dn), np.float32)
+            img = np.full((h_img, w_img), np.float32(s.ground_mean_dn), np.float32)
         else:
-            img = self._ground(gn, ge, log2_fp, ground, o_ne, (r_nb, height))
-        img = self._draw_marker(img, gn, ge, log2_fp, ground, o_ne)
-        np.putmask(img, ~ground, np.float32(s.sky_dn))
+            # Nor is it computed under the opaque part of the marker where that spares a texture octave whole
+            # rows or columns of its box: the octaves' boxes are found from q with those pixels left out.
+            q_seen = q2
+            if layer is not None:
+                q_seen = q2.copy()
+                np.putmask(q_seen[layer[0]], layer[2] == 0.0, np.float32(-np.inf))
+            img = self._ground(gn_g, ge_g, q2, q_seen, ground2, o_ne, (r_nb, height))
+        if layer is not None:
+            self._blend(img, layer)
+        flat = img.reshape(-1)
+        np.putmask(flat, ~ground, np.float32(s.sky_dn))
         if self.scene.obstacles:
-            self._draw_spheres(img, d, np.where(ground, t, np.float32(np.inf)), (float(o[0]), float(o[1]), float(o[2])))
-        return self._finish(img.reshape(h_img, w_img), state.time_s)
+            # The range to the ground behind each pixel, ∞ off the ground (h / 0; a branch-free mask, which
+            # is several times cheaper than a masked store over a fisheye's ragged sky).
+            if h_pos > 0.0:
+                depth = dz_c * ground  # dz_c > 0: +0 off the ground, so +∞
+                with np.errstate(divide="ignore"):
+                    np.divide(np.float32(h_pos), depth, out=depth)
+            else:
+                depth = np.full(dz.shape, np.float32(np.inf), np.float32)
+            self._draw_spheres(flat, d, depth, (float(o[0]), float(o[1]), float(o[2])))
+        return self._finish(img, state.time_s)
+
+    def _dead_dz(self, height: float) -> float:
+        """The ray's downward component below which every pixel's footprint exceeds ``_dead_footprint_m``."""
+        return math.sqrt(height * self._pa_min / self._dead_footprint_m)
 
     def _ground(
         self,
         gn: F32,
         ge: F32,
-        log2_fp: F32,
+        q: F32,
+        q_seen: F32,
         ground: npt.NDArray[np.bool_],
         o_ne: tuple[float, float],
         pose: tuple[F32, float],
     ) -> F32:
         s = self.settings
-        h_img, w_img = self._shape
-        acc = np.zeros((h_img, w_img), np.float32)
+        acc = np.zeros(q.shape, np.float32)
+        if not ground.any():
+            acc += np.float32(s.ground_mean_dn)
+            return acc
+        g_img = np.asarray(cv2.merge([gn, ge]), np.float32)
+        self._add_octaves(acc, g_img, gn, ge, q, self._octaves, o_ne, pose, q_seen)
+        acc *= np.float32(s.ground_contrast_dn)
+        acc += np.float32(s.ground_mean_dn)
+        return acc
+
+    def _add_octaves(
+        self,
+        acc: F32,
+        g_img: F32,
+        gn: F32,
+        ge: F32,
+        q: F32,
+        octaves: list[_Octave],
+        origin_ne: tuple[float, float],
+        pose: tuple[F32, float] | None,
+        q_seen: F32 | None = None,
+    ) -> None:
+        """acc += Σ_k clip(beta_k + q, 0, 1) · tile_k(A_k (g + origin) + offset_k), unit σ per octave.
+
+        ``g_img`` (h×w×2; also as its channels ``gn``, ``ge``) holds each pixel's ground point g (north, east;
+        m) relative to a point that sits at ``origin_ne`` in the texture's frame (the camera for the ground, the
+        camera relative to the target for the marker): the texture is a function of g + origin only. Each
+        octave is computed on the bounding box of the pixels where its weight is > 0 (fine octaves: around the
+        nadir, where the footprint is smallest) and skipped when that box is empty. ``pose`` (rotation,
+        height) allows the coarse lattice for an octave that is smooth on every pixel of a whole frame (the
+        ground; None for a part of one). ``q_seen`` (default q) is q with −∞ where the result will not be seen
+        (under an opaque marker): the boxes are found from it.
+        """
+        qs = q if q_seen is None else q_seen
+        q_row, q_col = qs.max(axis=1), qs.max(axis=0)
+        # The ground extent of the whole array: where it fits an octave's tile period, so does any box's.
+        whole_n_lo, whole_n_hi, _, _ = cv2.minMaxLoc(gn)
+        whole_e_lo, whole_e_hi, _, _ = cv2.minMaxLoc(ge)
         coarse: F32 | None = None  # the lattice accumulator of the smooth octaves
         g_lat: F32 | None = None
-        if not ground.any():
-            return acc.reshape(-1) + np.float32(s.ground_mean_dn)
-        # weight_k = clip((log2 s_k − log2 fp − lo) / (hi − lo)) = clip(beta_k + q), q = −log2 fp / (hi − lo).
-        # Pixels off the ground have a huge footprint (dz clamped), so every weight is 0 there.
-        q = (log2_fp * np.float32(-1.0 / (_FADE_HI - _FADE_LO))).reshape(h_img, w_img)
-        q_row, q_col = q.max(axis=1), q.max(axis=0)
-        g_img = cv2.merge([gn.reshape(h_img, w_img), ge.reshape(h_img, w_img)])
-        # The ground box the frame sees (all pixels on the ground): if an octave maps it to less than one tile
-        # period, one shift by whole periods puts every coordinate inside the (doubled) tile and no per-pixel
-        # fold is needed.
-        g_box = (
-            np.array([[gn.min(), gn.max(), gn.min(), gn.max()], [ge.min(), ge.min(), ge.max(), ge.max()]])
-            if ground.all()
-            else None
-        )
-        for (a, off, s_m), tile in zip(self._octaves, self._tiles, strict=True):
-            beta = (math.log2(s_m) - _FADE_LO) / (_FADE_HI - _FADE_LO)
-            # The octave is computed on the bounding box of the pixels where its weight is > 0 (fine octaves:
-            # around the nadir, where the footprint is smallest), and skipped when that box is empty.
+        for a, off, beta, tile in octaves:
             rows = np.flatnonzero(q_row > -beta)
             cols = np.flatnonzero(q_col > -beta)
             if rows.size == 0 or cols.size == 0:
                 continue
             r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
-            shift = (a @ np.array(o_ne) + off) % TILE_TEXELS  # camera offset folded into the tile period
+            shift = (a @ np.array(origin_ne) + off) % TILE_TEXELS  # the origin folded into the tile period
             m = np.hstack([a, shift[:, None]]).astype(np.float32)
             qb = q[r0:r1, c0:c1]
             qb_min = float(qb.min())
-            if _DECIMATE and qb.shape == q.shape and qb_min + beta >= _SMOOTH_WEIGHT:
+            if pose is not None and _DECIMATE and qb.shape == q.shape and qb_min + beta >= _SMOOTH_WEIGHT:
                 # At least ~22 px per texel on every pixel, so the tile's shortest wavelengths (2.8 texels, the
                 # band's shoulder) span ≥ 60 px: bilinear interpolation from a lattice every 4 px is then within
                 # ~0.5 % of the octave's amplitude (measured: < 1 DN after rounding, mean < 0.01 DN), at 1/16 of
@@ -287,28 +357,39 @@ class Renderer:
                 assert coarse is not None
                 coarse += _sample_tile(tile, np.asarray(cv2.transform(g_lat, m), np.float32))
                 continue
+            gb = g_img[r0:r1, c0:c1]
+            # If the box's ground extent maps to less than one tile period, one shift by whole periods puts every
+            # coordinate inside the (doubled) tile and the per-pixel fold is not needed.
             fold = True
-            if g_box is not None:
-                corners = a @ g_box + shift[:, None]
+            for k in range(2):
+                if k == 0:
+                    n_lo, n_hi, e_lo, e_hi = whole_n_lo, whole_n_hi, whole_e_lo, whole_e_hi
+                elif qb.shape != q.shape:
+                    n_lo, n_hi, _, _ = cv2.minMaxLoc(gn[r0:r1, c0:c1])
+                    e_lo, e_hi, _, _ = cv2.minMaxLoc(ge[r0:r1, c0:c1])
+                else:
+                    break
+                corners = a @ np.array([[n_lo, n_hi, n_lo, n_hi], [e_lo, e_lo, e_hi, e_hi]]) + shift[:, None]
                 lo_c, hi_c = corners.min(axis=1), corners.max(axis=1)
                 if (hi_c - lo_c).max() < TILE_TEXELS - 2:
                     m[:, 2] -= (TILE_TEXELS * np.floor(lo_c / TILE_TEXELS)).astype(np.float32)
                     fold = False
-            maps = np.asarray(cv2.transform(g_img[r0:r1, c0:c1], m), np.float32)
-            sample = _sample_tile(tile, maps, fold)
+                    break
+            sample = _sample_tile(tile, np.asarray(cv2.transform(gb, m), np.float32), fold)
+            accb = acc[r0:r1, c0:c1]  # a view: cv2's accumulate functions write into it in place
             if qb_min + beta >= 1.0:
-                acc[r0:r1, c0:c1] += sample  # full weight over the whole box
+                cv2.accumulate(sample, accb)  # full weight over the whole box
             else:
                 w = qb + np.float32(beta)
                 np.clip(w, 0.0, 1.0, out=w)
-                w *= sample
-                acc[r0:r1, c0:c1] += w
+                cv2.accumulateProduct(w, sample, accb)
         if coarse is not None:
-            ux, uy = self._lattice_up
-            acc += np.asarray(cv2.remap(coarse, ux, uy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), np.float32)
-        acc *= np.float32(s.ground_contrast_dn)
-        acc += np.float32(s.ground_mean_dn)
-        return acc.reshape(-1)
+            # Bilinear upsampling by exactly _LATTICE_STEP: cv2.resize puts output pixel X on lattice coordinate
+            # (X + 0.5)/step − 0.5, which is image pixel X − step (the lattice starts one step before the image).
+            st = _LATTICE_STEP
+            hl, wl = coarse.shape
+            up = cv2.resize(coarse, (wl * st, hl * st), interpolation=cv2.INTER_LINEAR)
+            acc += up[st : st + acc.shape[0], st : st + acc.shape[1]]
 
     def _lattice_ground(self, r_nb: F32, height: float) -> F32:
         """Ground point − camera (north, east; m) at the lattice points (h×w×2), for a pose whose lattice rays
@@ -319,117 +400,184 @@ class Renderer:
         return np.asarray(cv2.merge([(d[0] * t).reshape(hl, wl), (d[1] * t).reshape(hl, wl)]), np.float32)
 
     def _marker_covers_frame(
-        self, gn: F32, ge: F32, log2_fp: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
+        self, gn: F32, ge: F32, q: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
     ) -> bool:
         """Whether every pixel's footprint lies wholly inside the marker's patch (its alpha is 1 everywhere)."""
         if not ground.all():
             return False
         tn, te, _ = self.scene.target_ned_m
-        half_fp = 0.5 * math.exp2(float(log2_fp.max()))
+        half_fp = 0.5 * math.exp2(-(_FADE_HI - _FADE_LO) * float(q.min()))
         reach = self._patch_half_m - half_fp
         dn, de = o_ne[0] - tn, o_ne[1] - te
-        return bool(
-            max(abs(float(gn.min()) + dn), abs(float(gn.max()) + dn)) < reach
-            and max(abs(float(ge.min()) + de), abs(float(ge.max()) + de)) < reach
-        )
+        n_lo, n_hi, _, _ = cv2.minMaxLoc(gn)
+        e_lo, e_hi, _, _ = cv2.minMaxLoc(ge)
+        return bool(max(abs(n_lo + dn), abs(n_hi + dn)) < reach and max(abs(e_lo + de), abs(e_hi + de)) < reach)
 
-    def _draw_marker(
-        self, img: F32, gn: F32, ge: F32, log2_fp: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
-    ) -> F32:
+    def _marker_layer(
+        self,
+        gn: F32,
+        ge: F32,
+        q: F32,
+        ground: npt.NDArray[np.bool_],
+        o_ne: tuple[float, float],
+    ) -> _Layer | None:
+        """The marker patch as a layer: its box in the image, α·luminance and 1 − α there (None: not in view).
+
+        Computed on the bounding box of the pixels whose footprint box reaches the patch; α is exactly 0 on the
+        rest of the box, which therefore keeps its pixels exactly (see _blend).
+        """
+        s = self.settings
         tn, te, _ = self.scene.target_ned_m
         half = np.float32(self._patch_half_m)
-        # Ground point relative to the target: north and east (m).
-        rn = gn + np.float32(o_ne[0] - tn)
-        re = ge + np.float32(o_ne[1] - te)
-        # Candidates: within the patch plus a footprint (cheap bound first, exact coverage later).
-        reach = np.float32(self._patch_half_m + 4.0 * self._marker_texel_m)
-        inside = ground & (np.abs(rn) < reach) & (np.abs(re) < reach)
-        count = int(np.count_nonzero(inside))
-        if count == 0:
-            return img
-        idx = np.flatnonzero(inside)
-        rn, re, lfp = rn[idx], re[idx], log2_fp[idx]
+        dn, de = np.float32(o_ne[0] - tn), np.float32(o_ne[1] - te)
+        ramp = np.float32(_FADE_HI - _FADE_LO)
+        # Candidates: the footprint box (side fp = 2^(−ramp·q)) overlaps the patch on both axes, and is not too
+        # large to draw the marker at all. First the box of the pixels within the largest reach (cheap
+        # comparisons), then the exact test on it.
+        reach_max = float(half) + 0.5 * self._marker_max_footprint_m
+        near = (gn > np.float32(-reach_max - dn)) & (gn < np.float32(reach_max - dn))
+        near &= ge > np.float32(-reach_max - de)
+        near &= ge < np.float32(reach_max - de)
+        box0 = _true_box(near)
+        if box0 is None:
+            return None
+        rb, cb = box0
+        reach = np.exp2(q[rb, cb] * -ramp)
+        reach *= np.float32(0.5)
+        reach += half
+        inside = np.abs(gn[rb, cb] + dn) < reach
+        inside &= np.abs(ge[rb, cb] + de) < reach
+        inside &= ground[rb, cb]
+        inside &= reach < np.float32(reach_max)
+        box1 = _true_box(inside)
+        if box1 is None:
+            return None
+        r0, r1 = rb.start + box1[0].start, rb.start + box1[0].stop
+        c0, c1 = cb.start + box1[1].start, cb.start + box1[1].stop
+        rn = gn[r0:r1, c0:c1] + dn  # ground point relative to the target: north and east (m)
+        re = ge[r0:r1, c0:c1] + de
+        qb = q[r0:r1, c0:c1]
+        lfp = qb * -ramp  # log2 footprint
         fp = np.exp2(lfp)
         # Coverage of the patch square by the pixel's footprint box, per axis: exact box-filter antialiasing of
         # the quiet zone's outer edge (continuous in the pose, so the edge does not crawl).
-        alpha = _box_coverage(rn, fp, half) * _box_coverage(re, fp, half)
+        alpha = _box_coverage(rn, fp, half)
+        alpha *= _box_coverage(re, fp, half)
+        np.putmask(alpha, fp >= np.float32(self._marker_max_footprint_m), np.float32(0.0))
         inv_texel = np.float32(1.0 / self._marker_texel_m)
-        col = (re + half) * inv_texel - np.float32(0.5)
-        row = (half - rn) * inv_texel - np.float32(0.5)
+        col = re + half
+        col *= inv_texel
+        col -= np.float32(0.5)
+        row = half - rn
+        row *= inv_texel
+        row -= np.float32(0.5)
         n_levels = len(self._marker_levels)
-        level = np.clip(lfp - np.float32(math.log2(self._marker_texel_m)), 0.0, n_levels - 1.0)
+        level = lfp - np.float32(math.log2(self._marker_texel_m))
+        np.clip(level, 0.0, n_levels - 1.0, out=level)
         lo_lv, hi_lv = math.floor(float(level.min())), math.ceil(float(level.max()))
-        lum = np.zeros(level.size, np.float32)
-        for lv in range(lo_lv, hi_lv + 1):
-            # Trilinear blending as a tent over levels: weight 1 − |level − lv|, continuous in the footprint.
-            if hi_lv == lo_lv:
-                lum += self._sample_level(lv, col, row)
-                continue
-            wgt = np.maximum(np.float32(1.0) - np.abs(level - np.float32(lv)), np.float32(0.0))
-            used = np.flatnonzero(wgt > 0.0)
-            if used.size == 0:
-                continue
-            if used.size > level.size // 2:
-                lum += self._sample_level(lv, col, row) * wgt
-            else:
-                lum[used] += self._sample_level(lv, col[used], row[used]) * wgt[used]
-        if self.settings.marker_texture_dn > 0.0:
-            lum += self._marker_texture(rn, re, lfp)
-        # lum·α + base·(1 − α), not base + α·(lum − base): exact where α is 0 or 1 (a frame-filling marker then
-        # gives the same pixels whatever the ground under it).
+        if hi_lv == lo_lv:
+            lum = self._sample_level(lo_lv, col, row)
+        elif hi_lv == lo_lv + 1:
+            lum = self._sample_level(lo_lv, col, row)
+            frac = level - np.float32(lo_lv)
+            upper = self._sample_level(hi_lv, col, row)
+            upper -= lum
+            cv2.accumulateProduct(frac, upper, lum)
+        else:
+            lum = self._sample_atlas(level, col, row)
+        if s.marker_texture_dn > 0.0:
+            tex = np.zeros(qb.shape, np.float32)
+            gnb, geb = gn[r0:r1, c0:c1], ge[r0:r1, c0:c1]
+            g_box = np.asarray(cv2.merge([gnb, geb]), np.float32)
+            self._add_octaves(tex, g_box, gnb, geb, qb, self._marker_octaves, (float(dn), float(de)), None)
+            tex *= np.float32(s.marker_texture_dn)
+            lum += tex
         lum *= alpha
-        img[idx] = lum + img[idx] * (np.float32(1.0) - alpha)
-        return img
+        np.subtract(np.float32(1.0), alpha, out=alpha)
+        return (slice(r0, r1), slice(c0, c1)), lum, alpha
 
-    def _marker_texture(self, rn: F32, re: F32, lfp: F32) -> F32:
-        """The print texture (DN) at points (north, east of the target, m) with log2 footprints ``lfp``: the
-        ground's octave sum, each octave faded by the same footprint ramp, so it is continuous in the pose."""
-        q = lfp * np.float32(-1.0 / (_FADE_HI - _FADE_LO))
-        q_max = float(q.max())
-        tex = np.zeros(rn.size, np.float32)
-        for a, off, s_m, tile in self._marker_octaves:
-            beta = (math.log2(s_m) - _FADE_LO) / (_FADE_HI - _FADE_LO)
-            if q_max + beta <= 0.0:
-                continue  # too fine for every pixel's footprint: weight 0 everywhere
-            u = rn * np.float32(a[0, 0]) + re * np.float32(a[0, 1]) + np.float32(off[0])
-            v = rn * np.float32(a[1, 0]) + re * np.float32(a[1, 1]) + np.float32(off[1])
-            for c in (u, v):  # fold into one period (bilinear sampling stays inside the doubled tile)
-                c -= np.floor(c * np.float32(1.0 / TILE_TEXELS)) * np.float32(TILE_TEXELS)
-            w = q + np.float32(beta)
-            np.clip(w, 0.0, 1.0, out=w)
-            tex += w * _remap_points(tile, u, v)
-        tex *= np.float32(self.settings.marker_texture_dn)
-        return tex
+    @staticmethod
+    def _blend(img: F32, layer: _Layer) -> None:
+        """img = α·lum + (1 − α)·img on the layer's box, in place: not img + α·(lum − img), so that it is exact
+        where α is 0 or 1 (the ground under an opaque marker does not matter; the rest of the box is kept)."""
+        box, lum_alpha, one_minus_alpha = layer
+        view = img[box]
+        view *= one_minus_alpha
+        view += lum_alpha
+
+    def _sample_atlas(self, level: F32, col: F32, row: F32) -> F32:
+        """Trilinear samples of the pyramid at level-0 coordinates (col, row) and fractional ``level``.
+
+        Two remaps of the atlas whatever the spread of levels (a fisheye near touchdown spans all of them): level
+        lv = ⌊level⌋ and lv + 1, blended by the fraction, with each level's coordinates clamped to [−1, size]
+        so that outside it the white padding is read, as the border value would be.
+        """
+        lv_u8 = level.astype(np.uint8)  # level ≥ 0: truncation is the floor
+        base_tab, tabs = self._atlas_luts
+        frac = level - np.asarray(cv2.LUT(lv_u8, base_tab), np.float32)
+        lum: F32 | None = None
+        for scale_lut, ox_lut, oy_lut, lim_lut in tabs:  # the lower level, then the upper one
+            # Per-pixel level constants by table look-up (cv2.LUT: far cheaper than numpy's gather).
+            scale = np.asarray(cv2.LUT(lv_u8, scale_lut), np.float32)
+            lim = np.asarray(cv2.LUT(lv_u8, lim_lut), np.float32)
+            x = col * scale
+            np.maximum(x, np.float32(-1.0), out=x)
+            np.minimum(x, lim, out=x)
+            x += np.asarray(cv2.LUT(lv_u8, ox_lut), np.float32)
+            y = row * scale
+            np.maximum(y, np.float32(-1.0), out=y)
+            np.minimum(y, lim, out=y)
+            y += np.asarray(cv2.LUT(lv_u8, oy_lut), np.float32)
+            sample = np.asarray(cv2.remap(self._atlas, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+                                np.float32)
+            if lum is None:
+                lum = sample
+            else:
+                sample -= lum
+                cv2.accumulateProduct(frac, sample, lum)
+        assert lum is not None
+        return lum
 
     def _sample_level(self, level: int, col: F32, row: F32) -> F32:
         scale = np.float32(0.5**level)
         # cv2.pyrDown centres its output pixel i on input pixel 2i (a 5-tap kernel over 2i−2 … 2i+2), so level
         # L's pixel i sits on level-0 pixel 2^L·i: the level-L coordinate of level-0 coordinate c is c·2^−L.
-        mx = col * scale
-        my = row * scale
-        return _remap_points(self._marker_levels[level], mx, my, border=self.settings.marker_white_dn)
+        mx, my = (col, row) if level == 0 else (col * scale, row * scale)
+        out = cv2.remap(
+            self._marker_levels[level],
+            mx,
+            my,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=self.settings.marker_white_dn,
+        )
+        return np.asarray(out, np.float32)
 
     def _draw_spheres(self, img: F32, d: F32, t_ground: F32, o: Vec3) -> None:
-        depth = t_ground.copy()
+        spheres = self.scene.obstacles
+        oc = np.array(o, np.float64)[None, :] - np.array([sph.center_ned_m for sph in spheres], np.float64)
+        cc = np.einsum("ij,ij->i", oc, oc) - np.array([sph.radius_m for sph in spheres]) ** 2
+        b_all = oc.astype(np.float32) @ d  # ray · (camera − centre), every sphere in one product
+        depth = t_ground
         owner = np.full(d.shape[1], -1, np.int16)
-        for j, sph in enumerate(self.scene.obstacles):
-            oc = np.array(o, np.float64) - np.array(sph.center_ned_m, np.float64)
-            cc = float(oc @ oc) - sph.radius_m**2
-            if cc <= 0.0:
+        hits: list[tuple[int, npt.NDArray[np.intp]]] = []
+        for j in range(len(spheres)):
+            if cc[j] <= 0.0:
                 continue  # the camera is inside this sphere (a collision; the monitor reports it)
-            b = oc.astype(np.float32) @ d
-            cand = np.flatnonzero((b < 0.0) & (b * b > cc))
+            # A ray hits the sphere ahead when b < 0 and b² > cc, i.e. b < −√cc.
+            cand = np.flatnonzero(b_all[j] < np.float32(-math.sqrt(cc[j])))
             if cand.size == 0:
                 continue
-            bc = b[cand].astype(np.float64)
-            ts = (-bc - np.sqrt(bc * bc - cc)).astype(np.float32)
+            bc = b_all[j, cand].astype(np.float64)
+            ts = (-bc - np.sqrt(np.maximum(bc * bc - cc[j], 0.0))).astype(np.float32)
             nearer = ts < depth[cand]
             depth[cand[nearer]] = ts[nearer]
             owner[cand[nearer]] = j
-        for j, sph in enumerate(self.scene.obstacles):
-            idx = np.flatnonzero(owner == j)
+            hits.append((j, cand))
+        for j, cand in hits:  # the pixels each sphere still owns once every sphere is in (a nearer one wins)
+            idx = cand[owner[cand] == j]
             if idx.size:
-                img[idx] = self._shade_sphere(j, sph, d[:, idx].T, depth[idx], o, idx)
+                img[idx] = self._shade_sphere(j, spheres[j], d[:, idx].T, depth[idx], o, idx)
 
     def _shade_sphere(self, j: int, sph: Sphere, d: F32, t: F32, o: Vec3, idx: npt.NDArray[np.intp]) -> F32:
         s = self.settings
@@ -492,23 +640,24 @@ def _sample_tile(tile: F32, maps: F32, fold: bool = True) -> F32:
     return np.asarray(cv2.remap(tile, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP), np.float32)
 
 
-def _remap_points(image: F32, x: F32, y: F32, border: float = 0.0) -> F32:
-    """Bilinear samples (N) of a one-channel ``image`` at points (x, y), ``border`` outside (cv2.remap)."""
-    n = x.size
-    cols = 1024  # cv2.remap wants both map sides below 32767
-    rows = -(-n // cols)
-    mx = np.full(rows * cols, -10.0, np.float32)
-    my = np.full(rows * cols, -10.0, np.float32)
-    mx[:n], my[:n] = x, y
-    out = cv2.remap(
-        image,
-        mx.reshape(rows, cols),
-        my.reshape(rows, cols),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=border,
-    )
-    return np.asarray(out, np.float32).reshape(-1)[:n]
+def _true_box(mask: npt.NDArray[np.bool_]) -> tuple[slice, slice] | None:
+    """The bounding box (rows, columns) of a 2-D mask's True entries; None if there are none."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(mask.any(axis=0))
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
+
+
+def _octave_matrix(angle_rad: float, texel_m: float) -> npt.NDArray[np.float64]:
+    """Ground (north, east; m) → tile texels: a rotation by ``angle_rad`` and a scale of 1/texel."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, s], [-s, c]]) / texel_m
+
+
+def _octave_beta(texel_m: float) -> float:
+    """An octave's weight offset: its weight is clip(beta + q), q = −log2(footprint) / (hi − lo)."""
+    return (math.log2(texel_m) - _FADE_LO) / (_FADE_HI - _FADE_LO)
 
 
 def _band_limited_tile(rng: np.random.Generator) -> F32:
@@ -547,13 +696,53 @@ def _marker_pyramid(dictionary: str, marker_id: int, black_dn: float, white_dn: 
     return levels
 
 
+def _marker_atlas(levels: list[F32], white_dn: float) -> tuple[F32, tuple[F32, F32, F32, F32]]:
+    """All pyramid levels in one image, each in a white margin of ``_ATLAS_PAD`` texels: level 0 on the left,
+    the others stacked to its right. Returns the atlas and, per level, the coordinate scale 2^−L, the x and y
+    offsets of its texel (0, 0) in the atlas, and its size − 1 + 1 (the clamp limit: one texel beyond its last)."""
+    p = _ATLAS_PAD
+    side0 = levels[0].shape[0]
+    width = side0 + levels[1].shape[0] + 3 * p if len(levels) > 1 else side0 + 2 * p
+    height = max(side0 + 2 * p, sum(lv.shape[0] + p for lv in levels[1:]) + p)
+    atlas = np.full((height, width), np.float32(white_dn), np.float32)
+    ox, oy = [float(p)], [float(p)]
+    atlas[p : p + side0, p : p + side0] = levels[0]
+    y = p
+    for lv in levels[1:]:
+        x = side0 + 2 * p
+        atlas[y : y + lv.shape[0], x : x + lv.shape[1]] = lv
+        ox.append(float(x))
+        oy.append(float(y))
+        y += lv.shape[0] + p
+    scale = np.array([0.5**k for k in range(len(levels))], np.float32)
+    size = np.array([float(lv.shape[0]) for lv in levels], np.float32)
+    return atlas, (scale, np.array(ox, np.float32), np.array(oy, np.float32), size)
+
+
+def _atlas_luts(tabs: tuple[F32, F32, F32, F32]) -> tuple[F32, list[tuple[F32, F32, F32, F32]]]:
+    """cv2.LUT tables (256 entries) indexed by ⌊level⌋: the base level lv = min(⌊level⌋, n − 2) as a float, and
+    for lv and lv + 1 the atlas constants (scale, x offset, y offset, clamp limit) of _marker_atlas."""
+    n = tabs[0].size
+    lv = np.minimum(np.arange(256), max(n - 2, 0))
+    base = lv.astype(np.float32).reshape(1, 256)
+    out = []
+    for k in (0, 1):
+        idx = np.minimum(lv + k, n - 1)
+        out.append(tuple(np.ascontiguousarray(t[idx].astype(np.float32).reshape(1, 256)) for t in tabs))
+    return base, [(a, b, c, d) for a, b, c, d in out]
+
+
 def _box_coverage(x: F32, width: F32, half: np.float32) -> F32:
     """Fraction of the box [x − w/2, x + w/2] inside [−half, half] (1-D, vectorized)."""
-    hw = np.float32(0.5) * width
-    overlap = np.minimum(x + hw, half) - np.maximum(x - hw, -half)
-    cover = np.clip(overlap / width, 0.0, 1.0)
-    # Exactly 1 where the box lies inside (the quotient can round to 1 − 2⁻²⁴ there); the formula meets it.
-    np.putmask(cover, np.abs(x) + hw <= half, np.float32(1.0))
+    # The overlap of [x − w/2, x + w/2] with [−half, half] is min(half + w/2 − |x|, w, 2·half), at least 0.
+    # Divided by w and clipped to [0, 1]: exactly 1 where the box lies inside.
+    inv_w = np.float32(1.0) / width
+    cover = np.abs(x)
+    np.subtract(np.float32(0.5) * width + half, cover, out=cover)
+    cover *= inv_w
+    inv_w *= np.float32(2.0) * half
+    np.minimum(cover, inv_w, out=cover)
+    np.clip(cover, 0.0, 1.0, out=cover)
     return cover
 
 

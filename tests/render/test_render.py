@@ -29,15 +29,19 @@ def detect_markers(img):
 @pytest.mark.parametrize(
     ("camera", "marker_size_m", "height_m", "tolerance_px"),
     [
+        ("pinhole-320", 0.3, 0.3, 0.6),  # 0.3 m: only a small marker fits the view (a 0.5 m one below 0.5 m)
         ("pinhole-320", 0.5, 0.5, 0.6),
         ("pinhole-320", 0.5, 1.0, 0.6),
         ("pinhole-320", 0.5, 2.0, 0.6),
         ("pinhole-320", 0.5, 4.0, 1.2),  # a 20 px marker: cv2's corners scatter more
         ("pinhole-320", 2.0, 8.0, 0.6),
         ("pinhole-320", 2.0, 15.0, 1.2),
+        ("fisheye-320", 0.5, 0.3, 0.6),
+        ("fisheye-320", 0.5, 0.4, 0.6),
         ("fisheye-320", 0.5, 0.6, 0.6),
         ("fisheye-320", 0.5, 1.5, 1.2),
         ("fisheye-320", 2.0, 6.0, 1.2),
+        ("fisheye-320", 3.0, 2.0, 0.6),  # camera mode's pad: below ~2 m it no longer fits the fisheye's view
     ],
 )
 def test_that_the_marker_is_detected_at_its_true_corners(camera, marker_size_m, height_m, tolerance_px):
@@ -161,6 +165,10 @@ def test_that_bad_render_settings_are_rejected_naming_the_key():
         render_settings_from_section({"render": {"marker_id": 50}}, "s.yaml")
     with pytest.raises(ConfigError, match=r"camera\.render\.marker_dictionary"):
         render_settings_from_section({"render": {"marker_dictionary": "CORNER_REFINE_SUBPIX"}}, "s.yaml")
+    with pytest.raises(ConfigError, match=r"camera\.render\.marker_texture_dn: must be >= 0"):
+        render_settings_from_section({"render": {"marker_texture_dn": -1.0}}, "s.yaml")
+    with pytest.raises(ConfigError, match=r"camera\.render\.marker_black_dn"):
+        render_settings_from_section({"render": {"marker_black_dn": 240.0}}, "s.yaml")  # above the white
     assert render_settings_from_section({}, "s.yaml") == RenderSettings()
 
 
@@ -192,3 +200,30 @@ def test_that_skipping_the_ground_under_a_frame_filling_marker_changes_nothing(m
     assert taken == [True]  # the shortcut is taken here ...
     monkeypatch.setattr(r, "_marker_covers_frame", lambda *a: False)  # ... and changes no pixel
     np.testing.assert_array_equal(fast, r.render(state))
+
+
+@pytest.mark.parametrize(("camera", "marker_size_m"), [("fisheye-320", 3.0), ("pinhole-320", 0.5)])
+def test_that_a_descent_onto_the_textured_marker_changes_the_picture_smoothly(camera, marker_size_m):
+    """No popping from the print texture: its octaves fade in by footprint as the marker fills the view. The
+    same descent over flat cells is the reference (cells entering the view change the picture by themselves)."""
+    cam = load_camera(camera)
+    heights = 3.0 * 0.97 ** np.arange(0, 120)
+    heights = heights[heights >= 0.15]
+    stats = {}
+    for tex in (12.0, 0.0):
+        r = Renderer(cam, Scene((0.0, 0.0, 0.0)), RenderSettings(marker_size_m=marker_size_m, marker_texture_dn=tex))
+        means, energies = [], []
+        for i, h in enumerate(heights):
+            img = r.render(state_at((0.02, -0.01, -h), yaw_deg=0.1 * i)).astype(np.float32)
+            gx = cv2.Sobel(img, cv2.CV_32F, 1, 0)
+            gy = cv2.Sobel(img, cv2.CV_32F, 0, 1)
+            means.append(img.mean())
+            energies.append(np.mean(gx * gx + gy * gy))
+        stats[tex] = (np.array(means), np.abs(np.diff(np.log(energies))))
+    (m_tex, rel_tex), (m_flat, rel_flat) = stats[12.0], stats[0.0]
+    texture_mean_step = np.abs(np.diff(m_tex - m_flat))  # what the texture adds to the mean, frame to frame
+    print(f"{camera}: texture's mean step ≤ {texture_mean_step.max():.3f} DN, log-energy step ≤ {rel_tex.max():.3f} "
+          f"(flat cells: {rel_flat.max():.3f})")
+    assert len(heights) > 90
+    assert texture_mean_step.max() < 0.3
+    assert rel_tex.max() < max(0.06, rel_flat.max() + 0.01), f"gradient energy jumps by {rel_tex.max():.3f} (log)"
