@@ -20,7 +20,6 @@ Independent of sitl_mock's own implementation of the same file format (the two p
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -29,11 +28,11 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-import yaml
 from numpy.typing import NDArray
-from pydantic import ConfigDict, TypeAdapter, ValidationError
+from pydantic import ConfigDict
 
-from offboard.config import ConfigError, config_dir
+from offboard.config import ConfigError, config_dir, read_yaml, validate_as
+from offboard.vision.attitude import matrix
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 DEFAULT_CAMERA = "pinhole-320"
@@ -63,17 +62,6 @@ class _CameraFile:
     frame_rate_hz: float = 30.0
 
 
-def _quat_to_matrix(q: tuple[float, float, float, float]) -> FloatArray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 @dataclass(frozen=True, eq=True)
 class CameraModel:
     """A calibrated central camera. Pixel coordinates are OpenCV's (x right, y down, origin at the centre of
@@ -96,7 +84,7 @@ class CameraModel:
     @property
     def body_from_camera(self) -> FloatArray:
         """Rotation matrix camera frame → body FRD."""
-        return _quat_to_matrix(self.body_from_camera_q)
+        return matrix(self.body_from_camera_q)
 
     # -- pixels to bearings -------------------------------------------------------------------------------
     def unproject(self, pixels: FloatArray) -> FloatArray:
@@ -229,26 +217,11 @@ class CameraModel:
 
 # -- loading ------------------------------------------------------------------------------------------------
 
-def _validate(data: Any, source: str) -> _CameraFile:
-    try:
-        text = json.dumps(data)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{source}: value that is not plain data: {exc}") from exc
-    try:
-        raw = TypeAdapter(_CameraFile).validate_json(text)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        msg = {"unexpected_keyword_argument": "unknown key", "missing": "missing key"}.get(err["type"], err["msg"])
-        raise ConfigError(f"{source}: {key}: {msg}") from None
-    return raw
-
-
 def parse_camera(data: Any, source: str) -> CameraModel:
     """Validate a camera document (as YAML gives it); raise ConfigError naming ``source`` and the key."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: (top level): expected a mapping of camera keys")
-    raw = _validate(data, source)
+    raw: _CameraFile = validate_as(_CameraFile, data, source)
     if raw.image_width <= 0 or raw.image_height <= 0:
         raise ConfigError(f"{source}: image_width: image size must be positive")
     K = np.array(raw.camera_matrix).reshape(3, 3)
@@ -268,15 +241,6 @@ def parse_camera(data: Any, source: str) -> CameraModel:
                        raw.distortion_coefficients, (q[0], q[1], q[2], q[3]), raw.frame_rate_hz)
 
 
-def _read(path: Path) -> Any:
-    try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from exc
-
-
 def camera_path(name_or_path: str) -> Path:
     """configs/camera/NAME.yaml for a bare name, else the path itself."""
     path = Path(name_or_path)
@@ -288,7 +252,7 @@ def camera_path(name_or_path: str) -> Path:
 def load_camera(name_or_path: str = DEFAULT_CAMERA) -> CameraModel:
     """A camera file by name (configs/camera/NAME.yaml) or path."""
     path = camera_path(name_or_path)
-    return parse_camera(_read(path), str(path))
+    return parse_camera(read_yaml(path), str(path))
 
 
 def camera_from_section(section: dict[str, Any], source: str) -> CameraModel:
@@ -298,7 +262,7 @@ def camera_from_section(section: dict[str, Any], source: str) -> CameraModel:
     if not isinstance(name, str):
         raise ConfigError(f"{source}: camera.file: expected a camera file name")
     path = camera_path(name)
-    base = _read(path)
+    base = read_yaml(path)
     if not isinstance(base, dict):
         raise ConfigError(f"{path}: (top level): expected a mapping of camera keys")
     overrides = {k: v for k, v in section.items() if k != "file" and k not in RENDERER_KEYS}

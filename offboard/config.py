@@ -85,7 +85,9 @@ class LawConfig:
         return lim
 
 
-def _validate(kind: type[Any], data: Any, source: str, prefix: str = "") -> Any:
+def validate_as(kind: type[Any], data: Any, source: str, prefix: str = "") -> Any:
+    """Validate plain data (as YAML gives it) into ``kind`` (a dataclass with the strict pydantic config);
+    raise ConfigError naming ``source`` and the first bad key (under ``prefix``)."""
     try:
         text = json.dumps({} if data is None else data)
     except (TypeError, ValueError) as exc:
@@ -109,11 +111,21 @@ def _gains(raw: _GainsFile, source: str, prefix: str) -> LawGains:
     return gains
 
 
+def read_yaml(path: Path) -> Any:
+    """Parse a YAML file; an unreadable or malformed file raises ConfigError naming it."""
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from exc
+
+
 def parse_law(data: Any, source: str) -> LawConfig:
     """Validate a law preset document."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: (top level): expected a mapping")
-    raw: _LawFile = _validate(_LawFile, data, source)
+    raw: _LawFile = validate_as(_LawFile, data, source)
     law = LawConfig(raw.name, _gains(raw.gains, source, "gains"), raw.limits.min_thrust, raw.limits.max_thrust,
                     raw.limits.max_tilt_deg)
     lim = raw.limits
@@ -130,12 +142,7 @@ def load_law(name_or_path: str) -> LawConfig:
     path = Path(name_or_path)
     if not path.suffix:
         path = config_dir() / "law" / f"{name_or_path}.yaml"
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from exc
+    data = read_yaml(path)
     return parse_law(data, str(path))
 
 
@@ -147,5 +154,5 @@ def with_gain_overrides(law: LawConfig, overrides: dict[str, Any], source: str) 
     base["lost_target"] = law.gains.lost_target.value
     base["unseen_target"] = law.gains.unseen_target.value
     base.update(overrides)
-    raw: _GainsFile = _validate(_GainsFile, base, source, "gains")
+    raw: _GainsFile = validate_as(_GainsFile, base, source, "gains")
     return LawConfig(law.name, _gains(raw, source, "gains"), law.min_thrust, law.max_thrust, law.max_tilt_deg)
