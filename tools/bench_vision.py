@@ -6,7 +6,10 @@ Estimator: frames of a landing-like sequence (descent from 15 m to 0.5 m towards
 coning at up to 20° while the yaw turns; with three spheres beside the path, and without) are rendered first,
 then fed to ``Estimator.process`` — tracking, the ground fit, the marker and the obstacles — and only that call is timed
 (wall clock and thread CPU time, median and p90). Targets (issue 4): ≤ 3 ms median. One core: OpenBLAS and
-OpenCV are held to one thread and the process is pinned to one CPU where the OS allows it.
+OpenCV are held to one thread and the process is pinned to one CPU where the OS allows it. The CPU time spent
+in target.py (the marker's detection and its bearing's hold) is also timed, inside the same calls, so that the
+rest of the pipeline (tracking, unprojection, the ground fit, the obstacles) is reported on its own: target
+≤ 2 ms median.
 
 Landing (--landing): one camera-mode lockstep flight (renderer + estimator + law + vehicle model) of
 configs/scenarios/fig1/fig1-v1-x-5-h7.yaml, real-time factor = simulated s / wall s. Target ≥ 5×.
@@ -28,7 +31,9 @@ import math
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -80,34 +85,60 @@ def sequence(camera: str, frames: int, spheres: bool = True
     return out, att
 
 
+class _Timed:
+    """Wraps a callable and adds the thread CPU time of its calls to ``spent_s``."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.fn = fn
+        self.spent_s = 0.0
+
+    def __call__(self, *args: Any) -> Any:
+        c0 = time.thread_time()
+        try:
+            return self.fn(*args)
+        finally:
+            self.spent_s += time.thread_time() - c0
+
+
 def bench_estimator(camera: str, frames: int, spheres: bool = True, passes: int = 1) -> dict[str, float]:
     """ms per frame (wall and CPU; median, p90) of Estimator.process over the sequence.
 
     With ``passes`` > 1 the sequence is run that many times by a fresh estimator (the same work each time:
-    the pipeline is deterministic); the wall/CPU figures are over the first pass, and ``best_median_ms`` is
-    the median over frames of each frame's fastest wall time — what the machine gives without the other
-    jobs' interference, for comparisons on a shared machine."""
+    the pipeline is deterministic); the wall/CPU figures are over the first pass, and the ``best_*`` figures
+    are medians over frames of each frame's fastest time over the passes — what the machine gives without
+    the other jobs' interference, for comparisons on a shared machine. ``*_no_target_*``: the same CPU time
+    less what the calls into target.py took (timed within each call)."""
     imgs, att = sequence(camera, frames, spheres)
-    wall, cpu = [], []
-    best = [math.inf] * len(imgs)
+    wall, cpu, rest = [], [], []
+    best, best_cpu, best_rest = ([math.inf] * len(imgs) for _ in range(3))
     for n in range(max(1, passes)):
         est = Estimator(load_camera(camera))
+        marker, target = _Timed(est._marker.detect), _Timed(est._target.update)
+        est._marker.detect, est._target.update = marker, target  # type: ignore[method-assign,assignment]
         history = AttitudeHistory()
         for k, (img, (t, q)) in enumerate(zip(imgs, att, strict=True)):
             history.add(t, q)
+            in_target = marker.spent_s + target.spent_s
             w0, c0 = time.perf_counter(), time.thread_time()
             est.process(img, t, history)
             c1, w1 = time.thread_time(), time.perf_counter()
+            own = (c1 - c0 - (marker.spent_s + target.spent_s - in_target)) * 1e3
             best[k] = min(best[k], (w1 - w0) * 1e3)
+            best_cpu[k] = min(best_cpu[k], (c1 - c0) * 1e3)
+            best_rest[k] = min(best_rest[k], own)
             if n == 0:
                 cpu.append((c1 - c0) * 1e3)
                 wall.append((w1 - w0) * 1e3)
+                rest.append(own)
 
     def p90(x: list[float]) -> float:
         return float(np.percentile(x, 90))
 
     return {"median_ms": statistics.median(wall), "p90_ms": p90(wall), "cpu_median_ms": statistics.median(cpu),
-            "cpu_p90_ms": p90(cpu), "best_median_ms": statistics.median(best)}
+            "cpu_p90_ms": p90(cpu), "cpu_no_target_median_ms": statistics.median(rest),
+            "cpu_no_target_p90_ms": p90(rest), "best_median_ms": statistics.median(best),
+            "best_cpu_median_ms": statistics.median(best_cpu),
+            "best_cpu_no_target_median_ms": statistics.median(best_rest)}
 
 
 def bench_landing() -> dict[str, float | bool | None]:
@@ -146,9 +177,13 @@ def main(argv: list[str] | None = None) -> int:
             r = bench_estimator(cam, args.frames, spheres, args.passes)
             label = f"{cam}, {'3 spheres' if spheres else 'no obstacles'}"
             report[label] = r
-            best = f", best of {args.passes}: median {r['best_median_ms']:.2f} ms" if args.passes > 1 else ""
+            best = (f"; best of {args.passes}: median {r['best_median_ms']:.2f} ms wall, {r['best_cpu_median_ms']:.2f} "
+                    f"ms CPU, {r['best_cpu_no_target_median_ms']:.2f} ms CPU without target.py"
+                    if args.passes > 1 else "")
             print(f"estimator {label:28s} {args.frames} frames: median {r['median_ms']:.2f} ms, p90 {r['p90_ms']:.2f} "
-                  f"ms (CPU: median {r['cpu_median_ms']:.2f} ms, p90 {r['cpu_p90_ms']:.2f} ms{best})  target <= 3 ms")
+                  f"ms (CPU: median {r['cpu_median_ms']:.2f} ms, p90 {r['cpu_p90_ms']:.2f} ms; without target.py: "
+                  f"median {r['cpu_no_target_median_ms']:.2f} ms, p90 {r['cpu_no_target_p90_ms']:.2f} ms{best})  "
+                  f"targets <= 3 ms, <= 2 ms without target.py")
     if args.landing:
         r2 = bench_landing()
         report["landing"] = r2

@@ -10,7 +10,10 @@ One call of ``Estimator.process(frame, time_s, attitude)``:
    attitude of each frame, which removes the rotation: what is left between the two frames is the flow the
    translation causes;
 4. w = v/h from the ground tracks (ground.py), the marker's bearing with the hold policy (target.py),
-   obstacles from the tracks that do not fit the ground (obstacles.py).
+   obstacles from the tracks that do not fit the ground (obstacles.py). The last frame's obstacles are kept
+   out of the ground fit: their tracks and every track on or within ``obstacle_margin_px`` of their discs
+   (a sphere under the path would otherwise pass for nearer ground), and the tracker starts no corner on
+   their limbs, where a track follows the silhouette and is neither ground nor obstacle.
 
 Failure policy (what the law sees; its own lost-target policy acts on None, see offboard/law.py):
 - no attitude for the frame's time, or the first frame, or a gap longer than ``max_frame_gap_s`` (frames
@@ -39,7 +42,7 @@ from numpy.typing import NDArray
 from offboard.camera_model import CameraModel
 from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vision.attitude import AttitudeHistory, matrix
-from offboard.vision.ground import GroundFit, GroundFitConfig, cross, depth_scale, fit_ground_flow
+from offboard.vision.ground import GroundFit, GroundFitConfig, depth_scale, fit_ground_flow
 from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker
 from offboard.vision.target import MarkerDetector, TargetConfig, TargetSource, TargetTracker, centre_bearing
 from offboard.vision.tracker import Tracker, TrackerConfig
@@ -61,6 +64,10 @@ class EstimatorConfig:
     obstacles: ObstacleConfig = field(default_factory=ObstacleConfig)
     max_frame_gap_s: float = MAX_FRAME_GAP_S
     predict_translation: bool = True  # move LK's initial guess by the last ground flow too
+    # Tracks within this of an obstacle's disc (seen in the last frame) are not ground for the fit: an LK window
+    # over the limb follows the limb, and such tracks (1–5 px off the disc) were measured at 5× the ground's
+    # residual, inside the inlier cut often enough to pull w by 5–10 %.
+    obstacle_margin_px: float = 11.0
     # w reported = per-axis median of the last n valid fits. 1 (each frame's own fit) by default: with 3, the
     # frame of lag was measured to unsettle the product law's last half metre (0.9 m/s touchdowns).
     w_median_frames: int = 1
@@ -113,7 +120,9 @@ class Estimator:
         self._live_cam = np.zeros((0, 3))  # bearings (camera frame) of Tracker.live, same order
         self._last_u: FloatArray | None = None
         self._focus: tuple[tuple[int, int, int, int, int], ...] = ()
-        self._obstacle_tracks = np.zeros(0, np.int64)
+        self._avoid: tuple[tuple[NDArray[np.int32], int], ...] = ()
+        self._obstacle_live = np.zeros(0, bool)  # per entry of Tracker.live: on an obstacle in the last frame
+        self._obstacle_discs = np.zeros((0, 4))  # last frame's obstacles: bearing (NED), cos(radius + margin)
         self._last_dt: float | None = None
         self._w_window: deque[FloatArray] = deque(maxlen=max(1, self.config.w_median_frames))
 
@@ -128,7 +137,9 @@ class Estimator:
         self._live_cam = np.zeros((0, 3))
         self._last_u = None
         self._focus = ()
-        self._obstacle_tracks = np.zeros(0, np.int64)
+        self._avoid = ()
+        self._obstacle_live = np.zeros(0, bool)
+        self._obstacle_discs = np.zeros((0, 4))
         self._last_dt = None
         self._w_window.clear()
 
@@ -155,7 +166,7 @@ class Estimator:
             self._live_cam = np.zeros((0, 3))
             self._last_u = None
         predicted = self._predict(r_nc) if not status else None
-        step = self._tracker.step(frame, predicted, self._focus)
+        step = self._tracker.step(frame, predicted, self._focus, self._avoid)
         _, px_live = self._tracker.live
         cam_live = self.camera.unproject_interpolated(px_live)
         n = len(step.ids)
@@ -173,10 +184,10 @@ class Estimator:
             # Started from the last frame's motion (it keeps the ground when an obstacle fills much of the
             # view: a cold start with more obstacle tracks than ground ones was measured to lock onto the
             # obstacle); from cold when there is no last motion or the warm start fails.
-            was_obstacle = np.isin(step.ids, self._obstacle_tracks)
-            fit = fit_ground_flow(p1, p2, dt, cfg.ground, was_obstacle, prior)
+            not_ground = self._near_obstacles(step.prev_index, p1)
+            fit = fit_ground_flow(p1, p2, dt, cfg.ground, not_ground, prior)
             if not fit.valid and prior is not None:
-                fit = fit_ground_flow(p1, p2, dt, cfg.ground, was_obstacle)
+                fit = fit_ground_flow(p1, p2, dt, cfg.ground, not_ground)
             if fit.valid:
                 w = self._median_w(fit.w_ned_1_s)
                 obstacles = self._find_obstacles(step.ids, p1, p2, fit, dt)
@@ -189,7 +200,12 @@ class Estimator:
         self._last_u = fit.u if fit is not None and fit.valid else None
         self._last_dt = dt if self._last_u is not None else None
         self._focus = self._focus_boxes(step.ids, step.curr_px, obstacles)
-        self._obstacle_tracks = step.ids[obstacle_of_track >= 0]
+        self._avoid = self._limbs(obstacles, r_nc)
+        self._obstacle_live = np.zeros(len(cam_live), bool)
+        self._obstacle_live[:n] = obstacle_of_track >= 0  # this step's tracks lead the live list
+        margin = cfg.obstacle_margin_px * self.camera.pixel_scale_rad()
+        self._obstacle_discs = np.array([(*o.bearing_ned, math.cos(min(math.pi, o.angular_radius_rad + margin)))
+                                         for o in obstacles]).reshape(-1, 4)
 
         corners = self._marker.detect(frame)
         detected_ned: FloatArray | None = None
@@ -235,12 +251,42 @@ class Estimator:
         u = self._last_u
         if self.config.predict_translation and u is not None:
             down = p_ned[:, 2] > self.config.ground.min_ground_cos
-            moved = np.where(down[:, None], p_ned / np.where(down, p_ned[:, 2], 1.0)[:, None] - u, p_ned)
-            p_ned = moved / np.linalg.norm(moved, axis=1, keepdims=True)
+            # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project().
+            p_ned = np.where(down[:, None], p_ned / np.where(down, p_ned[:, 2], 1.0)[:, None] - u, p_ned)
         px, ok = self.camera.project(p_ned @ r_nc)
         _, live_px = self._tracker.live
         out: FloatArray = np.where(ok[:, None], px, live_px)
         return out
+
+    def _near_obstacles(self, prev_index: IntArray, p1: FloatArray) -> BoolArray | None:
+        """Tracks of the last frame's obstacles (``prev_index``: each track's place in the last live list),
+        and tracks whose bearing then (``p1``, NED) fell on or next to one of their discs; None when there
+        was no obstacle."""
+        d = self._obstacle_discs
+        if len(d) == 0:
+            return None
+        near: BoolArray = self._obstacle_live[prev_index]
+        near |= np.any(p1 @ d[:, :3].T >= d[:, 3], axis=1)
+        return near
+
+    def _limbs(self, obstacles: list[ObstacleEstimate], r_nc: FloatArray
+               ) -> tuple[tuple[NDArray[np.int32], int], ...]:
+        """Each obstacle's silhouette in this frame's pixels (a closed contour of 24 points) with
+        ``obstacle_margin_px`` as the band's half width: where the next detection should add no corner."""
+        out = []
+        k = np.arange(24) * (2.0 * math.pi / 24)
+        for ob in obstacles:
+            c = np.array(ob.bearing_ned) @ r_nc  # camera frame
+            t1 = np.cross(c, (1.0, 0.0, 0.0) if abs(c[0]) < 0.9 else (0.0, 1.0, 0.0))
+            t1 /= np.linalg.norm(t1)
+            t2 = np.cross(c, t1)
+            b = ob.angular_radius_rad
+            rim = math.cos(b) * c + math.sin(b) * (np.cos(k)[:, None] * t1 + np.sin(k)[:, None] * t2)
+            if self.camera.model == "pinhole" and not bool(np.all(rim[:, 2] > 1e-3)):
+                continue  # part of the rim is behind the image plane: no contour to draw
+            px, _ = self.camera.project(rim)
+            out.append((np.rint(px).astype(np.int32), max(1, round(self.config.obstacle_margin_px))))
+        return tuple(out)
 
     def _focus_boxes(self, ids: IntArray, px: FloatArray, obstacles: list[ObstacleEstimate]
                      ) -> tuple[tuple[int, int, int, int, int], ...]:
@@ -265,10 +311,9 @@ class Estimator:
                         ) -> list[ObstacleEstimate]:
         cfg = self.config.obstacles
         assert fit.u is not None
-        motion = np.linalg.norm(cross(p1, p2), axis=1)
-        moving = motion >= cfg.min_motion_rad
-        with np.errstate(invalid="ignore"):
-            closer = fit.used & ~fit.inliers & (depth_scale(p1, p2, fit.u) < cfg.max_depth_scale)
+        c12 = np.einsum("ni,ni->n", p1, p2)
+        moving = 1.0 - c12 * c12 >= cfg.min_motion_rad ** 2  # |p1 × p2|² of unit bearings
+        closer = fit.used & ~fit.inliers & (depth_scale(p1, p2, fit.u) < cfg.max_depth_scale)
         above = p2[:, 2] < -0.05  # clearly above the horizon: nothing there is ground
         return self._obstacles.update(ids, p1, p2, (closer | above) & moving, fit.u, dt, fit.residual_rad)
 

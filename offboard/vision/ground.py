@@ -14,9 +14,12 @@ P2 = P1 − Δ and P1 = h1 p1/(p1·η) give p2 ∥ p1/(p1·η) − u, i.e. the r
     r(u) = p2 × (p1 − (p1·η) u)      (a tangent vector at p2, its length ≈ the angular misfit in radians)
 
 vanishes for a ground point; to first order in the motion it is −dt · p × (φ + (p·η) w), the model above.
-The fit is iteratively reweighted least squares — Huber weights (convex, no start needed) or the previous
-frame's solution as the start, then Tukey's biweight (redescending, so a large obstacle gets no weight) — with
-a robust scale (MAD, concentrated on the inliers), then a plain least-squares refit on the inliers. From u,
+The fit starts from the previous frame's solution or, without one, from least trimmed squares (the half of
+the tracks that fits best: it needs no start, only that the ground be the larger half, where an M-estimator
+from least squares was measured to settle between the ground and a sphere under the camera), then runs
+Tukey's biweight (redescending, so a large obstacle gets no weight; stopped once u settles) with a robust
+scale (MAD, concentrated on the inliers), then a plain least-squares refit on the inliers. Tracks the caller
+knows not to be ground (on or next to an obstacle seen in the last frame) are held out of all of it. From u,
 w at the second frame is w = Δ/(dt h2) = u / (dt (1 − u·η)), since h2 = h1 − Δ·η.
 
 Validity: enough inliers, a large enough inlier fraction, and a well-conditioned normal matrix; otherwise the
@@ -44,10 +47,12 @@ class GroundFitConfig:
     min_inlier_fraction: float = 0.5
     noise_floor_rad: float = 3e-4  # ≈ 0.05 px at 160 px/rad: the scale never goes below tracking noise
     inlier_sigmas: float = 3.0
-    huber_sigmas: float = 1.5
+    trimmed_fraction: float = 0.5  # the cold start's least trimmed squares keep this share of the tracks
+    trimmed_steps: int = 10  # at most (it stops when the kept set repeats: 3–7 steps measured)
     tukey_sigmas: float = 4.685
-    iterations: int = 5
+    iterations: int = 5  # Tukey iterations from the cold start
     prior_iterations: int = 3  # Tukey iterations when started from the previous frame's solution
+    tukey_tolerance: float = 1e-3  # stop once an iteration moves u by less than this fraction of it
     min_condition: float = 1e-3  # smallest/largest eigenvalue of the normal matrix
 
 
@@ -80,9 +85,6 @@ def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return out
 
 
-_EYE3 = np.eye(3)
-
-
 def cross_const(a: FloatArray, b: FloatArray) -> FloatArray:
     """Row-wise a × b for N×3 ``a`` and one 3-vector ``b``: a @ [b]×ᵀ, one matrix product."""
     x, y, z = b.tolist()
@@ -91,52 +93,82 @@ def cross_const(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 class _Problem:
-    """The linear model r_j(u) = p2_j × (p1_j − (p1_j·η) u), in closed form.
+    """The linear model r_j(u) = p2_j × (p1_j − (p1_j·η) u), in closed form, for unit bearings.
 
-    With A_j = (p1·η)[p2]× the normal matrix is Σ w (p1·η)² (I − p2 p2ᵀ) (p2 is a unit vector) and the
-    right-hand side Σ w (p1·η)(p1 − (p2·p1) p2), so no N×3×3 array is formed."""
+    With A_j = (p1·η)[p2]× the normal matrix is Σ w (p1·η)² (I − p2 p2ᵀ) and the right-hand side
+    Σ w (p1·η)(p1 − (p2·p1) p2). Both are laid out per track as one row of 12 numbers (the 3×3 matrix and
+    the 3-vector), so a weighted solve is one matrix–vector product: the fit runs a handful of solves and
+    residual evaluations on ~100 tracks, where numpy's per-call overhead, not the arithmetic, is the cost."""
 
     def __init__(self, p1: FloatArray, p2: FloatArray) -> None:
-        self.p1, self.p2 = p1, p2
-        self.pz = p1[:, 2]
-        c12 = np.einsum("ni,ni->n", p2, p1)[:, None]
-        self.g = p1 - c12 * p2  # p1 − (p2·p1) p2
+        n = len(p1)
+        self.n = n
+        pz = p1[:, 2]
+        c12 = np.einsum("ni,ni->n", p2, p1)
+        q = p2 * pz[:, None]  # (p1·η) p2
+        g = p1 - c12[:, None] * p2  # (p2 × p1) × p2
+        pz2 = pz * pz
+        rows = np.empty((n, 12))
+        outer = rows[:, :9].reshape(n, 3, 3)
+        np.multiply(q[:, :, None], q[:, None, :], out=outer)
+        np.negative(outer, out=outer)
+        rows[:, 0:9:4] += pz2[:, None]  # the diagonal
+        np.multiply(g, pz[:, None], out=rows[:, 9:])
+        self.rows = rows
         # For the residuals: with a = p2 × p1, r = a − (p1·η) p2 × u, and
-        # |r|² = a·a − 2 (p1·η) u·(a × p2) + (p1·η)² (|p2|² |u|² − (p2·u)²): two mat-vec products per
-        # evaluation instead of an N×3 cross product (the fit evaluates them ~10 times a frame).
-        a = cross(p2, p1)
-        self.aa = np.einsum("ni,ni->n", a, a)
-        self.pp2 = np.einsum("ni,ni->n", p2, p2)
-        self.b = p1 * self.pp2[:, None] - c12 * p2  # a × p2 = (p2 × p1) × p2
-        self.two_pz = 2.0 * self.pz
-        self.pz2 = self.pz * self.pz
+        # |r|² = a·a − 2 (p1·η) u·(a × p2) + (p1·η)² (|u|² − (p2·u)²): one product of a 2N×3 array with u
+        # per evaluation instead of an N×3 cross product.
+        self.aa = 1.0 - c12 * c12  # |p2 × p1|²
+        self.pz2 = pz2
+        lin = np.empty((2 * n, 3))
+        np.multiply(g, (2.0 * pz)[:, None], out=lin[:n])
+        lin[n:] = q
+        self.lin = lin
 
     def residuals(self, u: FloatArray) -> FloatArray:
-        p2u = self.p2 @ u
-        r2 = self.aa - self.two_pz * (self.b @ u) + self.pz2 * (self.pp2 * float(u @ u) - p2u * p2u)
-        out: FloatArray = np.sqrt(np.maximum(r2, 0.0))
+        """Each track's misfit |r_j(u)| (rad)."""
+        v = self.lin @ u
+        n = self.n
+        q = v[n:]
+        r2 = self.pz2 * float(u @ u)
+        r2 += self.aa
+        r2 -= v[:n]
+        r2 -= q * q
+        np.maximum(r2, 0.0, out=r2)
+        out: FloatArray = np.sqrt(r2, out=r2)
         return out
 
     def solve(self, wts: FloatArray, condition: bool = False) -> tuple[FloatArray, float] | None:
         """Weighted least squares; with ``condition`` also the normal matrix's eigenvalue ratio (else 1)."""
-        wz = wts * self.pz2
-        N = np.sum(wz) * _EYE3 - (self.p2 * wz[:, None]).T @ self.p2
-        rhs = (wts * self.pz) @ self.g
-        cond = 1.0
-        if condition:
-            ev = np.linalg.eigvalsh(N)
-            if not ev[-1] > 0.0 or not ev[0] > 0.0:
-                return None
-            cond = float(ev[0] / ev[-1])
-        x = solve3(N, rhs)
+        m = (wts @ self.rows).tolist()
+        cond = _eigenvalue_ratio(m) if condition else 1.0
+        if not cond > 0.0:
+            return None
+        x = _solve3(m)
         return None if x is None else (x, cond)
 
 
-def solve3(a: FloatArray, b: FloatArray) -> FloatArray | None:
-    """x with a x = b for one 3×3 system, by cofactors in float arithmetic (np.linalg.solve's overhead is
-    ~10× the arithmetic at this size); None when a is singular (or not finite)."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a.tolist()
-    b0, b1, b2 = b.tolist()
+def _eigenvalue_ratio(m: list[float]) -> float:
+    """Smallest over largest eigenvalue of the symmetric 3×3 matrix m[0:9] (row-major), by the
+    trigonometric closed form (np.linalg.eigvalsh costs ~10 µs of overhead at this size); NaN (or ≤ 0)
+    when it is not positive definite."""
+    a00, a01, a02, _, a11, a12, _, _, a22 = m[:9]
+    q = (a00 + a11 + a22) / 3.0
+    off = a01 * a01 + a02 * a02 + a12 * a12
+    d0, d1, d2 = a00 - q, a11 - q, a22 - q
+    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * off) / 6.0)
+    if not p > 1e-300 * max(1.0, abs(q)):
+        return 1.0 if q > 0.0 else math.nan  # a multiple of the identity
+    det = (d0 * (d1 * d2 - a12 * a12) - a01 * (a01 * d2 - a12 * a02) + a02 * (a01 * a12 - d1 * a02)) / (p * p * p)
+    phi = math.acos(min(1.0, max(-1.0, det / 2.0))) / 3.0
+    largest = q + 2.0 * p * math.cos(phi)
+    smallest = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return smallest / largest if largest > 0.0 else math.nan
+
+
+def _solve3(m: list[float]) -> FloatArray | None:
+    """x with A x = b for A = m[0:9] (row-major) and b = m[9:12], by cofactors in float arithmetic."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22, b0, b1, b2 = m
     c00, c01, c02 = a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20
     det = a00 * c00 + a01 * c01 + a02 * c02
     if not math.isfinite(det) or det == 0.0:
@@ -167,14 +199,49 @@ def _scale(e: FloatArray, floor: float, cut_sigmas: float) -> float:
     return s
 
 
+def _trimmed_start(prob: _Problem, fraction: float, max_steps: int, free: FloatArray | None = None
+                   ) -> FloatArray | None:
+    """u from least trimmed squares: from the plain least-squares solution, refit on the ``fraction`` of the
+    tracks with the smallest residuals until that set stops changing (each step lowers the trimmed sum).
+    ``free`` (1/0 per track) leaves tracks out. None when a system is singular.
+
+    Why not an M-estimator: with a sphere under the camera (a sixth of the tracks, its flow twice the
+    ground's), Huber from least squares was measured to settle on a compromise 20–70 % off, its residual
+    scale widened 3–10× to cover both, so the redescending steps kept it; the trimmed fit only needs the
+    ground to be the larger half, and took 3–7 steps."""
+    m = prob.n if free is None else int(np.count_nonzero(free))
+    k = min(m, max(3, math.ceil(fraction * m)))
+    sol = prob.solve(np.ones(prob.n) if free is None else free)
+    if sol is None:
+        return None
+    u = sol[0]
+    chosen: BoolArray | None = None
+    for _ in range(max_steps):
+        e = prob.residuals(u)
+        if free is not None:
+            e[free == 0.0] = np.inf
+        sel = np.zeros(prob.n, bool)
+        sel[np.argpartition(e, k - 1)[:k]] = True
+        if chosen is not None and np.array_equal(sel, chosen):
+            break
+        chosen = sel
+        sol = prob.solve(sel.astype(np.float64))
+        if sol is None:
+            return None
+        u = sol[0]
+    return u
+
+
 def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
-                    config: GroundFitConfig | None = None, prior_outlier: BoolArray | None = None,
+                    config: GroundFitConfig | None = None, not_ground: BoolArray | None = None,
                     u_prior: FloatArray | None = None) -> GroundFit:
     """Fit w from matched unit bearings (N×3 each, NED) of the same features at two frames dt_s apart.
 
-    ``prior_outlier`` marks tracks believed not to be ground (last frame's obstacles): they start the
-    iterations with zero weight and rejoin only if they fit. ``u_prior`` (the previous frame's u, rescaled to
-    this interval) starts the redescending iterations instead of the Huber solution.
+    ``not_ground`` marks tracks known not to be ground (on or next to an obstacle seen in the last frame):
+    they get no weight, take no part in the scale and are never inliers (their residuals are still given,
+    for the obstacle step); ignored when fewer than ``min_inliers`` tracks would remain. ``u_prior`` (the
+    previous frame's u, rescaled to this interval) starts the redescending iterations instead of the
+    trimmed least-squares solution.
     """
     cfg = config or GroundFitConfig()
     n = len(p1_ned)
@@ -190,59 +257,81 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
     idx = np.flatnonzero(used)
     if len(idx) < cfg.min_inliers:
         return invalid(f"{len(idx)} ground tracks (< {cfg.min_inliers})")
+    # The known obstacle tracks are held out of everything, the scale included: let in, a sphere at half the
+    # ground's range (its flow twice the ground's) was measured to pull a warm-started fit by 30–50 % and
+    # to widen the scale until the sphere passed as ground, after which it was no longer seen as an obstacle.
+    # ``free`` (when some are held out): the tracks the fit may use, as 1.0/0.0 weights.
+    free: FloatArray | None = None
+    if not_ground is not None:
+        held = not_ground[idx]
+        n_held = int(np.count_nonzero(held))
+        if n_held and len(idx) - n_held >= cfg.min_inliers:
+            free = (~held).astype(np.float64)
+    free_at = None if free is None else np.flatnonzero(free)
+    n_free = len(idx) if free_at is None else len(free_at)
     prob = _Problem(p1_ned[idx], p2_ned[idx])
-    wts = np.ones(len(idx))
-    if prior_outlier is not None and int((~prior_outlier[idx]).sum()) >= cfg.min_inliers:
-        wts[prior_outlier[idx]] = 0.0
-    u = np.zeros(3)
     scale = cfg.noise_floor_rad
     if u_prior is None:
-        # Huber: convex, so it needs no start; it brings u near the ground solution when most tracks are ground.
-        for _ in range(cfg.iterations):
-            sol = prob.solve(wts)
-            if sol is None:
-                return invalid("degenerate geometry")
-            u = sol[0]
-            e = prob.residuals(u)
-            scale = max(cfg.noise_floor_rad, 1.4826 * fast_median(e))
-            k = cfg.huber_sigmas * scale
-            wts = np.where(e <= k, 1.0, k / np.maximum(e, 1e-15))
+        start = _trimmed_start(prob, cfg.trimmed_fraction, cfg.trimmed_steps, free)
+        if start is None:
+            return invalid("degenerate geometry")
+        u = start
     else:
         u = np.asarray(u_prior, dtype=np.float64)
     n_tukey = cfg.iterations if u_prior is None else cfg.prior_iterations
     # Tukey's biweight from there (or from the previous frame's u): it gives far outliers no weight at all,
-    # so an obstacle that covers a large part of the view cannot pull the fit, as long as the start is on the
-    # ground's side.
+    # and brings back the ground tracks the trimmed set left out. From the previous frame's u one iteration
+    # was measured to land within 0.2–0.4 % (median) of where five do, hence the tolerance.
     for it in range(n_tukey):
         e = prob.residuals(u)
-        if it < 2:
-            scale = _scale(e, cfg.noise_floor_rad, 2.5)  # settles in two; later iterations only reweight
-        c = cfg.tukey_sigmas * scale
-        wts = np.where(e < c, (1.0 - (e / c) ** 2) ** 2, 0.0)
-        if int((wts > 0).sum()) < cfg.min_inliers:
+        if it < 2:  # settles in two; later iterations only reweight
+            scale = _scale(e if free_at is None else e[free_at], cfg.noise_floor_rad, 2.5)
+        t = e * (1.0 / (cfg.tukey_sigmas * scale))
+        t *= t
+        wts = np.maximum(1.0 - t, 0.0)
+        wts *= wts  # (1 − (e/c)²)² inside c, 0 beyond
+        if free is not None:
+            wts *= free
+        if np.count_nonzero(wts) < cfg.min_inliers:
             break
         sol = prob.solve(wts)
         if sol is None:
             return invalid("degenerate geometry")
+        step = float(np.abs(sol[0] - u).max())
         u = sol[0]
+        if it >= 1 and step <= cfg.tukey_tolerance * float(np.abs(u).max()):
+            break
+    cut = cfg.inlier_sigmas * scale
+
+    def inliers_of(e: FloatArray) -> BoolArray:
+        inl = e <= cut
+        if free is not None:
+            inl &= free > 0.0
+        return inl
+
     e = prob.residuals(u)
-    inl = e <= cfg.inlier_sigmas * scale
-    if int(inl.sum()) >= 3:
-        sol = prob.solve(inl.astype(np.float64))
+    inl = inliers_of(e)
+    cond = math.nan  # of the normal matrix of the inliers that define u
+    if np.count_nonzero(inl) >= 3:
+        sol = prob.solve(inl.astype(np.float64), condition=True)
         if sol is not None:
-            u = sol[0]
+            u, cond = sol
             e = prob.residuals(u)
-            inl = e <= cfg.inlier_sigmas * scale
+            refit = inliers_of(e)
+            if not np.array_equal(refit, inl):
+                inl, cond = refit, math.nan
     residual[idx] = e
     inliers = np.zeros(n, bool)
     inliers[idx] = inl
-    n_in = int(inl.sum())
+    n_in = int(np.count_nonzero(inl))
     if n_in < cfg.min_inliers:
         return invalid(f"{n_in} ground inliers (< {cfg.min_inliers})", inliers, scale, u)
-    if n_in < cfg.min_inlier_fraction * len(idx):
-        return invalid(f"inlier fraction {n_in / len(idx):.2f} (< {cfg.min_inlier_fraction})", inliers, scale, u)
-    sol = prob.solve(inl.astype(np.float64), condition=True)
-    if sol is None or sol[1] < cfg.min_condition:
+    if n_in < cfg.min_inlier_fraction * n_free:
+        return invalid(f"inlier fraction {n_in / n_free:.2f} (< {cfg.min_inlier_fraction})", inliers, scale, u)
+    if math.isnan(cond):
+        sol = prob.solve(inl.astype(np.float64), condition=True)
+        cond = math.nan if sol is None else sol[1]
+    if not cond >= cfg.min_condition:
         return invalid("ill-conditioned ground flow", inliers, scale, u)
     denom = 1.0 - float(u[2])
     if not denom > 0.05:
@@ -252,14 +341,16 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
 
 
 def depth_scale(p1_ned: FloatArray, p2_ned: FloatArray, u: FloatArray) -> FloatArray:
-    """For each point, the k that best explains its motion as p2 ∥ k·p1/(p1·η) − u: its range relative to
-    the ground's along the same bearing (1 on the ground, < 1 for something closer; NaN above the horizon or
-    without motion). Used to tell obstacles from mistracked ground."""
+    """For each point (unit bearings), the k that best explains its motion as p2 ∥ k·p1/(p1·η) − u: its
+    range relative to the ground's along the same bearing (1 on the ground, < 1 for something closer; NaN
+    above the horizon or without motion). Used to tell obstacles from mistracked ground."""
+    # p2 × (k p1/pz − u) = 0 ⇔ k a = c with a = p2 × p1/pz, c = p2 × u: least squares k = a·c/a·a, where
+    # for unit vectors a·a = (1 − (p1·p2)²)/pz² and a·c = (p1·u − (p2·u)(p1·p2))/pz.
     pz = p1_ned[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = cross(p2_ned, p1_ned) / pz[:, None]
-        c = cross_const(p2_ned, u)
-        # p2 × (k p1/pz − u) = 0  ⇔  k a = c  →  least squares k.
-        k = np.einsum("ni,ni->n", a, c) / np.einsum("ni,ni->n", a, a)
-    out: FloatArray = np.where(pz > 0.0, k, np.nan)
+    c12 = np.einsum("ni,ni->n", p1_ned, p2_ned)
+    sin2 = 1.0 - c12 * c12
+    num = pz * (p1_ned @ u - (p2_ned @ u) * c12)
+    ok = (pz > 0.0) & (sin2 > 0.0)
+    out = np.full(len(pz), np.nan)
+    out[ok] = num[ok] / sin2[ok]
     return out

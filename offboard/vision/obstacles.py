@@ -18,8 +18,9 @@ rather than from a finite-difference divergence. Only ratios to h enter, so noth
 first fit, tracks on the sphere's disc that it explains better than the ground join the cluster (near the
 focus of expansion an obstacle's flow is too small to fail the ground fit) and it is refitted.
 
-Measured on rendered sequences (tests/vision/test_rendered.py): ḋ/d within 3–9 % (median; a bias towards
-smaller |ḋ/d| from tracks on the limb), centre direction within a few degrees.
+Measured on rendered sequences (tests/vision/test_rendered.py): ḋ/d within 2–9 % (median; a bias towards
+smaller |ḋ/d| from tracks on the limb, which the tracker no longer seeds there: 3–12 % before), centre
+direction within a few degrees.
 
 Identity: each track remembers the obstacle it was last assigned to; a cluster takes the id most of its
 members had (a new id otherwise), so ``obstacle_id`` is stable while the obstacle stays tracked.
@@ -27,6 +28,7 @@ members had (a new id otherwise), so ``obstacle_id`` is stable while the obstacl
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -82,16 +84,17 @@ def _clusters(p: FloatArray, link_cos: float) -> list[IntArray]:
         return []
     reach = ((p @ p.T) >= link_cos).astype(np.float32)  # reflexive: the diagonal is 1
     links = int(np.count_nonzero(reach))
-    while True:
-        reach = ((reach @ reach) > 0.0).astype(np.float32)
-        now = int(np.count_nonzero(reach))
+    while links < n * n:
+        grown = reach @ reach
+        now = int(np.count_nonzero(grown))
         if now == links:
             break
+        reach = (grown > 0.0).astype(np.float32)
         links = now
     first = np.argmax(reach, axis=1)  # the lowest index of each one's component names it
     order = np.argsort(first, kind="stable")
-    cuts = np.flatnonzero(np.diff(first[order])) + 1
-    return [g.astype(np.int64) for g in np.split(order, cuts)]
+    bounds = [0, *(np.flatnonzero(first[order[1:]] != first[order[:-1]]) + 1).tolist(), n]
+    return [order[a:b] for a, b in itertools.pairwise(bounds)]
 
 
 @dataclass(frozen=True)
@@ -198,91 +201,102 @@ def _fit_sphere(terms: _Terms, u: FloatArray, dt_s: float, cfg: ObstacleConfig, 
     and one 3×3 solve stack, whatever the number of tracks."""
     p1 = terms.p1
     ok = terms.aa > 1e-14
-    if int(ok.sum()) < 4:
+    if np.count_nonzero(ok) < 4:
         return None
     z = terms.ac[ok] / terms.aa[ok]  # per-track range / h1 (noisy near the focus of expansion)
     z = z[z > 0.0]
     if len(z) < 4:
         return None
     if start is not None:
-        bx, by, bz = _unit3(float(start[0][0]), float(start[0][1]), float(start[0][2]))
+        bx, by, bz = _unit3(*start[0].tolist())
     else:
-        m = p1.sum(axis=0)
-        bx, by, bz = _unit3(float(m[0]), float(m[1]), float(m[2]))
+        bx, by, bz = _unit3(*p1.sum(axis=0).tolist())
     # t1 = base × (e1, or e2 when base is near e1), t2 = base × t1: the tangent plane at base.
     if abs(bx) < 0.9:
         t1x, t1y, t1z = _unit3(0.0, bz, -by)
     else:
         t1x, t1y, t1z = _unit3(-bz, 0.0, bx)
-    frame = np.array([[bx, by, bz], [t1x, t1y, t1z],
-                      [by * t1z - bz * t1y, bz * t1x - bx * t1z, bx * t1y - by * t1x]])
-    base = frame[0]
+    t2x, t2y, t2z = by * t1z - bz * t1y, bz * t1x - bx * t1z, bx * t1y - by * t1x
+    base = np.array([bx, by, bz])
+    tangent = np.array([[t1x, t1y, t1z], [t2x, t2y, t2z]])
     cos_min = min(1.0, max(-1.0, float((p1 @ p1.T).min())))
     beta = 0.5 * math.acos(cos_min) * (1.0 + 1.0 / len(p1))
     sin_b = min(math.sin(max(beta, math.radians(1.0))), 0.95)
     d0 = start[1] if start is not None and start[1] > 0.0 else float(np.partition(z, len(z) // 5)[len(z) // 5])
-    params = np.array([0.0, 0.0, d0])
+    params = [0.0, 0.0, d0]
     lam = 1e-3
-    free = 3 if free_direction else 1
-    cols = np.arange(3)[3 - free:]
+    cols = (0, 1, 2) if free_direction else (2,)
+    free = len(cols)
     max_offset = math.tan(0.5 * beta)
     cos2_b = 1.0 - sin_b * sin_b
-    lam_levels = np.array([1.0, 10.0, 100.0])
-    eye = np.eye(3)
+    per_dist = 1.0 / (1.0 - sin_b)  # centre distance per closest range
+    p1_t = np.ascontiguousarray(p1.T)
 
-    def evaluate(batch: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def evaluate(points: list[list[float]]) -> tuple[FloatArray, FloatArray]:
         """(s, t), K×N, for K parameter sets (a, b, d): one numpy pass for all of them."""
-        direction = batch[:, :2] @ frame[1:] + base
-        dist = batch[:, 2] / (1.0 - sin_b)
+        batch = np.array(points)
+        direction = batch[:, :2] @ tangent + base
+        dist = batch[:, 2] * per_dist
         centre = direction * (dist / np.sqrt(np.einsum("ki,ki->k", direction, direction)))[:, None]
-        pc = centre @ p1.T  # K×N
+        pc = centre @ p1_t  # K×N
         rng = pc - np.sqrt(np.maximum(pc * pc - (dist * dist * cos2_b)[:, None], 0.0))
         return terms.st(rng)
 
-    def with_neighbours(points: FloatArray) -> FloatArray:
-        """Each point (M×3) followed by its ``free`` finite-difference neighbours: M(1 + free)×3."""
-        steps = 1e-6 * np.maximum(1.0, np.abs(points))
-        out = np.repeat(points, 1 + free, axis=0).reshape(len(points), 1 + free, 3)
-        out[:, 1 + np.arange(free), cols] += steps[:, cols]
-        return out.reshape(-1, 3)
+    def steps_of(point: list[float]) -> list[float]:
+        return [1e-6 * max(1.0, abs(point[j])) for j in cols]
 
-    def split(s: FloatArray, t: FloatArray, point: FloatArray, i: int
+    def with_neighbours(point: list[float]) -> list[list[float]]:
+        """The point followed by its ``free`` finite-difference neighbours."""
+        out = [point]
+        for j, h in zip(cols, steps_of(point), strict=True):
+            q = list(point)
+            q[j] += h
+            out.append(q)
+        return out
+
+    def split(s: FloatArray, t: FloatArray, point: list[float], i: int
               ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """The point's (s, t) and their finite-difference derivatives (free×N) from block i of an evaluation."""
         k = i * (1 + free)
-        steps = (1e-6 * np.maximum(1.0, np.abs(point)))[cols][:, None]
+        steps = np.array(steps_of(point))[:, None]
         return s[k], t[k], (s[k + 1:k + 1 + free] - s[k]) / steps, (t[k + 1:k + 1 + free] - t[k]) / steps
 
-    s_all, t_all = evaluate(with_neighbours(params[None]))
+    s_all, t_all = evaluate(with_neighbours(params))
     s0, t0, ds, dt = split(s_all, t_all, params, 0)
     for _ in range(cfg.iterations if start is None else cfg.warm_iterations):
         e2 = terms.squared(s0, t0)
         e = np.sqrt(e2)
         k = cfg.huber_sigmas * max(cfg.noise_floor_rad, 1.4826 * fast_median(e))
-        wts = np.where(e <= k, 1.0, k / np.maximum(e, 1e-15))
+        wts = np.minimum(1.0, k / np.maximum(e, 1e-15))  # Huber: 1 inside k, k/e beyond
         # Gauss–Newton on the misfit vectors s a − t c (see _Terms), with J = ds a − dt c:
         # JᵀWJ = P dsᵀ + Q dtᵀ and JᵀWr = P s + Q t, P = w (a·a ds − a·c dt), Q = w (c·c dt − a·c ds).
         wa, wac, wc = wts * terms.aa, wts * terms.ac, wts * terms.cc
         pm, qm = ds * wa - dt * wac, dt * wc - ds * wac
+        jtj_free = (pm @ ds.T + qm @ dt.T).tolist()
+        jtr_free = (pm @ s0 + qm @ t0).tolist()
         if free_direction:
-            JtJ = pm @ ds.T + qm @ dt.T
-            Jtr = pm @ s0 + qm @ t0
+            jtj, jtr = jtj_free, jtr_free
         else:  # only d is fitted: the direction's rows are zero, identity keeps the system regular
-            JtJ = eye.copy()
-            JtJ[2, 2] = float((pm @ ds.T + qm @ dt.T)[0, 0])
-            Jtr = np.array([0.0, 0.0, float((pm @ s0 + qm @ t0)[0])])
+            jtj = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, jtj_free[0][0]]]
+            jtr = [0.0, 0.0, jtr_free[0]]
         cost = float(wts @ e2)
         # Levenberg–Marquardt: try three damping levels in one pass, keep the best that lowers the cost.
-        lams = lam * lam_levels
-        systems = JtJ + lams[:, None, None] * (np.diag(JtJ) + 1e-12)[None, None, :] * eye
-        trials = params - np.linalg.solve(systems, Jtr[:, None])[:, :, 0]  # Jtr broadcast over the 3 systems
-        trials[:, 2] = np.maximum(trials[:, 2], 1e-6)
-        # The centre stays within β/2 of the cluster's mean direction: beyond, the tracks do not constrain it.
-        off = np.hypot(trials[:, 0], trials[:, 1])
-        trials[:, :2] *= np.minimum(1.0, max_offset / np.maximum(off, 1e-12))[:, None]
-        s_all, t_all = evaluate(with_neighbours(trials))
-        rows = np.arange(3) * (1 + free)
-        costs = terms.squared(s_all[rows], t_all[rows]) @ wts
+        lams = [lam, 10.0 * lam, 100.0 * lam]
+        trials: list[list[float]] = []
+        for lv in lams:
+            damped = [row[:] for row in jtj]
+            for j in range(3):
+                damped[j][j] += lv * (jtj[j][j] + 1e-12)
+            x = _solve3(damped, jtr)
+            if x is None:
+                x = [0.0, 0.0, 0.0]  # a singular system: this trial stays at the current point
+            a_, b_, d_ = params[0] - x[0], params[1] - x[1], max(params[2] - x[2], 1e-6)
+            # The centre stays within β/2 of the cluster's mean direction: beyond, the tracks do not
+            # constrain it.
+            shrink = min(1.0, max_offset / max(math.hypot(a_, b_), 1e-12))
+            trials.append([a_ * shrink, b_ * shrink, d_])
+        s_all, t_all = evaluate([q for tr in trials for q in with_neighbours(tr)])
+        costs = terms.squared(s_all[::1 + free], t_all[::1 + free]) @ wts
         best = int(np.argmin(costs))
         if costs[best] < cost:
             params = trials[best]
@@ -291,18 +305,36 @@ def _fit_sphere(terms: _Terms, u: FloatArray, dt_s: float, cfg: ObstacleConfig, 
         else:
             lam *= 1000.0
     e2 = terms.squared(s0, t0)
-    direction = base + params[0] * frame[1] + params[1] * frame[2]
-    dist = float(params[2]) / (1.0 - sin_b)
-    centre = direction * (dist / float(np.linalg.norm(direction)))
+    a_, b_, d_ = params
+    dx, dy, dz = bx + a_ * t1x + b_ * t2x, by + a_ * t1y + b_ * t2y, bz + a_ * t1z + b_ * t2z
+    dist = d_ * per_dist
+    f = dist / math.sqrt(dx * dx + dy * dy + dz * dz)
+    cx, cy, cz = dx * f, dy * f, dz * f
     radius = dist * sin_b
-    c1 = float(np.linalg.norm(centre))
-    moved = centre - u
-    c2 = float(np.linalg.norm(moved))
+    ux, uy, uz = u.tolist()
+    mx, my, mz = cx - ux, cy - uy, cz - uz
+    c1 = math.sqrt(cx * cx + cy * cy + cz * cz)
+    c2 = math.sqrt(mx * mx + my * my + mz * mz)
     d2 = c2 - radius
     if not d2 > 0.0:
         return None
     rate = (c2 - c1) / (dt_s * d2)
-    return SphereFit(centre, radius, moved / c2, rate, math.asin(min(1.0, radius / c2)), float(np.sqrt(np.mean(e2))))
+    return SphereFit(np.array([cx, cy, cz]), radius, np.array([mx / c2, my / c2, mz / c2]), rate,
+                     math.asin(min(1.0, radius / c2)), math.sqrt(float(e2.mean())))
+
+
+def _solve3(a: list[list[float]], b: list[float]) -> list[float] | None:
+    """x with a x = b for one 3×3 system, by cofactors (numpy's solve costs ~10× more at this size); None
+    when a is singular."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    b0, b1, b2 = b
+    c00, c01, c02 = a11 * a22 - a12 * a21, a12 * a20 - a10 * a22, a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not math.isfinite(det) or det == 0.0:
+        return None
+    return [(b0 * c00 + a01 * (a12 * b2 - b1 * a22) + a02 * (b1 * a21 - a11 * b2)) / det,
+            (a00 * (b1 * a22 - a12 * b2) + b0 * c01 + a02 * (a10 * b2 - b1 * a20)) / det,
+            (a00 * (a11 * b2 - b1 * a21) + a01 * (b1 * a20 - a10 * b2) + b0 * c02) / det]
 
 
 @dataclass
@@ -330,8 +362,11 @@ class ObstacleTracker:
         fit, yet those tracks carry most of its divergence."""
         cfg = self.config
         idx = np.flatnonzero(candidates)
-        if len(idx) < cfg.min_cluster_tracks:
-            idx = idx[:0]  # no cluster could be large enough: skip the clustering
+        if len(idx) < cfg.min_cluster_tracks:  # no cluster could be large enough
+            if self._owner:
+                alive = set(track_ids.tolist())
+                self._owner = {t: o for t, o in self._owner.items() if t in alive}
+            return []
         g_res = np.full(len(p1), np.inf) if ground_residual_rad is None else np.where(
             np.isnan(ground_residual_rad), np.inf, ground_residual_rad)
         claimed = np.zeros(len(p1), bool)
@@ -344,7 +379,8 @@ class ObstacleTracker:
             if len(g) < cfg.min_cluster_tracks:
                 continue
             members = idx[g]
-            votes = Counter(self._owner[int(t)] for t in track_ids[members] if int(t) in self._owner)
+            last = self._owner
+            votes = Counter(last[t] for t in track_ids[members].tolist() if t in last)
             oid = next((o for o, _ in votes.most_common() if o not in taken), None)
             if terms is None:
                 terms = _Terms.of(p1, p2, u)
@@ -367,13 +403,13 @@ class ObstacleTracker:
                 oid = self._next_id
                 self._next_id += 1
             taken.add(oid)
-            for t in ids:
-                owner[int(t)] = oid
-            c = fit.bearing
-            out.append(ObstacleEstimate(oid, (float(c[0]), float(c[1]), float(c[2])), fit.rate_1_s,
+            owner.update(dict.fromkeys(ids.tolist(), oid))
+            cx, cy, cz = fit.bearing.tolist()
+            out.append(ObstacleEstimate(oid, (cx, cy, cz), fit.rate_1_s,
                                         fit.angular_radius_rad, ids, fit.rms_rad, math.isfinite(fit.rate_1_s),
                                         members))
-        alive = set(track_ids.tolist())
-        self._owner = {t: o for t, o in self._owner.items() if t in alive}
+        if self._owner:
+            alive = set(track_ids.tolist())
+            self._owner = {t: o for t, o in self._owner.items() if t in alive}
         self._owner.update(owner)
         return out

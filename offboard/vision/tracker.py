@@ -8,8 +8,10 @@ New corners are detected (away from live tracks) when fewer than ``redetect_belo
 of detection is paid only on some frames.
 
 ``predicted_px`` (optional) is where each track is expected in the new frame — the estimator passes the
-rotation-predicted positions from the gyro/attitude, so LK only has to find the translational part of the
-motion and fast rotations do not lose the tracks.
+rotation-predicted positions from the gyro/attitude, moved by the last ground flow, so LK only has to find
+what changed since the last frame and fast rotations do not lose the tracks; with a prediction LK searches
+``predicted_pyramid_levels`` levels instead of ``pyramid_levels``. (OpenCV's Python binding cannot take
+prebuilt pyramids, so each of the two LK calls builds its own.)
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ class TrackerConfig:
     block_size_px: int = 3
     window_px: int = 11
     pyramid_levels: int = 3
+    # When every track has a predicted position (rotation and last ground flow), the rest of the motion was
+    # measured at 0.1 px median, 1–1.4 px p90, 4–9 px p99 (rendered landings and the benchmark path): one
+    # level (±~10 px) finds it, at 0.55 instead of 0.9 ms a frame for ~100 tracks, w and ḋ/d unchanged.
+    predicted_pyramid_levels: int = 1
     lk_iterations: int = 10
     lk_epsilon_px: float = 0.03
     fb_threshold_px: float = 0.5
@@ -83,6 +89,7 @@ class Tracker:
         self._px = np.zeros((0, 2), np.float32)
         self._next_id = 0
         self._step_mask: NDArray[np.uint8] | None = None
+        self._avoid: tuple[tuple[NDArray[np.int32], int], ...] = ()
 
     def reset(self) -> None:
         """Forget every track (after a frame gap: the old positions no longer predict the new ones)."""
@@ -96,12 +103,15 @@ class Tracker:
         return self._ids.copy(), self._px.astype(np.float64)
 
     def step(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None = None,
-             focus: tuple[tuple[int, int, int, int, int], ...] = ()) -> TrackStep:
+             focus: tuple[tuple[int, int, int, int, int], ...] = (),
+             avoid: tuple[tuple[NDArray[np.int32], int], ...] = ()) -> TrackStep:
         """Track the live features into ``frame`` (grayscale uint8), then top up with new corners.
 
         ``focus`` boxes (x0, y0, x1, y1, n pixels/count) get up to n more corners each, with Shi–Tomasi's
         quality taken relative to the box: the estimator asks for them on obstacles, whose texture may be
-        weaker than the ground's and whose tracks carry the divergence.
+        weaker than the ground's and whose tracks carry the divergence. ``avoid`` (closed pixel contour K×2,
+        half width px) bands get no new corner: the estimator passes obstacles' limbs, where an LK window
+        follows the silhouette and its track is neither ground nor obstacle.
         Afterwards ``live`` lists the survivors first (in the order of the result) and the new corners last."""
         cfg = self.config
         if frame.ndim != 2 or frame.dtype != np.uint8:
@@ -110,6 +120,7 @@ class Tracker:
             self.reset()
         result = _empty_step()
         self._step_mask = None  # the detection mask of this step, built on first use
+        self._avoid = avoid
         if self._prev is not None and len(self._ids) > 0:
             result = self._track(frame, predicted_px)
         detected = 0
@@ -132,11 +143,12 @@ class Tracker:
         if predicted_px is not None and predicted_px.shape == (len(self._ids), 2) and np.all(np.isfinite(predicted_px)):
             guess = predicted_px.astype(np.float32).reshape(-1, 1, 2).copy()
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, frame, p0, guess, winSize=win, maxLevel=cfg.pyramid_levels,
+        levels = cfg.pyramid_levels if guess is None else cfg.predicted_pyramid_levels
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, frame, p0, guess, winSize=win, maxLevel=levels,
                                               criteria=crit, flags=flags, minEigThreshold=cfg.min_eigen_threshold)
         back_guess = p0.copy()
         pb, st2, _ = cv2.calcOpticalFlowPyrLK(frame, self._prev, p1, back_guess, winSize=win,
-                                              maxLevel=cfg.pyramid_levels if cfg.fb_pyramid_levels is None
+                                              maxLevel=levels if cfg.fb_pyramid_levels is None
                                               else cfg.fb_pyramid_levels, criteria=crit,
                                               flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
                                               minEigThreshold=cfg.min_eigen_threshold)
@@ -209,6 +221,8 @@ class Tracker:
         if self._mask is not None:
             mask &= self._mask
         self._step_mask = mask
+        for contour, half_width in self._avoid:
+            cv2.polylines(mask, [contour], True, 0, 2 * half_width + 1)
         self._exclude(self._px)
         return mask
 
@@ -225,6 +239,8 @@ class Tracker:
             mask[ya:yb, xa:xb] = 255
         if self._mask is not None:
             mask &= self._mask[y0:y1, x0:x1]
+        for contour, half_width in self._avoid:
+            cv2.polylines(mask, [contour - np.array([x0, y0], np.int32)], True, 0, 2 * half_width + 1)
         r = max(1, round(cfg.min_distance_px))
         ip = np.rint(self._px).astype(np.int64)
         near = (ip[:, 0] >= x0 - r) & (ip[:, 0] < x1 + r) & (ip[:, 1] >= y0 - r) & (ip[:, 1] < y1 + r)

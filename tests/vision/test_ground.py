@@ -83,3 +83,53 @@ def test_that_depth_scale_is_one_on_the_ground_and_below_one_for_closer_points()
     q1 = p1[0] * (h / p1[0, 2]) * 0.5
     q2 = (q1 - d) / np.linalg.norm(q1 - d)
     assert abs(depth_scale(p1[:1], q2[None, :], u)[0] - 0.5) < 1e-6
+
+
+def _closer_patch(h: float, displacement: np.ndarray, n: int, depth: float, half_angle_deg: float, seed: int = 5):
+    """Bearings of n points around the nadir (within half_angle_deg) at ``depth`` times the ground's range
+    along each bearing — a sphere's cap under the camera, as far as the flow can tell — before and after the
+    camera moves by ``displacement``."""
+    rng = np.random.default_rng(seed)
+    r = h * np.tan(np.radians(half_angle_deg)) * np.sqrt(rng.uniform(0, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    pts = depth * np.column_stack([r * np.cos(a), r * np.sin(a), np.full(n, h)])
+    p1 = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    q = pts - displacement
+    return p1, q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def test_that_a_closer_patch_under_the_camera_does_not_pull_the_cold_fit():
+    # A fifth of the tracks at half the ground's range under the camera (flow twice the ground's), coherent
+    # and noise-free like the ground: an M-estimator started from least squares settles between the two.
+    h, dt = 6.0, 1 / 30
+    v = np.array([0.6, 0.3, 0.6])
+    g1, g2 = _ground_bearings(h, v * dt, 80, seed=7)
+    rng = np.random.default_rng(8)
+    g2 += rng.normal(0, 3e-4, g2.shape)  # tracking noise, ≈ 0.05 px
+    g2 /= np.linalg.norm(g2, axis=1, keepdims=True)
+    o1, o2 = _closer_patch(h, v * dt, 20, 0.5, 15.0)
+    fit = fit_ground_flow(np.vstack([g1, o1]), np.vstack([g2, o2]), dt)
+    alone = fit_ground_flow(g1, g2, dt)  # what the ground's own noise allows
+    assert fit.valid and alone.valid
+    assert np.linalg.norm(fit.w_ned_1_s - alone.w_ned_1_s) < 0.005 * np.linalg.norm(alone.w_ned_1_s)
+    assert not fit.inliers[80:].any()
+
+
+def test_that_tracks_known_not_to_be_ground_get_no_weight_and_are_never_inliers():
+    h, dt = 5.0, 1 / 30
+    v = np.array([1.0, 0.5, 0.5])
+    p1, p2 = _ground_bearings(h, v * dt, 90, seed=3)
+    o1, o2 = _closer_patch(h, v * dt, 30, 0.4, 25.0)
+    a1, a2 = np.vstack([p1, o1]), np.vstack([p2, o2])
+    not_ground = np.zeros(120, bool)
+    not_ground[85:] = True  # the patch and five ground tracks
+    fit = fit_ground_flow(a1, a2, dt, not_ground=not_ground)
+    alone = fit_ground_flow(p1[:85], p2[:85], dt)
+    assert fit.valid and np.allclose(fit.w_ned_1_s, alone.w_ned_1_s, rtol=1e-9)
+    assert not fit.inliers[not_ground].any() and fit.n_inliers == 85
+    assert np.all(fit.residual_rad[85:90] < 1e-6)  # still measured: ground, so they fit
+    assert np.all(fit.residual_rad[90:] > 1e-3)
+    # Too few tracks left to fit: the marks are ignored rather than the fit given up.
+    few = np.ones(120, bool)
+    few[:10] = False
+    assert fit_ground_flow(a1, a2, dt, GroundFitConfig(min_inliers=15), not_ground=few).n_inliers > 10

@@ -1,8 +1,9 @@
 """Acceptance of the estimator against ground truth on rendered sequences (issue 4).
 
-w = v/h within 5 % (median relative error) from 0.5 m to 15 m with rotation and tilt up to 30°; the target
-bearing within 0.5°; ḋ/d of an obstacle within 40° of the optical axis within 15 %; and on texture-less
-ground, no w at all (invalid, with the reason), never a made-up value.
+w = v/h within 5 % (median relative error) from 0.5 m to 15 m with rotation and tilt up to 30°, also with a
+sphere under the path that is in view from the first frame; the target bearing within 0.5°; ḋ/d of an
+obstacle within 40° of the optical axis within 15 %; and on texture-less ground, no w at all (invalid, with
+the reason), never a made-up value.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from sitl_mock.geometry import quat_from_euler, quat_integrate
 from sitl_mock.render import Renderer, RenderSettings, Scene
 from sitl_mock.vehicle import VehicleState
 from sitl_mock.world import Sphere
-from tests.vision.helpers import bearing_error_deg, fly_straight, relative_w_errors, tilted_rotating
+from tests.vision.helpers import FRAME_DT_S, bearing_error_deg, fly_straight, relative_w_errors, tilted_rotating
 
 CAMERAS = ("pinhole-320", "fisheye-320")
 
@@ -35,6 +36,24 @@ def test_that_w_has_under_5_percent_median_error_with_rotation_and_tilt(camera, 
     errors = relative_w_errors(steps)
     assert len(errors) == len(steps) - 1  # every frame after the first has a valid w
     assert float(np.median(errors)) < 0.05, errors
+
+
+@pytest.mark.parametrize(("camera", "height_m", "radius_m"), [("pinhole-320", 6.0, 1.0), ("fisheye-320", 3.0, 0.5)])
+def test_that_a_sphere_under_the_path_does_not_pull_w(camera, height_m, radius_m):
+    """A sphere under the middle of a descending, tilted path, its top half the height below the camera at the
+    start (44 % at the end): its flow is about twice the ground's, it covers the view's centre, and it is in
+    view from the first frame, so no previous fit can keep it out. It must be found as an obstacle, not fitted
+    as ground (before the trimmed cold start and the obstacle exclusion: w 29 % off on the pinhole, 7 % on
+    the fisheye)."""
+    h, n = height_m, 30
+    v = np.array([0.1, 0.05, 0.1]) * h
+    mid = np.array([0.0, 0.0, -h]) + v * (0.5 * n * FRAME_DT_S)
+    sphere = Sphere((float(mid[0]), float(mid[1]), -0.5 * h + radius_m), radius_m)
+    steps = fly_straight(camera, (0.0, 0.0, -h), tuple(v), n, tilted_rotating(20.0), obstacles=(sphere,))
+    errors = relative_w_errors(steps)
+    assert len(errors) == n - 1  # every frame after the first has a valid w
+    assert float(np.median(errors)) < 0.05, errors
+    assert sum(1 for s in steps[1:] if s.measurements.obstacles) >= 0.8 * (n - 1)  # seen as an obstacle
 
 
 @pytest.mark.parametrize("camera", CAMERAS)
