@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple, cast
 
 import cv2
 import numpy as np
@@ -53,8 +53,24 @@ F32 = npt.NDArray[np.float32]
 U8 = npt.NDArray[np.uint8]
 _Layer = tuple[tuple[slice, slice], "npt.NDArray[np.float32]", "npt.NDArray[np.float32]"]
 """A layer over the image: its box (rows, columns), α·luminance and 1 − α on it."""
-_Octave = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float, F32]
-"""A texture octave: ground → texel matrix (2×2), texel offset (2), weight offset beta, tile."""
+
+
+class _Octave(NamedTuple):
+    """A texture octave: texel = A·(ground point + origin) + offset, weight clip(beta + q, 0, 1), from ``tile``.
+
+    Python floats, so that the per-frame bookkeeping (the origin's shift, the boxes' texel extents) is scalar
+    arithmetic rather than small numpy calls."""
+
+    a: tuple[float, float, float, float]  # A, row-major: ground (north, east; m) → tile texels (x, y)
+    off: tuple[float, float]  # texel offset (x, y)
+    beta: float  # weight offset (see _octave_beta)
+    tile: F32
+
+
+def _make_octave(angle_rad: float, offset: npt.NDArray[np.float64], texel_m: float, tile: F32) -> _Octave:
+    a = _octave_matrix(angle_rad, texel_m)
+    return _Octave((float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])),
+                   (float(offset[0]), float(offset[1])), _octave_beta(texel_m), tile)
 
 TILE_TEXELS = 256
 OCTAVE_TEXEL_M = (0.001, 0.004, 0.016, 0.064, 0.256, 1.024, 4.096)
@@ -65,11 +81,11 @@ _LATTICE_STEP = 4  # px between lattice points
 _SMOOTH_WEIGHT = 2.5  # weight-ramp value (1 = full) from which an octave is smooth enough: ≥ 2^4.5 px per texel
 _MIN_RAY_DOWN = 1e-4  # a ray with a smaller downward component is treated as parallel to the ground
 _MARKER_CELL_TEXELS = 64  # texels per marker cell at pyramid level 0
-_ATLAS_PAD = 3  # white texels around each pyramid level in the atlas (bilinear reads one beyond the clamp)
 MARKER_TEXTURE_OCTAVES = 3
 """The marker's print texture uses the finest ground octaves' texel sizes (1, 4, 16 mm: features 4 mm … 0.26 m),
 so it is seen only near touchdown (fisheye-320: below ~2 m; pinhole-320: below ~4 m) and averages out higher up."""
 _MARKER_TEXTURE_SEED = 0x4D4B  # second seed word of the marker texture's generator (the ground's draws stay)
+_CULL_BLOCK = 16  # px: the blocks a sphere's disc is first tested against (see _draw_spheres)
 _SPHERE_BANDS = 4  # sphere texture: wavelength bands of six waves each
 _SUN_NED = (0.3, 0.2, -0.93)  # towards the sun (up is −z), normalized below
 
@@ -139,8 +155,9 @@ class Scene:
 class Renderer:
     """Renders grayscale frames (H×W uint8, the camera's size) of a Scene from vehicle states.
 
-    Construction precomputes everything pose-independent (rays, pixel angles, texture tiles, marker pyramid);
-    ``render`` is then a pure function of the state (no mutable state is shared between calls).
+    Construction precomputes everything pose-independent (rays, pixel angles, texture tiles in DN, the marker
+    pyramid and its atlas, the blocks spheres are culled by); ``render`` is then a pure function of the state (no
+    mutable state is shared between calls).
     """
 
     def __init__(self, camera: CameraModel, scene: Scene, settings: RenderSettings | None = None) -> None:
@@ -153,40 +170,53 @@ class Renderer:
         rays_cam = camera.pixel_rays().reshape(-1, 3).astype(np.float64)
         self._rays_body = np.ascontiguousarray((camera.body_from_camera @ rays_cam.T).astype(np.float32))  # 3×N
         pa = camera.pixel_angle_rad().reshape(-1).astype(np.float64)
-        self._q_pa = (-np.log2(np.maximum(pa, 1e-9)) / (_FADE_HI - _FADE_LO)).astype(np.float32)  # see render
+        self._q_pa = (-np.log2(np.maximum(pa, 1e-9)) / (_FADE_HI - _FADE_LO)).astype(np.float32).reshape(h, w)
+        self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         self._pa = pa.astype(np.float32)
         self._pa_min = float(np.maximum(pa, 1e-9).min())
+        self._pa_max = float(pa.max())
         rng = np.random.default_rng(s.seed)
-        self._tiles = [_band_limited_tile(rng) for _ in OCTAVE_TEXEL_M]
+        tiles = [_band_limited_tile(rng) for _ in OCTAVE_TEXEL_M]
         angles = rng.uniform(0.0, 2.0 * math.pi, len(OCTAVE_TEXEL_M))
         offsets = rng.uniform(0.0, TILE_TEXELS, (len(OCTAVE_TEXEL_M), 2))
+        # The tiles are stored scaled to DN (σ = ground_contrast_dn; the print's copies σ = marker_texture_dn),
+        # so the octave sums accumulate straight into the picture.
         self._octaves: list[_Octave] = [
-            (_octave_matrix(a, s_m), off, _octave_beta(s_m), tile)
-            for a, off, s_m, tile in zip(angles, offsets, OCTAVE_TEXEL_M, self._tiles, strict=True)
+            _make_octave(a, off, s_m, tile * np.float32(s.ground_contrast_dn))
+            for a, off, s_m, tile in zip(angles, offsets, OCTAVE_TEXEL_M, tiles, strict=True)
         ]
         self._marker_levels = _marker_pyramid(s.marker_dictionary, s.marker_id, s.marker_black_dn, s.marker_white_dn)
-        self._atlas, atlas_tabs = _marker_atlas(self._marker_levels, s.marker_white_dn)
-        self._atlas_luts = _atlas_luts(atlas_tabs)
+        self._atlas = _marker_atlas(self._marker_levels, s.marker_white_dn)
         # The print texture: the ground's tiles at its finest texel sizes, with their own rotations and offsets
         # (from a generator of their own, so the ground's draws are unchanged), uncorrelated with the ground.
         mrng = np.random.default_rng((s.seed, _MARKER_TEXTURE_SEED))
         m_angles = mrng.uniform(0.0, 2.0 * math.pi, MARKER_TEXTURE_OCTAVES)
         m_offsets = mrng.uniform(0.0, TILE_TEXELS, (MARKER_TEXTURE_OCTAVES, 2))
         self._marker_octaves: list[_Octave] = [
-            (_octave_matrix(a, s_m), off, _octave_beta(s_m), tile)
-            for a, off, s_m, tile in zip(m_angles, m_offsets, OCTAVE_TEXEL_M, self._tiles, strict=False)
+            _make_octave(a, off, s_m, tile * np.float32(s.marker_texture_dn))
+            for a, off, s_m, tile in zip(m_angles, m_offsets, OCTAVE_TEXEL_M, tiles, strict=False)
         ]
         cells = self._marker_bits(s) + 2  # marker side in cells: the bits plus the black border
         self._marker_texel_m = s.marker_size_m / (cells * _MARKER_CELL_TEXELS)
-        self._patch_half_m = self._marker_levels[0].shape[0] * self._marker_texel_m / 2.0  # incl. quiet zone
+        self._patch_half_m = float(self._marker_levels[0].shape[0]) * self._marker_texel_m / 2.0  # incl. quiet zone
         # The marker is not drawn where a pixel's footprint is more than 16 patches wide (its coverage α is then
         # < 1/256, < 0.4 DN): that keeps the box it is computed on small.
         self._marker_max_footprint_m = 32.0 * self._patch_half_m
         # The footprint from which on every ground octave's weight is 0 (see render).
         self._dead_footprint_m = OCTAVE_TEXEL_M[-1] * 2.0**-_FADE_LO
         sun = np.array(_SUN_NED)
-        self._sun = sun / np.linalg.norm(sun)
-        self._sphere_waves = [_sphere_waves(rng, o.radius_m) for o in scene.obstacles]
+        self._sun32 = (sun / np.linalg.norm(sun)).astype(np.float32)
+        self._sphere_centres = np.array([o.center_ned_m for o in scene.obstacles], np.float64).reshape(-1, 3)
+        self._sphere_radii = np.array([o.radius_m for o in scene.obstacles], np.float64)
+        # Per sphere its waves' vectors, phases and weight offsets: weight = clip((log2 λ − log2 fp − 2 − lo) /
+        # (hi − lo), 0, 1), i.e. a wave needs ≥ ~4 px per period to count fully.
+        self._sphere_waves = [
+            (k, ph, ((lw - np.float32(2.0 + _FADE_LO)) * np.float32(1.0 / (_FADE_HI - _FADE_LO))).astype(np.float32))
+            for k, ph, lw in (_sphere_waves(rng, o.radius_m) for o in scene.obstacles)
+        ]
+        self._cull_rays, self._cull_radius, self._cull_grid = _cull_blocks(
+            self._rays_body.T.reshape(h, w, 3).astype(np.float64)
+        )
         # The coarse lattice for octaves that are smooth over every pixel (see _ground): points every
         # _LATTICE_STEP px, reaching one step beyond the image so upsampling never extrapolates.
         st = _LATTICE_STEP
@@ -223,8 +253,9 @@ class Renderer:
         o = state.position_ned_m
         r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
         d = r_nb @ self._rays_body  # 3×N unit rays in NED (rows contiguous: the ops below stream them)
+        d_img = d.reshape(3, h_img, w_img)
         height = -float(o[2])
-        dz = d[2]
+        dz = d_img[2]
         ground = dz > _MIN_RAY_DOWN
         if height <= 0.0:
             ground[:] = False  # at or below the ground plane nothing but the plane's edge-on line is visible
@@ -232,53 +263,42 @@ class Renderer:
         dz_c = np.maximum(dz, np.float32(_MIN_RAY_DOWN))
         # q = −log2(footprint) / (hi − lo), footprint = h · pa / dz² (range h/dz over cos(incidence) dz): every
         # texture weight is clip(beta_k + q, 0, 1). Pixels off the ground (dz clamped) get weight 0 everywhere.
-        inv_ramp = np.float32(1.0 / (_FADE_HI - _FADE_LO))
-        q = np.log2(dz_c)
-        q *= np.float32(2.0) * inv_ramp
-        q += self._q_pa
-        q += np.float32(-math.log2(max(height, 1e-9)) / (_FADE_HI - _FADE_LO))
-        t = np.float32(h_pos) / dz_c  # range to the ground (finite everywhere; sky masked later)
-        gn = (d[0] * t).reshape(h_img, w_img)  # ground point − camera, north and east (m)
-        ge = (d[1] * t).reshape(h_img, w_img)
-        # The ground texture's copy of them: rays whose footprint is too large for any octave to count are cut at
-        # the range where that begins (their weights are 0 anyway), so the coordinates stay bounded and most
-        # octaves need no per-pixel fold into the tile period.
+        ramp = _FADE_HI - _FADE_LO
+        q = _affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
+        # Ground point − camera, north and east (m): the ray times the range h/dz (finite everywhere; the sky is
+        # masked later), one pass each.
+        gn = np.asarray(cv2.divide(d_img[0], dz_c, scale=h_pos), np.float32)
+        ge = np.asarray(cv2.divide(d_img[1], dz_c, scale=h_pos), np.float32)
+        o_ne = (float(o[0]), float(o[1]))
+        layer = self._marker_layer(gn, ge, q, ground, o_ne, height)
+        covered = self._marker_covers_frame(gn, ge, q, ground, o_ne)
+        # From here on the ground texture's copy of the ground points: rays whose footprint is too large for any
+        # octave to count (dz below dz_dead) have their points clipped to the square that every other point
+        # lies in (|g| ≤ h/dz_dead; their weights are 0 anyway), so the coordinates stay bounded and most octaves
+        # need no per-pixel fold into the tile period.
         dz_dead = self._dead_dz(h_pos)
         if dz_dead > _MIN_RAY_DOWN:
-            t_g = np.minimum(t, np.float32(h_pos / dz_dead))  # = h / max(dz, dz_dead)
-            gn_g, ge_g = (d[0] * t_g).reshape(h_img, w_img), (d[1] * t_g).reshape(h_img, w_img)
-        else:
-            gn_g, ge_g = gn, ge
-        q2 = q.reshape(h_img, w_img)
-        ground2 = ground.reshape(h_img, w_img)
-        o_ne = (float(o[0]), float(o[1]))
-        layer = self._marker_layer(gn, ge, q2, ground2, o_ne)
-        if self._marker_covers_frame(gn, ge, q2, ground2, o_ne):
+            g_max = h_pos / dz_dead
+            np.clip(gn, -g_max, g_max, out=gn)
+            np.clip(ge, -g_max, g_max, out=ge)
+        if covered:
             # Near touchdown over the target the marker and its quiet zone fill the view: the ground under
             # them (weight 1 − alpha = 0 everywhere) need not be computed.
             img = np.full((h_img, w_img), np.float32(s.ground_mean_dn), np.float32)
         else:
             # Nor is it computed under the opaque part of the marker where that spares a texture octave whole
             # rows or columns of its box: the octaves' boxes are found from q with those pixels left out.
-            q_seen = q2
+            q_seen = q
             if layer is not None:
-                q_seen = q2.copy()
+                q_seen = q.copy()
                 np.putmask(q_seen[layer[0]], layer[2] == 0.0, np.float32(-np.inf))
-            img = self._ground(gn_g, ge_g, q2, q_seen, ground2, o_ne, (r_nb, height))
+            img = self._ground(gn, ge, q, q_seen, ground, o_ne, r_nb, height)
         if layer is not None:
             self._blend(img, layer)
-        flat = img.reshape(-1)
-        np.putmask(flat, ~ground, np.float32(s.sky_dn))
+        cv2.copyTo(self._sky, np.logical_not(ground).view(np.uint8), img)
         if self.scene.obstacles:
-            # The range to the ground behind each pixel, ∞ off the ground (h / 0; a branch-free mask, which
-            # is several times cheaper than a masked store over a fisheye's ragged sky).
-            if h_pos > 0.0:
-                depth = dz_c * ground  # dz_c > 0: +0 off the ground, so +∞
-                with np.errstate(divide="ignore"):
-                    np.divide(np.float32(h_pos), depth, out=depth)
-            else:
-                depth = np.full(dz.shape, np.float32(np.inf), np.float32)
-            self._draw_spheres(flat, d, depth, (float(o[0]), float(o[1]), float(o[2])))
+            self._draw_spheres(img.reshape(-1), d, dz_c.reshape(-1), ground.reshape(-1),
+                               (float(o[0]), float(o[1]), float(o[2])), r_nb)
         return self._finish(img, state.time_s)
 
     def _dead_dz(self, height: float) -> float:
@@ -293,111 +313,144 @@ class Renderer:
         q_seen: F32,
         ground: npt.NDArray[np.bool_],
         o_ne: tuple[float, float],
-        pose: tuple[F32, float],
+        r_nb: F32,
+        height: float,
     ) -> F32:
-        s = self.settings
-        acc = np.zeros(q.shape, np.float32)
-        if not ground.any():
-            acc += np.float32(s.ground_mean_dn)
-            return acc
-        g_img = np.asarray(cv2.merge([gn, ge]), np.float32)
-        self._add_octaves(acc, g_img, gn, ge, q, self._octaves, o_ne, pose, q_seen)
-        acc *= np.float32(s.ground_contrast_dn)
-        acc += np.float32(s.ground_mean_dn)
+        acc = np.full(q.shape, np.float32(self.settings.ground_mean_dn), np.float32)
+        if ground.any():
+            self._add_octaves(acc, gn, ge, q, self._octaves, o_ne, height, r_nb, q_seen)
         return acc
 
     def _add_octaves(
         self,
         acc: F32,
-        g_img: F32,
         gn: F32,
         ge: F32,
         q: F32,
         octaves: list[_Octave],
         origin_ne: tuple[float, float],
-        pose: tuple[F32, float] | None,
+        height: float,
+        r_nb: F32 | None,
         q_seen: F32 | None = None,
     ) -> None:
-        """acc += Σ_k clip(beta_k + q, 0, 1) · tile_k(A_k (g + origin) + offset_k), unit σ per octave.
+        """acc += Σ_k clip(beta_k + q, 0, 1) · tile_k(A_k (g + origin) + offset_k) (the tiles are in DN).
 
-        ``g_img`` (h×w×2; also as its channels ``gn``, ``ge``) holds each pixel's ground point g (north, east;
-        m) relative to a point that sits at ``origin_ne`` in the texture's frame (the camera for the ground, the
-        camera relative to the target for the marker): the texture is a function of g + origin only. Each
-        octave is computed on the bounding box of the pixels where its weight is > 0 (fine octaves: around the
-        nadir, where the footprint is smallest) and skipped when that box is empty. ``pose`` (rotation,
-        height) allows the coarse lattice for an octave that is smooth on every pixel of a whole frame (the
-        ground; None for a part of one). ``q_seen`` (default q) is q with −∞ where the result will not be seen
-        (under an opaque marker): the boxes are found from it.
+        ``gn``, ``ge`` hold each pixel's ground point g (north, east; m) relative to the camera, which sits at
+        ``origin_ne`` in the texture's frame (the camera's position for the ground, its position relative to the
+        target for the marker): the texture is a function of g + origin only. Each octave is computed on the
+        bounding box of the pixels where its weight is > 0 (fine octaves: around the nadir, where the footprint
+        is smallest) and skipped when that box is empty. ``height`` is the camera's (m); ``r_nb`` (NED from body)
+        allows the coarse lattice for an octave that is smooth on every pixel of a whole frame (the ground; None
+        for a part of one). ``q_seen`` (default q) is q with −∞ where the result will not be seen (under an
+        opaque marker): the boxes are found from it.
         """
         qs = q if q_seen is None else q_seen
-        q_row, q_col = qs.max(axis=1), qs.max(axis=0)
+        h, w = q.shape
+        # Every octave's box at once: the first and last row and column whose maximum q exceeds −beta.
+        neg_beta = np.array([-o.beta for o in octaves], np.float32)[:, None]
+        row_hit, col_hit = qs.max(axis=1) > neg_beta, qs.max(axis=0) > neg_beta
+        has = row_hit.any(axis=1)
+        r0s, r1s = row_hit.argmax(axis=1), h - row_hit[:, ::-1].argmax(axis=1)
+        c0s, c1s = col_hit.argmax(axis=1), w - col_hit[:, ::-1].argmax(axis=1)
         # The ground extent of the whole array: where it fits an octave's tile period, so does any box's.
-        whole_n_lo, whole_n_hi, _, _ = cv2.minMaxLoc(gn)
-        whole_e_lo, whole_e_hi, _, _ = cv2.minMaxLoc(ge)
+        n_lo, n_hi, _, _ = cv2.minMaxLoc(gn)
+        e_lo, e_hi, _, _ = cv2.minMaxLoc(ge)
+        whole = (n_lo, n_hi, e_lo, e_hi)
+        on, oe = origin_ne
         coarse: F32 | None = None  # the lattice accumulator of the smooth octaves
-        g_lat: F32 | None = None
-        for a, off, beta, tile in octaves:
-            rows = np.flatnonzero(q_row > -beta)
-            cols = np.flatnonzero(q_col > -beta)
-            if rows.size == 0 or cols.size == 0:
+        g_lat: tuple[F32, F32] | None = None
+        for k, ((a00, a01, a10, a11), (o0, o1), beta, tile) in enumerate(octaves):
+            if not has[k]:
                 continue
-            r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
-            shift = (a @ np.array(origin_ne) + off) % TILE_TEXELS  # the origin folded into the tile period
-            m = np.hstack([a, shift[:, None]]).astype(np.float32)
-            qb = q[r0:r1, c0:c1]
-            qb_min = float(qb.min())
-            if pose is not None and _DECIMATE and qb.shape == q.shape and qb_min + beta >= _SMOOTH_WEIGHT:
+            r0, r1, c0, c1 = int(r0s[k]), int(r1s[k]), int(c0s[k]), int(c1s[k])
+            # The origin's texel coordinates, folded into the tile period.
+            sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
+            sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
+            whole_box = r1 - r0 == h and c1 - c0 == w
+            qb = q if whole_box else q[r0:r1, c0:c1]
+            qb_min = cv2.minMaxLoc(qb)[0]
+            if r_nb is not None and _DECIMATE and whole_box and qb_min + beta >= _SMOOTH_WEIGHT:
                 # At least ~22 px per texel on every pixel, so the tile's shortest wavelengths (2.8 texels, the
                 # band's shoulder) span ≥ 60 px: bilinear interpolation from a lattice every 4 px is then within
                 # ~0.5 % of the octave's amplitude (measured: < 1 DN after rounding, mean < 0.01 DN), at 1/16 of
                 # the cost.
                 if g_lat is None:
-                    g_lat = self._lattice_ground(*pose)
-                    coarse = np.zeros(g_lat.shape[:2], np.float32)
+                    g_lat = self._lattice_ground(r_nb, height)
+                    coarse = np.zeros(g_lat[0].shape, np.float32)
                 assert coarse is not None
-                coarse += _sample_tile(tile, np.asarray(cv2.transform(g_lat, m), np.float32))
+                ln, le = g_lat
+                coarse += _sample_tile(tile, _affine(ln, le, a00, a01, sx), _affine(ln, le, a10, a11, sy))
                 continue
-            gb = g_img[r0:r1, c0:c1]
-            # If the box's ground extent maps to less than one tile period, one shift by whole periods puts every
-            # coordinate inside the (doubled) tile and the per-pixel fold is not needed.
+            gnb, geb = (gn, ge) if whole_box else (gn[r0:r1, c0:c1], ge[r0:r1, c0:c1])
+            # Every coordinate must lie inside the stored (doubled) tile. If the box's ground extent maps to less
+            # than one tile period, one shift by whole periods does that. Failing that, the pixels that count
+            # (weight > 0) have their ground points within a radius set by the footprint (_weighted_radius): if
+            # that square maps to less than a period, the shift and a clamp of the coordinates to it do (the
+            # others are multiplied by 0). Else each coordinate is folded into the period.
+            limits: tuple[float, float, float, float] | None = None
             fold = True
-            for k in range(2):
-                if k == 0:
-                    n_lo, n_hi, e_lo, e_hi = whole_n_lo, whole_n_hi, whole_e_lo, whole_e_hi
-                elif qb.shape != q.shape:
-                    n_lo, n_hi, _, _ = cv2.minMaxLoc(gn[r0:r1, c0:c1])
-                    e_lo, e_hi, _, _ = cv2.minMaxLoc(ge[r0:r1, c0:c1])
-                else:
-                    break
-                corners = a @ np.array([[n_lo, n_hi, n_lo, n_hi], [e_lo, e_lo, e_hi, e_hi]]) + shift[:, None]
-                lo_c, hi_c = corners.min(axis=1), corners.max(axis=1)
-                if (hi_c - lo_c).max() < TILE_TEXELS - 2:
-                    m[:, 2] -= (TILE_TEXELS * np.floor(lo_c / TILE_TEXELS)).astype(np.float32)
+            ext = whole
+            for attempt in range(3):
+                if attempt == 1:
+                    if whole_box:
+                        continue
+                    bn_lo, bn_hi, _, _ = cv2.minMaxLoc(gnb)
+                    be_lo, be_hi, _, _ = cv2.minMaxLoc(geb)
+                    ext = (bn_lo, bn_hi, be_lo, be_hi)
+                elif attempt == 2:
+                    reach = self._weighted_radius(height, beta)
+                    ext = (max(ext[0], -reach), min(ext[1], reach), max(ext[2], -reach), min(ext[3], reach))
+                x_lo, x_hi = _affine_range(a00, a01, sx, ext)
+                y_lo, y_hi = _affine_range(a10, a11, sy, ext)
+                if max(x_hi - x_lo, y_hi - y_lo) < TILE_TEXELS - 2:
+                    shift_x = TILE_TEXELS * math.floor(x_lo / TILE_TEXELS)
+                    shift_y = TILE_TEXELS * math.floor(y_lo / TILE_TEXELS)
+                    sx -= shift_x
+                    sy -= shift_y
+                    if attempt == 2:
+                        limits = (x_lo - shift_x, x_hi - shift_x, y_lo - shift_y, y_hi - shift_y)
                     fold = False
                     break
-            sample = _sample_tile(tile, np.asarray(cv2.transform(gb, m), np.float32), fold)
-            accb = acc[r0:r1, c0:c1]  # a view: cv2's accumulate functions write into it in place
+            # The texel coordinates as two maps (x, y), one pass each: cheaper than a merged two-channel ground
+            # image and cv2.transform, and cv2.remap reads separate maps faster.
+            mx, my = _affine(gnb, geb, a00, a01, sx), _affine(gnb, geb, a10, a11, sy)
+            if limits is not None:
+                np.clip(mx, limits[0], limits[1], out=mx)
+                np.clip(my, limits[2], limits[3], out=my)
+            sample = _sample_tile(tile, mx, my, fold)
+            accb = acc if whole_box else acc[r0:r1, c0:c1]  # a view: cv2's accumulate functions write into it
             if qb_min + beta >= 1.0:
                 cv2.accumulate(sample, accb)  # full weight over the whole box
             else:
-                w = qb + np.float32(beta)
-                np.clip(w, 0.0, 1.0, out=w)
-                cv2.accumulateProduct(w, sample, accb)
+                wgt = qb + np.float32(beta)
+                np.clip(wgt, 0.0, 1.0, out=wgt)
+                cv2.accumulateProduct(wgt, sample, accb)
         if coarse is not None:
             # Bilinear upsampling by exactly _LATTICE_STEP: cv2.resize puts output pixel X on lattice coordinate
             # (X + 0.5)/step − 0.5, which is image pixel X − step (the lattice starts one step before the image).
             st = _LATTICE_STEP
             hl, wl = coarse.shape
             up = cv2.resize(coarse, (wl * st, hl * st), interpolation=cv2.INTER_LINEAR)
-            acc += up[st : st + acc.shape[0], st : st + acc.shape[1]]
+            acc += up[st : st + h, st : st + w]
 
-    def _lattice_ground(self, r_nb: F32, height: float) -> F32:
-        """Ground point − camera (north, east; m) at the lattice points (h×w×2), for a pose whose lattice rays
-        all hit the ground (the caller only uses it when every pixel's weight says so)."""
+    def _weighted_radius(self, height: float, beta: float) -> float:
+        """The horizontal distance (m) from the camera within which lies the ground point of every pixel whose
+        weight clip(beta + q, 0, 1) is > 0: there the footprint h·pa/dz² is below 2^(ramp·beta), so dz² >
+        h·pa_min/2^(ramp·beta) and the distance h·√(1/dz² − 1) is below the bound (with a margin for float32);
+        +∞ if every ray qualifies."""
+        fp_max = 2.0 ** ((_FADE_HI - _FADE_LO) * beta)
+        if height <= 0.0:
+            return 0.0  # no pixel sees the ground
+        inv_dz2 = fp_max / (height * self._pa_min)
+        return math.inf if inv_dz2 >= 1e12 else 1.01 * height * math.sqrt(max(inv_dz2 - 1.0, 0.0)) + 1e-6
+
+    def _lattice_ground(self, r_nb: F32, height: float) -> tuple[F32, F32]:
+        """Ground point − camera (north, east; m) at the lattice points (two h×w arrays), for a pose whose lattice
+        rays all hit the ground (the caller only uses it when every pixel's weight says so)."""
         d = r_nb @ self._lattice_rays_body
         t = np.float32(height) / np.maximum(d[2], np.float32(_MIN_RAY_DOWN))
         hl, wl = self._lattice_shape
-        return np.asarray(cv2.merge([(d[0] * t).reshape(hl, wl), (d[1] * t).reshape(hl, wl)]), np.float32)
+        return (d[0] * t).reshape(hl, wl), (d[1] * t).reshape(hl, wl)
 
     def _marker_covers_frame(
         self, gn: F32, ge: F32, q: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
@@ -420,81 +473,122 @@ class Renderer:
         q: F32,
         ground: npt.NDArray[np.bool_],
         o_ne: tuple[float, float],
+        height: float,
     ) -> _Layer | None:
         """The marker patch as a layer: its box in the image, α·luminance and 1 − α there (None: not in view).
 
-        Computed on the bounding box of the pixels whose footprint box reaches the patch; α is exactly 0 on the
-        rest of the box, which therefore keeps its pixels exactly (see _blend).
+        Computed on a box holding every pixel whose footprint box reaches the patch (the pixels whose ground
+        point lies within _marker_reach of the target on both axes; where that bound is no tighter than the
+        largest footprint drawn, the bounding box of the pixels that pass the exact test); α is exactly 0 on
+        the rest of the box, which therefore keeps its pixels exactly (see _blend).
         """
-        s = self.settings
         tn, te, _ = self.scene.target_ned_m
-        half = np.float32(self._patch_half_m)
-        dn, de = np.float32(o_ne[0] - tn), np.float32(o_ne[1] - te)
-        ramp = np.float32(_FADE_HI - _FADE_LO)
+        half = self._patch_half_m
+        dn, de = o_ne[0] - tn, o_ne[1] - te
+        ramp = _FADE_HI - _FADE_LO
         # Candidates: the footprint box (side fp = 2^(−ramp·q)) overlaps the patch on both axes, and is not too
-        # large to draw the marker at all. First the box of the pixels within the largest reach (cheap
-        # comparisons), then the exact test on it.
-        reach_max = float(half) + 0.5 * self._marker_max_footprint_m
-        near = (gn > np.float32(-reach_max - dn)) & (gn < np.float32(reach_max - dn))
-        near &= ge > np.float32(-reach_max - de)
-        near &= ge < np.float32(reach_max - de)
-        box0 = _true_box(near)
-        if box0 is None:
+        # large to draw the marker at all. First the box of the pixels whose ground point is within ρ of the
+        # target (cheap comparisons), then, only if ρ is no tighter than the largest reach, the exact test on it.
+        reach_max = half + 0.5 * self._marker_max_footprint_m
+        rho = self._marker_reach(height, math.hypot(dn, de))
+        abs_n = np.asarray(cv2.absdiff(gn, cast(Any, -dn)), np.float32)  # |ground point − target|, north (m)
+        abs_e = np.asarray(cv2.absdiff(ge, cast(Any, -de)), np.float32)  # and east
+        near = np.asarray(cv2.max(abs_n, abs_e), np.float32) < np.float32(rho)
+        x0, y0, bw, bh = cv2.boundingRect(near.view(np.uint8))
+        if bw == 0:
             return None
-        rb, cb = box0
-        reach = np.exp2(q[rb, cb] * -ramp)
-        reach *= np.float32(0.5)
-        reach += half
-        inside = np.abs(gn[rb, cb] + dn) < reach
-        inside &= np.abs(ge[rb, cb] + de) < reach
-        inside &= ground[rb, cb]
-        inside &= reach < np.float32(reach_max)
-        box1 = _true_box(inside)
-        if box1 is None:
-            return None
-        r0, r1 = rb.start + box1[0].start, rb.start + box1[0].stop
-        c0, c1 = cb.start + box1[1].start, cb.start + box1[1].stop
-        rn = gn[r0:r1, c0:c1] + dn  # ground point relative to the target: north and east (m)
-        re = ge[r0:r1, c0:c1] + de
-        qb = q[r0:r1, c0:c1]
-        lfp = qb * -ramp  # log2 footprint
-        fp = np.exp2(lfp)
+        b0 = (slice(y0, y0 + bh), slice(x0, x0 + bw))
+        fp0 = np.exp2(q[b0] * np.float32(-ramp))  # footprint (m)
+        reach0 = _affine(fp0, fp0, 0.5, 0.0, half)  # half + fp/2: how far from the centre a footprint box reaches
+        abs_n0, abs_e0 = abs_n[b0], abs_e[b0]
+        sub = (slice(0, bh), slice(0, bw))  # the layer's box within the first one
+        if rho >= reach_max:  # no tighter bound: the exact test shrinks the box
+            inside = abs_n0 < reach0
+            inside &= abs_e0 < reach0
+            inside &= ground[b0]
+            inside &= fp0 < np.float32(self._marker_max_footprint_m)
+            x1, y1, bw, bh = cv2.boundingRect(inside.view(np.uint8))
+            if bw == 0:
+                return None
+            sub = (slice(y1, y1 + bh), slice(x1, x1 + bw))
+        x1, y1 = sub[1].start, sub[0].start
+        r0, c0 = y0 + y1, x0 + x1
+        box = (slice(r0, r0 + bh), slice(c0, c0 + bw))  # the layer's box
+        fp, reach, abs_n, abs_e = fp0[sub], reach0[sub], abs_n0[sub], abs_e0[sub]
         # Coverage of the patch square by the pixel's footprint box, per axis: exact box-filter antialiasing of
-        # the quiet zone's outer edge (continuous in the pose, so the edge does not crawl).
-        alpha = _box_coverage(rn, fp, half)
-        alpha *= _box_coverage(re, fp, half)
-        np.putmask(alpha, fp >= np.float32(self._marker_max_footprint_m), np.float32(0.0))
-        inv_texel = np.float32(1.0 / self._marker_texel_m)
-        col = re + half
-        col *= inv_texel
-        col -= np.float32(0.5)
-        row = half - rn
-        row *= inv_texel
-        row -= np.float32(0.5)
-        n_levels = len(self._marker_levels)
-        level = lfp - np.float32(math.log2(self._marker_texel_m))
-        np.clip(level, 0.0, n_levels - 1.0, out=level)
-        lo_lv, hi_lv = math.floor(float(level.min())), math.ceil(float(level.max()))
-        if hi_lv == lo_lv:
-            lum = self._sample_level(lo_lv, col, row)
-        elif hi_lv == lo_lv + 1:
-            lum = self._sample_level(lo_lv, col, row)
-            frac = level - np.float32(lo_lv)
-            upper = self._sample_level(hi_lv, col, row)
-            upper -= lum
-            cv2.accumulateProduct(frac, upper, lum)
-        else:
-            lum = self._sample_atlas(level, col, row)
-        if s.marker_texture_dn > 0.0:
-            tex = np.zeros(qb.shape, np.float32)
-            gnb, geb = gn[r0:r1, c0:c1], ge[r0:r1, c0:c1]
-            g_box = np.asarray(cv2.merge([gnb, geb]), np.float32)
-            self._add_octaves(tex, g_box, gnb, geb, qb, self._marker_octaves, (float(dn), float(de)), None)
-            tex *= np.float32(s.marker_texture_dn)
-            lum += tex
+        # the quiet zone's outer edge (continuous in the pose, so the edge does not crawl). On an axis it is the
+        # overlap of [x − fp/2, x + fp/2] with [−half, half] over fp: clip((reach − |x|)/fp, 0, min(2·half/fp,
+        # 1)); the bound is set to 0 where the footprint is too large to draw the marker (2·half/fp ≤ 1/16).
+        inv_fp = np.asarray(cv2.divide(1.0, fp), np.float32)
+        lim = inv_fp * np.float32(2.0 * half)
+        cv2.threshold(lim, 2.0 * half / self._marker_max_footprint_m, 0.0, cv2.THRESH_TOZERO, dst=lim)
+        cv2.threshold(lim, 1.0, 0.0, cv2.THRESH_TRUNC, dst=lim)
+        alpha = np.asarray(cv2.subtract(reach, abs_n), np.float32)
+        alpha *= inv_fp
+        cover_e = np.asarray(cv2.subtract(reach, abs_e), np.float32)
+        cover_e *= inv_fp
+        for cover in (alpha, cover_e):
+            cv2.min(cover, lim, dst=cover)
+            cv2.max(cover, 0.0, dst=cover)
+        alpha *= cover_e
+        gnb, geb, qb = gn[box], ge[box], q[box]
+        lum = self._marker_luminance(gnb, geb, qb, dn, de)
+        if self.settings.marker_texture_dn > 0.0:
+            self._add_octaves(lum, gnb, geb, qb, self._marker_octaves, (dn, de), height, None)
         lum *= alpha
         np.subtract(np.float32(1.0), alpha, out=alpha)
-        return (slice(r0, r1), slice(c0, c1)), lum, alpha
+        return box, lum, alpha
+
+    def _marker_reach(self, height: float, r_target: float) -> float:
+        """A bound ρ (m): every pixel whose footprint box reaches the patch has its ground point within ρ of the
+        target on both axes (``r_target``: the target's horizontal distance from the camera's nadir, m).
+
+        A ground point within m of the target on both axes is within r_target + √2·m of the nadir, so its
+        pixel's footprint (pa·(h² + r²)/h for a ray at horizontal distance r) is at most F(m) =
+        pa_max·(h² + (r_target + √2·m)²)/h; a pixel reaching the patch has m < half + min(fp, fp_max)/2. So
+        where F(m) ≤ 2·(m − half) on all of [ρ, half + fp_max/2] no pixel with m ≥ ρ reaches it: ρ is the
+        smaller root of that quadratic when its larger root lies beyond half + fp_max/2. Otherwise (low over
+        the ground, grazing rays with huge footprints can reach the patch) half + fp_max/2 itself.
+        """
+        half = self._patch_half_m
+        reach_max = half + 0.5 * self._marker_max_footprint_m
+        if height <= 0.0:
+            return reach_max
+        pa = self._pa_max * 1.001  # margin for the float32 footprints the renderer computes
+        a = 2.0 * pa / height
+        b = 2.0 * math.sqrt(2.0) * pa * r_target / height - 2.0
+        c = pa * (height * height + r_target * r_target) / height + 2.0 * half
+        disc = b * b - 4.0 * a * c
+        if disc <= 0.0:
+            return reach_max
+        m_lo, m_hi = (-b - math.sqrt(disc)) / (2.0 * a), (-b + math.sqrt(disc)) / (2.0 * a)
+        if m_hi < reach_max:
+            return reach_max
+        return min(m_lo * 1.001, reach_max)
+
+    def _marker_luminance(self, gn: F32, ge: F32, q: F32, dn: float, de: float) -> F32:
+        """The print's pyramid sampled trilinearly by footprint at ground points (gn, ge) + (dn, de) (m, relative
+        to the target), with q as in render: level = log2(footprint / texel), clipped to the pyramid."""
+        half = self._patch_half_m
+        inv_texel = 1.0 / self._marker_texel_m
+        n_levels = len(self._marker_levels)
+        level = _affine(q, q, -(_FADE_HI - _FADE_LO), 0.0, -math.log2(self._marker_texel_m))
+        np.clip(level, 0.0, n_levels - 1.0, out=level)
+        lv_min, lv_max, _, _ = cv2.minMaxLoc(level)
+        lo_lv, hi_lv = math.floor(lv_min), math.ceil(lv_max)
+        # Level-0 texel coordinates: column east from the patch's west edge, row south from its north edge (the
+        # texel centres at integers, so the edges at −0.5).
+        col_shift = (de + half) * inv_texel - 0.5
+        row_shift = (half - dn) * inv_texel - 0.5
+        if hi_lv > lo_lv + 1:
+            return self._sample_atlas(level, ge, gn, col_shift, row_shift)
+        lum = self._sample_level(lo_lv, ge, gn, col_shift, row_shift)
+        if hi_lv == lo_lv + 1:
+            frac = level - np.float32(lo_lv)
+            upper = self._sample_level(hi_lv, ge, gn, col_shift, row_shift)
+            upper -= lum
+            cv2.accumulateProduct(frac, upper, lum)
+        return lum
 
     @staticmethod
     def _blend(img: F32, layer: _Layer) -> None:
@@ -505,44 +599,51 @@ class Renderer:
         view *= one_minus_alpha
         view += lum_alpha
 
-    def _sample_atlas(self, level: F32, col: F32, row: F32) -> F32:
-        """Trilinear samples of the pyramid at level-0 coordinates (col, row) and fractional ``level``.
+    def _sample_atlas(self, level: F32, ge: F32, gn: F32, col_shift: float, row_shift: float) -> F32:
+        """Trilinear samples of the pyramid at fractional ``level``: two remaps of the atlas whatever the spread of
+        levels (a fisheye near touchdown spans all of them), lv = ⌊level⌋ (at most n − 2) and lv + 1, blended by
+        the fraction. Level-0 coordinates are col = ge/texel + col_shift, row = −gn/texel + row_shift.
 
-        Two remaps of the atlas whatever the spread of levels (a fisheye near touchdown spans all of them): level
-        lv = ⌊level⌋ and lv + 1, blended by the fraction, with each level's coordinates clamped to [−1, size]
-        so that outside it the white padding is read, as the border value would be.
+        In the atlas (see _marker_atlas) level L's coordinates are (col − X)·2^−L + X + P and row·2^−L + P once
+        col and row are clamped to the margin: one multiply-add per axis and level, where each level's padding
+        reads white exactly where clamping to its border would.
         """
+        at = self._atlas
+        inv_texel = 1.0 / self._marker_texel_m
+        lo, hi = -at.margin, self._marker_levels[0].shape[0] + at.margin
+        colx = _affine(ge, ge, inv_texel, 0.0, col_shift - at.fix_x)  # col − X
+        np.clip(colx, lo - at.fix_x, hi - at.fix_x, out=colx)
+        row = _affine(gn, gn, -inv_texel, 0.0, row_shift)
+        np.clip(row, lo, hi, out=row)
         lv_u8 = level.astype(np.uint8)  # level ≥ 0: truncation is the floor
-        base_tab, tabs = self._atlas_luts
-        frac = level - np.asarray(cv2.LUT(lv_u8, base_tab), np.float32)
-        lum: F32 | None = None
-        for scale_lut, ox_lut, oy_lut, lim_lut in tabs:  # the lower level, then the upper one
-            # Per-pixel level constants by table look-up (cv2.LUT: far cheaper than numpy's gather).
-            scale = np.asarray(cv2.LUT(lv_u8, scale_lut), np.float32)
-            lim = np.asarray(cv2.LUT(lv_u8, lim_lut), np.float32)
-            x = col * scale
-            np.maximum(x, np.float32(-1.0), out=x)
-            np.minimum(x, lim, out=x)
-            x += np.asarray(cv2.LUT(lv_u8, ox_lut), np.float32)
-            y = row * scale
-            np.maximum(y, np.float32(-1.0), out=y)
-            np.minimum(y, lim, out=y)
-            y += np.asarray(cv2.LUT(lv_u8, oy_lut), np.float32)
-            sample = np.asarray(cv2.remap(self._atlas, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
-                                np.float32)
-            if lum is None:
-                lum = sample
-            else:
-                sample -= lum
-                cv2.accumulateProduct(frac, sample, lum)
-        assert lum is not None
+        # Per-pixel level constants by table look-up (cv2.LUT: far cheaper than numpy's gather).
+        frac = level - np.asarray(cv2.LUT(lv_u8, at.lut_base), np.float32)
+        scale = np.asarray(cv2.LUT(lv_u8, at.lut_scale), np.float32)
+        ox, oy = at.fix_x + at.pad, at.pad
+        x = colx * scale
+        x += np.float32(ox)
+        y = row * scale
+        y += np.float32(oy)
+        white = self.settings.marker_white_dn
+        lum = np.asarray(cv2.remap(at.image, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                   borderValue=white), np.float32)
+        # Level lv + 1: half the scale about the same fixed point, x' = (x + ox)/2, y' = (y + oy)/2.
+        x = _affine(x, x, 0.5, 0.0, 0.5 * ox)
+        y = _affine(y, y, 0.5, 0.0, 0.5 * oy)
+        upper = np.asarray(cv2.remap(at.image, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                     borderValue=white), np.float32)
+        upper -= lum
+        cv2.accumulateProduct(frac, upper, lum)
         return lum
 
-    def _sample_level(self, level: int, col: F32, row: F32) -> F32:
-        scale = np.float32(0.5**level)
+    def _sample_level(self, level: int, ge: F32, gn: F32, col_shift: float, row_shift: float) -> F32:
+        """Bilinear samples of one pyramid level (white outside it) at level-0 coordinates col = ge/texel +
+        col_shift, row = −gn/texel + row_shift."""
         # cv2.pyrDown centres its output pixel i on input pixel 2i (a 5-tap kernel over 2i−2 … 2i+2), so level
         # L's pixel i sits on level-0 pixel 2^L·i: the level-L coordinate of level-0 coordinate c is c·2^−L.
-        mx, my = (col, row) if level == 0 else (col * scale, row * scale)
+        scale = 0.5**level / self._marker_texel_m
+        mx = _affine(ge, ge, scale, 0.0, col_shift * 0.5**level)
+        my = _affine(gn, gn, -scale, 0.0, row_shift * 0.5**level)
         out = cv2.remap(
             self._marker_levels[level],
             mx,
@@ -553,51 +654,96 @@ class Renderer:
         )
         return np.asarray(out, np.float32)
 
-    def _draw_spheres(self, img: F32, d: F32, t_ground: F32, o: Vec3) -> None:
-        spheres = self.scene.obstacles
-        oc = np.array(o, np.float64)[None, :] - np.array([sph.center_ned_m for sph in spheres], np.float64)
-        cc = np.einsum("ij,ij->i", oc, oc) - np.array([sph.radius_m for sph in spheres]) ** 2
-        b_all = oc.astype(np.float32) @ d  # ray · (camera − centre), every sphere in one product
-        depth = t_ground
-        owner = np.full(d.shape[1], -1, np.int16)
-        hits: list[tuple[int, npt.NDArray[np.intp]]] = []
-        for j in range(len(spheres)):
-            if cc[j] <= 0.0:
-                continue  # the camera is inside this sphere (a collision; the monitor reports it)
-            # A ray hits the sphere ahead when b < 0 and b² > cc, i.e. b < −√cc.
-            cand = np.flatnonzero(b_all[j] < np.float32(-math.sqrt(cc[j])))
-            if cand.size == 0:
+    def _draw_spheres(
+        self, img: F32, d: F32, dz_c: F32, ground: npt.NDArray[np.bool_], o: Vec3, r_nb: F32
+    ) -> None:
+        """Paints the spheres into ``img`` (flat) where they are nearer than the ground (range h/dz there, ∞ off
+        it). Each sphere's rays are searched only in the image box of the cull blocks its disc can reach."""
+        h_img, w_img = self._shape
+        height = -o[2]
+        oc = np.array(o, np.float64)[None, :] - self._sphere_centres  # camera − centre (m)
+        dist2 = (oc * oc).sum(axis=1)
+        dist = np.sqrt(dist2)
+        cc_all = dist2 - self._sphere_radii**2
+        # A pixel sees a sphere only if its ray is within the disc's angular radius asin(r / dist) of the centre's
+        # direction; a cull block can hold one only if its mean ray is within that plus the block's own radius.
+        u_body = (-oc / dist[:, None]) @ r_nb.astype(np.float64)  # unit vectors to the centres, body frame
+        reach = np.arcsin(np.minimum(self._sphere_radii / dist, 1.0)) + self._cull_radius
+        near_all = np.arccos(np.clip(u_body @ self._cull_rays.T, -1.0, 1.0)) < reach[:, None]  # spheres × blocks
+        d_img = d.reshape(3, h_img, w_img)
+        hits: list[tuple[int, npt.NDArray[np.intp], F32, F32, F32]] = []
+        for j in map(int, np.flatnonzero(near_all.any(axis=1) & (cc_all > 0.0))):  # cc ≤ 0: inside it (a crash)
+            cc = float(cc_all[j])
+            bx, by, bw, bh = cv2.boundingRect(near_all[j].reshape(self._cull_grid).view(np.uint8))
+            b = _CULL_BLOCK
+            r0, r1, c0, c1 = by * b, min((by + bh) * b, h_img), bx * b, min((bx + bw) * b, w_img)
+            # A ray hits the sphere ahead when b < 0 and b² > cc, b = ray · (camera − centre), i.e. b < −√cc.
+            ocj = oc[j].astype(np.float32)
+            bb = d_img[0, r0:r1, c0:c1] * ocj[0]
+            bb += d_img[1, r0:r1, c0:c1] * ocj[1]
+            bb += d_img[2, r0:r1, c0:c1] * ocj[2]
+            rows, cols = np.nonzero(bb < np.float32(-math.sqrt(cc)))
+            if rows.size == 0:
                 continue
-            bc = b_all[j, cand].astype(np.float64)
-            ts = (-bc - np.sqrt(np.maximum(bc * bc - cc[j], 0.0))).astype(np.float32)
-            nearer = ts < depth[cand]
-            depth[cand[nearer]] = ts[nearer]
-            owner[cand[nearer]] = j
-            hits.append((j, cand))
-        for j, cand in hits:  # the pixels each sphere still owns once every sphere is in (a nearer one wins)
-            idx = cand[owner[cand] == j]
-            if idx.size:
-                img[idx] = self._shade_sphere(j, spheres[j], d[:, idx].T, depth[idx], o, idx)
+            b_hit = bb[rows, cols]
+            cand = (rows + r0) * w_img + (cols + c0)
+            bc = b_hit.astype(np.float64)
+            ts = (-bc - np.sqrt(np.maximum(bc * bc - cc, 0.0))).astype(np.float32)
+            # The range to the ground behind each candidate, ∞ off it (h / +0; at or below the plane no ray
+            # sees the ground).
+            t_ground = dz_c[cand] * ground[cand]
+            with np.errstate(divide="ignore"):
+                np.divide(np.float32(height if height > 0.0 else np.inf), t_ground, out=t_ground)
+            hits.append((j, cand, ts, t_ground, b_hit))
+        if len(hits) == 1:
+            j, cand, ts, t_ground, b_hit = hits[0]
+            sel = ts < t_ground
+            self._paint_sphere(img, d, j, cand[sel], ts[sel], b_hit[sel], o)
+        elif hits:
+            # Several discs may overlap: the nearest surface along each ray wins.
+            depth = np.full(d.shape[1], np.float32(np.inf), np.float32)
+            owner = np.full(d.shape[1], -1, np.int16)
+            for j, cand, ts, t_ground, _ in hits:
+                np.minimum(depth[cand], t_ground, out=t_ground)
+                nearer = ts < t_ground
+                depth[cand] = np.where(nearer, ts, t_ground)
+                owner[cand[nearer]] = j
+            for j, cand, ts, _, b_hit in hits:
+                sel = owner[cand] == j
+                self._paint_sphere(img, d, j, cand[sel], ts[sel], b_hit[sel], o)
 
-    def _shade_sphere(self, j: int, sph: Sphere, d: F32, t: F32, o: Vec3, idx: npt.NDArray[np.intp]) -> F32:
+    def _paint_sphere(self, img: F32, d: F32, j: int, idx: npt.NDArray[np.intp], t: F32, b: F32, o: Vec3) -> None:
+        """Shades sphere j at the pixels ``idx`` (flat), whose rays hit it at range ``t`` (m); ``b`` is their ray
+        · (camera − centre) (m)."""
+        if idx.size == 0:
+            return
         s = self.settings
-        rel = (np.array(o, np.float32) - np.array(sph.center_ned_m, np.float32)) + d * t[:, None]  # hit − centre
-        n = rel / np.float32(sph.radius_m)
-        cos_inc = np.maximum(np.abs(np.sum(n * d, axis=1)), 0.05)
-        log2_fp = np.log2(t * self._pa[idx] / cos_inc)
-        k_vec, phase, log2_wl = self._sphere_waves[j]
-        # weight_i = clip((log2 λ_i − log2 fp − 2 − lo) / (hi − lo)): a wave needs ≥ ~4 px per period to count
-        # fully. Waves with weight 0 on every pixel of this sphere (too fine for its range) are left out.
-        scale = np.float32(1.0 / (_FADE_HI - _FADE_LO))
-        live = (log2_wl - float(log2_fp.min()) - 2.0 - _FADE_LO) * scale > 0.0
-        if not live.any():
-            tex = np.zeros(t.size, np.float32)
-        else:
-            k_vec, phase, log2_wl = k_vec[:, live], phase[live], log2_wl[live]
-            wgt = np.clip((log2_wl[None, :] - log2_fp[:, None] - np.float32(2.0 + _FADE_LO)) * scale, 0.0, 1.0)
-            tex = np.sum(wgt * np.cos(rel @ k_vec + phase[None, :]), axis=1) * np.float32(0.35)
-        lambert = np.maximum(n @ self._sun.astype(np.float32), 0.0)
-        return np.asarray(70.0 + 60.0 * lambert + s.sphere_contrast_dn * tex, np.float32)
+        inv_r = np.float32(1.0 / self.scene.obstacles[j].radius_m)
+        rel = d[:, idx].T * t[:, None]  # hit − centre (m), n×3
+        rel += (np.array(o, np.float64) - self._sphere_centres[j]).astype(np.float32)
+        # cos(incidence) = |normal · ray| = |b + t|/r (|ray| = 1), floored so a grazing hit keeps a finite footprint.
+        cos_inc = np.abs(b + t)
+        cos_inc *= inv_r
+        np.maximum(cos_inc, np.float32(0.05), out=cos_inc)
+        # The footprint's log2 over the ramp width: each wave's weight is clip(its offset − that, 0, 1).
+        lfp = np.log2(t * self._pa[idx] / cos_inc)
+        lfp *= np.float32(1.0 / (_FADE_HI - _FADE_LO))
+        k_vec, phase, wave_offset = self._sphere_waves[j]
+        shade = rel @ (self._sun32 * (np.float32(60.0) * inv_r))  # 60·Lambert: the normal is (hit − centre)/r
+        np.maximum(shade, np.float32(0.0), out=shade)
+        shade += np.float32(70.0)
+        # Waves with weight 0 on every pixel of this sphere (too fine for its range) are left out.
+        live = wave_offset > float(lfp.min())
+        if live.any():
+            wgt = wave_offset[None, live] - lfp[:, None]
+            np.clip(wgt, 0.0, 1.0, out=wgt)
+            arg = rel @ k_vec[:, live]
+            arg += phase[None, live]
+            np.cos(arg, out=arg)
+            tex = np.einsum("ij,ij->i", arg, wgt)
+            tex *= np.float32(0.35 * s.sphere_contrast_dn)
+            shade += tex
+        img[idx] = shade
 
     def _finish(self, img: F32, time_s: float) -> U8:
         s = self.settings
@@ -625,28 +771,53 @@ def renderer_for_scenario(scenario: Scenario, section: dict[str, Any] | None = N
     return Renderer(camera, Scene(scenario.target_ned_m, scenario.obstacles), settings)
 
 
-def _sample_tile(tile: F32, maps: F32, fold: bool = True) -> F32:
+def _sample_tile(tile: F32, mx: F32, my: F32, fold: bool = True) -> F32:
     """Bilinear samples of a periodic tile (stored as 2×2 periods plus one wrapped row and column) at texel
-    coordinates, which must lie in [0, 512) unless ``fold``.
+    coordinates (x map, y map), which must lie in [0, 512) unless ``fold``.
 
-    ``fold`` first folds them into [0, 256): cv2.remap's border path for out-of-range coordinates is 3–5×
-    slower than its interior path, and the stored copies make every folded coordinate an interior one.
+    ``fold`` first folds them into [0, 256) (in place: the maps are the caller's temporaries): cv2.remap's
+    border path for out-of-range coordinates is 3–5× slower than its interior path, and the stored copies make
+    every folded coordinate an interior one.
     """
     if fold:
-        fl = maps * np.float32(1.0 / TILE_TEXELS)
-        np.floor(fl, out=fl)
-        fl *= np.float32(TILE_TEXELS)
-        maps = maps - fl
-    return np.asarray(cv2.remap(tile, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP), np.float32)
+        for m in (mx, my):
+            fl = m * np.float32(1.0 / TILE_TEXELS)
+            np.floor(fl, out=fl)
+            fl *= np.float32(TILE_TEXELS)
+            m -= fl
+    return np.asarray(cv2.remap(tile, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP), np.float32)
 
 
-def _true_box(mask: npt.NDArray[np.bool_]) -> tuple[slice, slice] | None:
-    """The bounding box (rows, columns) of a 2-D mask's True entries; None if there are none."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:
-        return None
-    cols = np.flatnonzero(mask.any(axis=0))
-    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
+def _affine(gn: F32, ge: F32, a0: float, a1: float, shift: float) -> F32:
+    """a0·gn + a1·ge + shift, elementwise (one cv2.addWeighted: a single pass, a fresh array)."""
+    return np.asarray(cv2.addWeighted(gn, a0, ge, a1, shift), np.float32)
+
+
+def _affine_range(a0: float, a1: float, shift: float, ext: tuple[float, float, float, float]) -> tuple[float, float]:
+    """The range of a0·n + a1·e + shift over the box n ∈ [ext0, ext1], e ∈ [ext2, ext3]."""
+    n_lo, n_hi, e_lo, e_hi = ext
+    u, v = a0 * n_lo, a0 * n_hi
+    p, r = a1 * e_lo, a1 * e_hi
+    return min(u, v) + min(p, r) + shift, max(u, v) + max(p, r) + shift
+
+
+def _cull_blocks(rays: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], float, tuple[int, int]]:
+    """The image (H×W×3 unit rays) in blocks of _CULL_BLOCK² px: each block's mean ray (blocks × 3, unit; row-
+    major over the block grid), the largest angle between a block's mean ray and its pixels' rays plus a margin
+    for float32 rays (rad), and the block grid's shape."""
+    h, w, _ = rays.shape
+    b = _CULL_BLOCK
+    grid = (-(-h // b), -(-w // b))
+    mean = np.zeros((grid[0], grid[1], 3))
+    radius = 0.0
+    for i in range(grid[0]):
+        for k in range(grid[1]):
+            r = rays[i * b : (i + 1) * b, k * b : (k + 1) * b].reshape(-1, 3)
+            m = r.mean(axis=0)
+            m /= np.linalg.norm(m)
+            mean[i, k] = m
+            radius = max(radius, float(np.arccos(np.clip(r @ m, -1.0, 1.0)).max()))
+    return mean.reshape(-1, 3), radius + 1e-3, grid
 
 
 def _octave_matrix(angle_rad: float, texel_m: float) -> npt.NDArray[np.float64]:
@@ -696,54 +867,44 @@ def _marker_pyramid(dictionary: str, marker_id: int, black_dn: float, white_dn: 
     return levels
 
 
-def _marker_atlas(levels: list[F32], white_dn: float) -> tuple[F32, tuple[F32, F32, F32, F32]]:
-    """All pyramid levels in one image, each in a white margin of ``_ATLAS_PAD`` texels: level 0 on the left,
-    the others stacked to its right. Returns the atlas and, per level, the coordinate scale 2^−L, the x and y
-    offsets of its texel (0, 0) in the atlas, and its size − 1 + 1 (the clamp limit: one texel beyond its last)."""
-    p = _ATLAS_PAD
-    side0 = levels[0].shape[0]
-    width = side0 + levels[1].shape[0] + 3 * p if len(levels) > 1 else side0 + 2 * p
-    height = max(side0 + 2 * p, sum(lv.shape[0] + p for lv in levels[1:]) + p)
-    atlas = np.full((height, width), np.float32(white_dn), np.float32)
-    ox, oy = [float(p)], [float(p)]
-    atlas[p : p + side0, p : p + side0] = levels[0]
-    y = p
-    for lv in levels[1:]:
-        x = side0 + 2 * p
-        atlas[y : y + lv.shape[0], x : x + lv.shape[1]] = lv
-        ox.append(float(x))
-        oy.append(float(y))
-        y += lv.shape[0] + p
-    scale = np.array([0.5**k for k in range(len(levels))], np.float32)
-    size = np.array([float(lv.shape[0]) for lv in levels], np.float32)
-    return atlas, (scale, np.array(ox, np.float32), np.array(oy, np.float32), size)
+class _Atlas(NamedTuple):
+    """The pyramid's levels in one image (see _marker_atlas) and what addresses them."""
+
+    image: F32
+    fix_x: float  # X: level L's texel (0, 0) sits at atlas (X·(1 − 2^−L) + P, P)
+    pad: float  # P
+    margin: float  # C: level-0 coordinates are clamped to [−C, size₀ + C]
+    lut_base: F32  # cv2.LUT table by ⌊level⌋: lv = min(⌊level⌋, n − 2) as a float
+    lut_scale: F32  # and 2^−lv
 
 
-def _atlas_luts(tabs: tuple[F32, F32, F32, F32]) -> tuple[F32, list[tuple[F32, F32, F32, F32]]]:
-    """cv2.LUT tables (256 entries) indexed by ⌊level⌋: the base level lv = min(⌊level⌋, n − 2) as a float, and
-    for lv and lv + 1 the atlas constants (scale, x offset, y offset, clamp limit) of _marker_atlas."""
-    n = tabs[0].size
-    lv = np.minimum(np.arange(256), max(n - 2, 0))
-    base = lv.astype(np.float32).reshape(1, 256)
-    out = []
-    for k in (0, 1):
-        idx = np.minimum(lv + k, n - 1)
-        out.append(tuple(np.ascontiguousarray(t[idx].astype(np.float32).reshape(1, 256)) for t in tabs))
-    return base, [(a, b, c, d) for a, b, c, d in out]
+def _marker_atlas(levels: list[F32], white_dn: float) -> _Atlas:
+    """All pyramid levels in one white image, level L's texel (0, 0) at (X·(1 − 2^−L) + P, P): level L's
+    coordinates x_L = col·2^−L then sit at atlas x = (col − X)·2^−L + X + P, the same map for every level but
+    for the scale (levels side by side, shrinking towards the fixed point X + P).
 
-
-def _box_coverage(x: F32, width: F32, half: np.float32) -> F32:
-    """Fraction of the box [x − w/2, x + w/2] inside [−half, half] (1-D, vectorized)."""
-    # The overlap of [x − w/2, x + w/2] with [−half, half] is min(half + w/2 − |x|, w, 2·half), at least 0.
-    # Divided by w and clipped to [0, 1]: exactly 1 where the box lies inside.
-    inv_w = np.float32(1.0) / width
-    cover = np.abs(x)
-    np.subtract(np.float32(0.5) * width + half, cover, out=cover)
-    cover *= inv_w
-    inv_w *= np.float32(2.0) * half
-    np.minimum(cover, inv_w, out=cover)
-    np.clip(cover, 0.0, 1.0, out=cover)
-    return cover
+    Sampling clamps level-0 coordinates to [−C, size₀ + C], C = 2^(n−1), instead of each level's to [−1, size_L]
+    (one beyond its texels, where the white padding is read): that needs 2^(n−1−L) + 2 white texels around
+    level L (then whatever the clamp leaves of an out-of-patch coordinate reads white, as the border would), and
+    X is the smallest multiple of 2^(n−1) (so the offsets are whole texels) that keeps the padded levels apart.
+    """
+    n = len(levels)
+    size = [lv.shape[0] for lv in levels]
+    margin = 2.0 ** (n - 1)
+    pads = [int(margin * 0.5**k) + 2 for k in range(n)]
+    p0 = pads[0]
+    need = max(((size[k] + pads[k] + pads[k + 1]) / (0.5**k * 0.5) for k in range(n - 1)), default=0.0)
+    step = int(margin)
+    fix_x = step * math.ceil(need / step)
+    ox = [round(fix_x * (1.0 - 0.5**k)) + p0 for k in range(n)]
+    width = ox[-1] + size[-1] + pads[-1]
+    atlas = np.full((p0 + size[0] + p0, width), np.float32(white_dn), np.float32)
+    for k, lv in enumerate(levels):
+        atlas[p0 : p0 + lv.shape[0], ox[k] : ox[k] + lv.shape[1]] = lv
+    lv_idx = np.minimum(np.arange(256), max(n - 2, 0))
+    base = lv_idx.astype(np.float32).reshape(1, 256)
+    scale = (0.5**lv_idx).astype(np.float32).reshape(1, 256)
+    return _Atlas(atlas, float(fix_x), float(p0), margin, base, scale)
 
 
 def _sphere_waves(rng: np.random.Generator, radius_m: float) -> tuple[F32, F32, F32]:
