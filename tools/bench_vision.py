@@ -1,6 +1,6 @@
 """Benchmark the vision estimator (ms per frame at 320×240, one core) and a camera-mode lockstep landing.
 
-    python tools/bench_vision.py [--frames N] [--camera NAME ...] [--landing] [--passes N] [--json OUT]
+    python tools/bench_vision.py [--frames N] [--camera NAME ...] [--landing [SCENARIO ...]] [--passes N] [--json OUT]
 
 Estimator: frames of a landing-like sequence (descent from 15 m to 0.5 m towards the marker, the attitude
 coning at up to 20° while the yaw turns; with three spheres beside the path, and without) are rendered first,
@@ -11,8 +11,9 @@ in target.py (the marker's detection and its bearing's hold) is also timed, insi
 rest of the pipeline (tracking, unprojection, the ground fit, the obstacles) is reported on its own: target
 ≤ 2 ms median.
 
-Landing (--landing): one camera-mode lockstep flight (renderer + estimator + law + vehicle model) of
-configs/scenarios/fig1/fig1-v1-x-5-h7.yaml, real-time factor = simulated s / wall s. Target ≥ 5×.
+Landing (--landing): camera-mode lockstep flights (renderer + estimator + law + vehicle model), one after the
+other on the pinned core, of configs/scenarios/fig1/fig1-v1-x-5-h7.yaml or of the scenario files / directories
+given; real-time factor = simulated s / wall s per flight, and over all of them. Target ≥ 5×.
 
 On a shared machine wall figures overstate (they include time waiting for the CPU); the CPU-time column does
 less so, and ``--passes N`` adds the median of each frame's best of N runs (least disturbed by other jobs).
@@ -141,20 +142,20 @@ def bench_estimator(camera: str, frames: int, spheres: bool = True, passes: int 
             "best_cpu_no_target_median_ms": statistics.median(best_rest)}
 
 
-def bench_landing() -> dict[str, float | bool | None]:
+def bench_landing(path: Path) -> dict[str, float | bool | None]:
     """Real-time factor of one camera-mode lockstep landing."""
     from offboard.config import load_law
     from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
     from offboard.sim.lockstep import SimConfig, fly
     from sitl_mock.scenario import load_scenario
 
-    scenario = load_scenario(LANDING)
+    scenario = load_scenario(path)
     w0, c0 = time.perf_counter(), time.process_time()
     flight = fly(scenario, load_law("product"), make_camera_source,
                  SimConfig(measurement_rate_hz=CAMERA_RATE_HZ, record_every_s=None))
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     r = flight.result
-    return {"sim_s": r.time_s, "wall_s": wall, "real_time_factor": r.time_s / wall,
+    return {"sim_s": r.time_s, "wall_s": wall, "cpu_s": cpu, "real_time_factor": r.time_s / wall,
             "cpu_real_time_factor": r.time_s / cpu,
             "landed": r.landed, "touchdown_error_m": r.touchdown_error_m}
 
@@ -164,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--camera", action="append", help="camera file(s) (default: pinhole-320 and fisheye-320)")
-    ap.add_argument("--landing", action="store_true", help="also time a camera-mode lockstep landing")
+    ap.add_argument("--landing", nargs="*", type=Path, default=None, metavar="SCENARIO",
+                    help="also time camera-mode lockstep landings (default: fig1-v1-x-5-h7)")
     ap.add_argument("--passes", type=int, default=1,
                     help="run each sequence N times and also report the median of per-frame best times")
     ap.add_argument("--json", type=Path)
@@ -184,12 +186,26 @@ def main(argv: list[str] | None = None) -> int:
                   f"ms (CPU: median {r['cpu_median_ms']:.2f} ms, p90 {r['cpu_p90_ms']:.2f} ms; without target.py: "
                   f"median {r['cpu_no_target_median_ms']:.2f} ms, p90 {r['cpu_no_target_p90_ms']:.2f} ms{best})  "
                   f"targets <= 3 ms, <= 2 ms without target.py")
-    if args.landing:
-        r2 = bench_landing()
-        report["landing"] = r2
-        print(f"camera landing {LANDING.name}: {r2['sim_s']:.1f} s simulated in {r2['wall_s']:.1f} s wall: "
-              f"{r2['real_time_factor']:.1f}x real time (CPU: {r2['cpu_real_time_factor']:.1f}x), "
-              f"landed={r2['landed']}, error {r2['touchdown_error_m']} m  target >= 5x")
+    if args.landing is not None:
+        from sitl_mock.scenario import scenario_files
+
+        paths = scenario_files(args.landing) if args.landing else [LANDING]
+        flights = []
+        for path in paths:
+            r2 = bench_landing(path)
+            flights.append(r2)
+            print(f"camera landing {path.name}: {r2['sim_s']:.1f} s simulated in {r2['wall_s']:.1f} s wall: "
+                  f"{r2['real_time_factor']:.1f}x real time (CPU: {r2['cpu_real_time_factor']:.1f}x), "
+                  f"landed={r2['landed']}, error {r2['touchdown_error_m']} m  target >= 5x")
+        sim = sum(float(f["sim_s"] or 0.0) for f in flights)
+        wall = sum(float(f["wall_s"] or 0.0) for f in flights)
+        factors = sorted(float(f["real_time_factor"] or 0.0) for f in flights)
+        report["landing"] = {"flights": flights, "total_real_time_factor": sim / wall,
+                             "min_real_time_factor": factors[0]}
+        if len(flights) > 1:
+            print(f"camera landings: {len(flights)} flights, {sim:.0f} s simulated in {wall:.0f} s wall: "
+                  f"{sim / wall:.1f}x real time overall, slowest flight {factors[0]:.1f}x, median "
+                  f"{statistics.median(factors):.1f}x  target >= 5x")
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     return 0

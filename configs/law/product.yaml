@@ -5,12 +5,15 @@ description: >
   ground and touches down on the point. Chosen by measurement on the full vehicle model with the ideal
   measurements and their default noise (tools/tune_law.py, 72 starts 2-18 m high, up to 17 m out, from rest
   and moving): every start landed, worst touchdown error 6 mm, worst vertical speed 0.11 m/s, against 2.7 m
-  and 0.29 m/s for the paper's gains. Obstacle terms as in the paper.
+  and 0.29 m/s for the paper's gains. Obstacle damping k_D = 3k: the paper's k_D = k stops a law that
+  accelerates at k*lambda_xy = 5 m/s2 too late (configs/ideal/cluttered: 6/6 collide with k_D = 1, 6/6
+  land with k_D = 6, 0.29 m clearance). Before the target's first sight it climbs on the flow for up to
+  30 s to look over what hides it and see it less obliquely, then holds.
 gains:
   k_m_s: 2.0
   lambda_xy_1_s: 2.5
   lambda_z_1_s: 0.7
-  k_d_m_s: 1.0
+  k_d_m_s: 6.0
   k_r_m_s2: 0.1
   use_damping: true
   use_repulsion: true
@@ -18,7 +21,7 @@ gains:
   lost_descent_fraction: 0.3
   unseen_target: climb          # before the first sight of the target: hold, or climb to look for it
   acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
-  acquire_climb_s: 15.0          # at most this long, then hold
+  acquire_climb_s: 30.0          # at most this long, then hold
 limits:
   min_thrust: 0.08
   max_thrust: 0.95

@@ -54,6 +54,13 @@ class TargetConfig:
     roi_margin: float = ROI_MARGIN
     min_marker_px: float = 8.0  # smaller detections are not trusted (ArUco misreads at this size)
     upsample_below_px: float = 30.0  # a marker smaller than this is searched at twice the resolution
+    # A marker larger than this is searched at half the resolution (a quarter of the pixels: ArUco's cost is
+    # per pixel) and its corners refined on the full-resolution frame; it still spans ≥ 32 px there, well
+    # inside what ArUco decodes reliably. Also, once a marker this large is lost (near touchdown it outgrows
+    # the frame), the whole-frame searches run at half resolution and the upsampled one, which only finds
+    # far markers, is skipped until it is seen again.
+    downsample_above_px: float = 64.0
+    large_lost_frames: int = 90  # frames after which a lost large marker is searched for at every size again
     full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
     upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
     # In the window around the last detection the marker spans about 1/(1 + 2 roi_margin) of it, so contours
@@ -114,11 +121,17 @@ class MarkerDetector:
         # Bits are sampled on a warped grid of this many pixels per cell; OpenCV's 4 loses small, blurred
         # markers (a 20-px marker seen at 9 m through the fisheye is not decoded at 4, is at 10).
         params.perspectiveRemovePixelPerCell = 10
+        # ... and each cell's bit read from its central 30 % only (OpenCV's 0.13 margin reads 74 %): on a far,
+        # blurred marker the cells' edges mix with their neighbours. Measured on 60 rendered views of the 3 m pad
+        # 12–20 m away (fisheye, 25–75° elevation): 34 decoded instead of 26, at no cost, and no marker of any id
+        # read in 240 searches of pad-free frames (tests/vision/test_target_scales.py checks range and silence).
+        params.perspectiveRemoveIgnoredMarginPerCell = 0.35
         return params
 
     def reset(self) -> None:
         """Forget where the marker was."""
         self._last_box = None
+        self._last_side = 0.0
         self._missed = 0
 
     def detect(self, frame: NDArray[np.uint8]) -> FloatArray | None:
@@ -128,19 +141,23 @@ class MarkerDetector:
         detection is searched upsampled ×2, then the whole frame. Once the marker has been missed in a frame
         the whole frame is searched only every ``full_search_every`` frames, and upsampled every
         ``upsampled_search_every`` frames: the costly searches are spread out (the propagated bearing covers
-        the frames between)."""
+        the frames between). A large marker (``downsample_above_px``) is searched at half resolution, in its
+        window and, for ``large_lost_frames`` after it is lost, in the whole frame."""
+        cfg = self.config
+        large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
         if self._last_box is not None:
             x0, y0, x1, y1 = self._last_box
-            up = 2 if self._last_side < self.config.upsample_below_px else 1
-            found = self._detect_in(frame[y0:y1, x0:x1], (x0, y0), up, window=True)
+            scale = 2.0 if self._last_side < cfg.upsample_below_px else 0.5 if large else 1.0
+            found = self._detect_in(frame, (x0, y0, x1, y1), scale, window=True)
             if found is not None:
                 return found
         found = None
         missed = self._missed  # frames in a row without the marker before this one
-        if missed % self.config.full_search_every == 0:
-            found = self._detect_in(frame, (0, 0), 1)
-        if found is None and missed % self.config.upsampled_search_every == 0:
-            found = self._detect_in(frame, (0, 0), 2)
+        whole = (0, 0, frame.shape[1], frame.shape[0])
+        if missed % cfg.full_search_every == 0:
+            found = self._detect_in(frame, whole, 0.5 if large else 1.0)
+        if found is None and not large and missed % cfg.upsampled_search_every == 0:
+            found = self._detect_in(frame, whole, 2.0)
         if found is None:
             self._last_box = None
             self._missed += 1
@@ -148,32 +165,60 @@ class MarkerDetector:
             self._missed = 0
         return found
 
-    def _detect_in(self, img: NDArray[np.uint8], offset: tuple[int, int], up: int, window: bool = False
-                   ) -> FloatArray | None:
-        if img.shape[0] < 8 or img.shape[1] < 8:
+    def _detect_in(self, frame: NDArray[np.uint8], box: tuple[int, int, int, int], scale: float,
+                   window: bool = False) -> FloatArray | None:
+        """Search ``frame[y0:y1, x0:x1]`` resized by ``scale`` (2: upsampled, 0.5: halved); corners in frame
+        pixels."""
+        x0, y0, x1, y1 = box
+        img = frame[y0:y1, x0:x1]
+        if img.shape[0] * scale < 8 or img.shape[1] * scale < 8:
             return None
-        search = cv2.resize(img, None, fx=up, fy=up, interpolation=cv2.INTER_CUBIC) if up > 1 else img
+        if scale > 1.0:
+            search = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+        elif scale < 1.0:
+            search = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        else:
+            search = img
         corners, ids, _ = (self._roi_detector if window else self._detector).detectMarkers(search)
         if ids is None or len(ids) == 0:
             return None
         for c, i in zip(corners, ids.ravel(), strict=True):
             if int(i) != self.config.marker_id:
                 continue
-            # Pixel centres: x_up = up·x + (up − 1)/2 for cv2.resize's half-pixel convention.
-            pts = (c.reshape(4, 2).astype(np.float64) - (up - 1) / 2.0) / up + np.array(offset, np.float64)
+            # Pixel centres: x_resized = scale·(x + ½) − ½ (cv2.resize's half-pixel convention).
+            pts = (c.reshape(4, 2).astype(np.float64) + 0.5) / scale - 0.5
+            if scale < 1.0:
+                pts = _refine_corners(img, pts)
+            pts += np.array((x0, y0), np.float64)
             side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
             if side < self.config.min_marker_px:
                 continue
-            self._remember(pts, side)
+            self._remember(pts, side, frame.shape)
             self._last_side = side
             return pts
         return None
 
-    def _remember(self, pts: FloatArray, side: float) -> None:
+    def _remember(self, pts: FloatArray, side: float, shape: tuple[int, ...]) -> None:
         m = self.config.roi_margin * side + 4.0
         x0, y0 = np.floor(pts.min(axis=0) - m).astype(int)
         x1, y1 = np.ceil(pts.max(axis=0) + m).astype(int)
-        self._last_box = (max(0, int(x0)), max(0, int(y0)), int(x1), int(y1))
+        self._last_box = (max(0, int(x0)), max(0, int(y0)), min(shape[1], int(x1)), min(shape[0], int(y1)))
+
+
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.01)
+
+
+def _refine_corners(img: NDArray[np.uint8], pts: FloatArray) -> FloatArray:
+    """Corners found at half resolution, refined on the full-resolution image (window ≈ a tenth of the side,
+    3–6 px half-width, ArUco's own sub-pixel refinement window)."""
+    side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+    half = int(min(6, max(3, side / 10.0)))
+    h, w = img.shape[:2]
+    if not (np.all(pts >= half + 1) and np.all(pts[:, 0] < w - half - 1) and np.all(pts[:, 1] < h - half - 1)):
+        return pts  # too near the border to refine: keep the half-resolution corners (±0.5 px)
+    refined = cv2.cornerSubPix(img, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1),
+                               _SUBPIX_CRITERIA)
+    return np.asarray(refined, dtype=np.float64).reshape(4, 2)
 
 
 @dataclass

@@ -20,6 +20,7 @@ PAPER = load_law("paper").gains
 PRODUCT = load_law("product").gains
 GEAR = PointMassConfig(gear_height_m=0.15, record_every_s=None, time_limit_s=300.0)
 SCENARIOS = config_dir() / "scenarios"
+CLUTTERED = config_dir() / "ideal" / "cluttered"
 
 
 def test_that_the_pure_acceleration_is_what_the_stateful_law_commands():
@@ -111,7 +112,7 @@ def test_that_the_time_limit_ends_a_flight():
 
 
 def _files(fig: str) -> list:
-    return sorted((SCENARIOS / fig).glob("*.yaml"))
+    return sorted((CLUTTERED if fig == "cluttered" else SCENARIOS / fig).glob("*.yaml"))
 
 
 def test_that_fig1_spans_the_x_h_plane_at_rest_and_with_the_captions_v2():
@@ -144,3 +145,25 @@ def test_that_fig2_puts_a_sphere_near_each_straight_path_and_keeps_the_final_des
             c = o.center_ned_m
             assert -c[2] - o.radius_m > 1.0  # clear of the ground
             assert math.hypot(c[0], c[1]) - o.radius_m >= 2.0  # not over the target
+
+
+def test_that_cluttered_puts_a_sphere_on_each_flown_path_and_none_before_the_pad():
+    # Spheres on the product law's own path (fig. 2's lie on the straight lines, which the product law's
+    # bowed path clears by metres), none between any start and the pad (its 4 m printed square): the paper
+    # assumes the landing point visible at all times (section 2).
+    files = _files("cluttered")
+    assert len(files) == 6
+    free_law = replace(PRODUCT, use_damping=False, use_repulsion=False)
+    for path in files:
+        s = load_scenario(path)
+        p = np.array(s.start.position_ned_m)
+        for o in s.obstacles:
+            c = np.array(o.center_ned_m)
+            assert -c[2] - o.radius_m > 0.5 and math.hypot(c[0], c[1]) - o.radius_m >= 2.0
+            for corner in ((2.0, 2.0), (2.0, -2.0), (-2.0, -2.0), (-2.0, 2.0), (0.0, 0.0)):
+                q = np.array((*corner, 0.0))
+                t = float(np.clip(np.dot(c - p, q - p) / np.dot(q - p, q - p), 0.0, 1.0))
+                assert np.linalg.norm(p + t * (q - p) - c) - o.radius_m >= 0.3, (path.name, o)
+        f = simulate(free_law, s.start.position_ned_m, s.start.velocity_ned_m_s, obstacles=list(s.obstacles),
+                     config=replace(GEAR, vehicle_radius_m=s.vehicle.radius_m))
+        assert f.end is PointMassEnd.COLLIDED, path.name

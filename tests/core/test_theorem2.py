@@ -1,8 +1,9 @@
 """Theorem 2 of Rosa et al. 2014 on the ideal model: obstacles, u = u_L + u_D + u_R.
 
-- The fig. 2 scenarios (configs/scenarios/fig2) land without touching a sphere, with the paper's gains and
-  with the product's; along the paper's flights the storage function L_o = k|ξ| + |v|²/2 + Σφ_i (A.16) never
-  increases, and the divergence integral γ̄_i equals ln(d_i(t)/d_i(0)) (eq. 7).
+- The fig. 2 scenarios (configs/scenarios/fig2) and the cluttered ones (configs/ideal/cluttered) land
+  without touching a sphere, with the paper's gains and with the product's; along the paper's flights the
+  storage function L_o = k|ξ| + |v|²/2 + Σφ_i (A.16) never increases, and the divergence integral γ̄_i
+  equals ln(d_i(t)/d_i(0)) (eq. 7).
 - An undesired equilibrium (ξ*, 0) ∈ E_u behind a single sphere, found by Newton's method on the closed loop
   (the law's own code) with d(0) held fixed: it lies on the line through the target and the sphere's centre
   with γ = −k/k_R (A.18, A.20); the paper's B (A.21) has the eigenvalues (A.23); the closed loop's numerical
@@ -27,6 +28,7 @@ from sitl_mock.scenario import load_scenario
 from sitl_mock.world import Sphere
 
 FIG2 = sorted((config_dir() / "scenarios" / "fig2").glob("*.yaml"))
+CLUTTERED = sorted((config_dir() / "ideal" / "cluttered").glob("*.yaml"))
 PAPER = load_law("paper")
 PRODUCT = load_law("product")
 
@@ -42,7 +44,7 @@ def test_that_there_are_fig2_scenarios():
 
 
 @pytest.mark.parametrize("law", [PAPER, PRODUCT], ids=lambda law: law.name)
-@pytest.mark.parametrize("path", FIG2, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", FIG2 + CLUTTERED, ids=lambda p: p.stem)
 def test_that_the_fig2_scenarios_land_without_collision(path, law):
     f = fly_scenario(load_scenario(path), law, _config(path))
     assert f.end is PointMassEnd.TOUCHDOWN, f.end
