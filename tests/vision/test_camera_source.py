@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 from offboard.config import load_law
+from offboard.law import UnseenTarget
 from offboard.sim.camera_source import CAMERA_RATE_HZ, camera_section, make_camera_source
 from offboard.sim.lockstep import SimConfig, fly
 from sitl_mock.scenario import parse_scenario
@@ -50,3 +51,33 @@ def test_that_a_short_camera_landing_touches_down_on_the_point_softly():
     assert r.touchdown_error_m < 0.10 and abs(r.touchdown_vertical_speed_m_s) < 0.3
     assert r.measurements == "camera"
 
+
+
+def _hidden_pad():
+    # A sphere on the line of sight hides the pad from the start; it shows above ~10 m.
+    return _scenario(vehicle={"position_ned_m": [-6.0, 0.3, -5.0]}, time_limit_s=40.0,
+                     obstacles=[{"center_ned_m": [-3.0, 0.15, -2.5], "radius_m": 0.6}])
+
+
+def test_that_a_pad_hidden_at_the_start_is_found_by_the_acquisition_climb_and_landed_on():
+    flight = fly(_hidden_pad(), load_law("product"), make_camera_source,
+                 SimConfig(measurement_rate_hz=CAMERA_RATE_HZ, record_every_s=0.5))
+    r = flight.result
+    assert r.landed and not r.collided, r
+    assert r.touchdown_error_m < 0.10 and abs(r.touchdown_vertical_speed_m_s) < 0.3
+    modes = [s.mode for s in flight.trajectory]
+    first_track = modes.index("track")
+    assert first_track > 4 and set(modes[1:first_track]) == {"acquire"}  # climbed, blind of the pad, first
+    climbed_to = -flight.trajectory[first_track].position_ned_m[2]
+    assert climbed_to > 7.0, climbed_to
+
+
+def test_that_without_the_climb_a_hidden_pad_is_waited_for_in_a_hover():
+    law = load_law("product")
+    law = dataclasses.replace(law, gains=dataclasses.replace(law.gains, unseen_target=UnseenTarget.HOLD))
+    flight = fly(dataclasses.replace(_hidden_pad(), time_limit_s=10.0), law, make_camera_source,
+                 SimConfig(measurement_rate_hz=CAMERA_RATE_HZ, record_every_s=0.5))
+    assert flight.result.reason.value == "timed_out" and not flight.result.collided
+    assert {s.mode for s in flight.trajectory[1:]} == {"hold"}
+    heights = [-s.position_ned_m[2] for s in flight.trajectory]
+    assert max(heights) - min(heights) < 0.3  # it holds where it is: no descent towards what it cannot see
