@@ -1,10 +1,12 @@
 """Off-nominal check of the law presets on the full vehicle model: wind, drag, a slower attitude loop.
 
-  python tools/robustness.py
+  python tools/robustness.py [--measurements ideal|camera] [--law NAME ...] [--condition TEXT ...] [--workers N]
 
 Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each condition (a wrong hover-thrust
-belief included) with each preset and the ideal measurements' default noise, and prints landed count, worst
-touchdown error, worst vertical and total touchdown speed.
+belief included; ``--condition`` keeps those whose label contains the text) with each preset (``--law``;
+default product and paper) and the ideal measurements' default noise or, with ``--measurements camera``, the
+rendered camera and the vision estimator, and prints landed count, worst touchdown error, worst vertical and
+total touchdown speed, and collisions.
 """
 
 from __future__ import annotations
@@ -13,13 +15,16 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import argparse
 import itertools
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from offboard.config import load_law
 from offboard.sim.lockstep import SimConfig, fly
 from offboard.sim.sweep import source_factory
+from sitl_mock.result import LandingResult
 from sitl_mock.scenario import parse_scenario
 
 # (label, scenario additions, the hover thrust the controller believes or None for the true one)
@@ -33,24 +38,45 @@ CONDITIONS: list[tuple[str, dict[str, Any], float | None]] = [
 ]
 
 
-def main() -> int:
-    make, _ = source_factory("ideal")
-    print(f"{'condition':<26} {'law':<8} {'landed':>7} {'err_max_m':>9} {'vz_max':>7} {'v_max':>6}")
-    for label, extra, believed in CONDITIONS:
-        cfg = SimConfig(record_every_s=None, assumed_hover_thrust=believed)
-        for law_name in ("product", "paper"):
-            law = load_law(law_name)
-            results = []
-            for x, h in itertools.product((-12.0, -5.0, 0.0, 6.0, 12.0), (2.0, 6.0, 12.0, 18.0)):
-                doc: dict[str, Any] = {"name": "r", "vehicle": {"position_ned_m": [x, 0.3 * x, -h]},
-                                       "target": {"position_ned_m": [0.0, 0.0, 0.0]}, "time_limit_s": 180.0}
-                doc.update(extra)
-                results.append(fly(parse_scenario(doc, "<robustness>"), law, make, cfg).result)
-            landed = [r for r in results if r.landed]
-            print(f"{label:<26} {law_name:<8} {len(landed):>3}/{len(results):<3} "
-                  f"{max((r.touchdown_error_m or 0.0) for r in landed):9.3f} "
-                  f"{max((r.touchdown_vertical_speed_m_s or 0.0) for r in landed):7.3f} "
-                  f"{max((r.touchdown_speed_m_s or 0.0) for r in landed):6.3f}")
+STARTS = list(itertools.product((-12.0, -5.0, 0.0, 6.0, 12.0), (2.0, 6.0, 12.0, 18.0)))
+
+
+def _fly(job: tuple[str, str, int, int]) -> LandingResult:
+    """One flight: (measurements, law name, condition index, start index) → its result (a pool task)."""
+    measurements, law_name, k, start = job
+    _, extra, believed = CONDITIONS[k]
+    x, h = STARTS[start]
+    doc: dict[str, Any] = {"name": "r", "vehicle": {"position_ned_m": [x, 0.3 * x, -h]},
+                           "target": {"position_ned_m": [0.0, 0.0, 0.0]}, "time_limit_s": 180.0}
+    doc.update(extra)
+    make, rate_hz = source_factory(measurements)
+    cfg = SimConfig(record_every_s=None, assumed_hover_thrust=believed, measurement_rate_hz=rate_hz)
+    return fly(parse_scenario(doc, "<robustness>"), load_law(law_name), make, cfg).result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    ap.add_argument("--measurements", choices=("ideal", "camera"), default="ideal")
+    ap.add_argument("--law", action="append", help="law preset(s) (default: product and paper)")
+    ap.add_argument("--condition", action="append", help="keep the conditions whose label contains this")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = ap.parse_args(argv)
+    laws = args.law or ["product", "paper"]
+    conditions = [k for k, c in enumerate(CONDITIONS)
+                  if not args.condition or any(t in c[0] for t in args.condition)]
+    print(f"{'condition':<26} {'law':<8} {'landed':>7} {'err_max_m':>9} {'vz_max':>7} {'v_max':>6} {'collided':>8}")
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        for k in conditions:
+            for law_name in laws:
+                jobs = [(args.measurements, law_name, k, i) for i in range(len(STARTS))]
+                results = list(pool.map(_fly, jobs))
+                landed = [r for r in results if r.landed]
+                worst = [max((getattr(r, f) or 0.0) for r in landed) if landed else float("nan")
+                         for f in ("touchdown_error_m", "touchdown_vertical_speed_m_s", "touchdown_speed_m_s")]
+                print(f"{CONDITIONS[k][0]:<26} {law_name:<8} {len(landed):>3}/{len(results):<3} "
+                      f"{worst[0]:9.3f} {worst[1]:7.3f} {worst[2]:6.3f} {sum(r.collided for r in results):>8}",
+                      flush=True)
     return 0
 
 

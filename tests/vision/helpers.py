@@ -74,8 +74,8 @@ def fly_straight(camera: str, start_ned_m: tuple[float, float, float], velocity_
         t = k * frame_dt_s
         q = quat_from_euler(*attitude(t))
         pos = p0 + v * t
-        state = VehicleState(t, (float(pos[0]), float(pos[1]), float(pos[2])), tuple(float(x) for x in v), q,
-                             (0.0, 0.0, 0.0), 0.0, False)
+        state = VehicleState(t, (float(pos[0]), float(pos[1]), float(pos[2])),
+                             (float(v[0]), float(v[1]), float(v[2])), q, (0.0, 0.0, 0.0), 0.0, False)
         frame = renderer.render(state)
         if frame_filter is not None:
             frame = frame_filter(k, frame)
