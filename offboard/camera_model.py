@@ -36,6 +36,7 @@ from offboard.vision.attitude import matrix
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 DEFAULT_CAMERA = "pinhole-320"
+MIN_IMAGE_PX = 16  # smaller images are refused: nothing to track or render (and numpy's gradients fail)
 
 # Scenario camera-section keys that belong to the renderer (image effects), not to the camera model.
 RENDERER_KEYS = frozenset({"render"})
@@ -222,8 +223,9 @@ def parse_camera(data: Any, source: str) -> CameraModel:
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: (top level): expected a mapping of camera keys")
     raw: _CameraFile = validate_as(_CameraFile, data, source)
-    if raw.image_width <= 0 or raw.image_height <= 0:
-        raise ConfigError(f"{source}: image_width: image size must be positive")
+    if raw.image_width < MIN_IMAGE_PX or raw.image_height < MIN_IMAGE_PX:
+        raise ConfigError(f"{source}: image_width: image size must be at least {MIN_IMAGE_PX} px each way, got "
+                          f"{raw.image_width}×{raw.image_height}")
     K = np.array(raw.camera_matrix).reshape(3, 3)
     if not (K[0, 0] > 0 and K[1, 1] > 0 and K[1, 0] == 0 and K[2, 0] == 0 and K[2, 1] == 0 and K[2, 2] == 1):
         raise ConfigError(f"{source}: camera_matrix: expected [fx, s, cx, 0, fy, cy, 0, 0, 1] with fx, fy > 0")

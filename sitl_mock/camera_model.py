@@ -33,6 +33,7 @@ FloatArray = npt.NDArray[np.float64]
 Float32Array = npt.NDArray[np.float32]
 
 CameraKind = Literal["pinhole", "fisheye"]
+MIN_IMAGE_PX = 16  # smaller images are refused: nothing to track or render (and numpy's gradients fail)
 
 DEFAULT_BODY_FROM_CAMERA_Q: Quat = (math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5))
 """Looking straight down, image up = body forward: camera z = body z, camera x = body y, camera y = −body x."""
@@ -214,8 +215,9 @@ def camera_from_mapping(data: Any, source: str, prefix: str = "") -> CameraModel
             f"{source}: {p}distortion_coefficients: a {raw.model} camera takes {want} coefficients, "
             f"got {len(raw.distortion_coefficients)}"
         )
-    if not (0 < raw.image_width <= 8192 and 0 < raw.image_height <= 8192):
-        raise ConfigError(f"{source}: {p}image_width: image size must be 1..8192 px")
+    if not (MIN_IMAGE_PX <= raw.image_width <= 8192 and MIN_IMAGE_PX <= raw.image_height <= 8192):
+        raise ConfigError(f"{source}: {p}image_width: image size must be {MIN_IMAGE_PX}..8192 px, got "
+                          f"{raw.image_width}×{raw.image_height}")
     k = raw.camera_matrix
     if not (k[0] > 0.0 and k[4] > 0.0 and k[3] == 0.0 and k[6] == 0.0 and k[7] == 0.0 and k[8] == 1.0):
         raise ConfigError(f"{source}: {p}camera_matrix: expected [fx, s, cx, 0, fy, cy, 0, 0, 1] with fx, fy > 0")
@@ -303,6 +305,8 @@ def camera_from_section(section: dict[str, Any], source: str, prefix: str = "cam
 
 def with_size(camera: CameraModel, width: int, height: int) -> CameraModel:
     """The same lens at another resolution (K scaled; pixel centres stay OpenCV-consistent)."""
+    if not (width >= MIN_IMAGE_PX and height >= MIN_IMAGE_PX):
+        raise ValueError(f"image size must be at least {MIN_IMAGE_PX} px each way, got {width}×{height}")
     sx, sy = width / camera.image_width, height / camera.image_height
     fx, s, cx, _, fy, cy = camera.camera_matrix[:6]
     k = (fx * sx, s * sx, (cx + 0.5) * sx - 0.5, 0.0, fy * sy, (cy + 0.5) * sy - 0.5, 0.0, 0.0, 1.0)

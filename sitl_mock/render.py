@@ -491,8 +491,8 @@ class Renderer:
         # target (cheap comparisons), then, only if ρ is no tighter than the largest reach, the exact test on it.
         reach_max = half + 0.5 * self._marker_max_footprint_m
         rho = self._marker_reach(height, math.hypot(dn, de))
-        abs_n = np.asarray(cv2.absdiff(gn, cast(Any, -dn)), np.float32)  # |ground point − target|, north (m)
-        abs_e = np.asarray(cv2.absdiff(ge, cast(Any, -de)), np.float32)  # and east
+        abs_n = _absdiff(gn, -dn)  # |ground point − target|, north (m)
+        abs_e = _absdiff(ge, -de)  # and east
         near = np.asarray(cv2.max(abs_n, abs_e), np.float32) < np.float32(rho)
         x0, y0, bw, bh = cv2.boundingRect(near.view(np.uint8))
         if bw == 0:
@@ -519,7 +519,9 @@ class Renderer:
         # the quiet zone's outer edge (continuous in the pose, so the edge does not crawl). On an axis it is the
         # overlap of [x − fp/2, x + fp/2] with [−half, half] over fp: clip((reach − |x|)/fp, 0, min(2·half/fp,
         # 1)); the bound is set to 0 where the footprint is too large to draw the marker (2·half/fp ≤ 1/16).
-        inv_fp = np.asarray(cv2.divide(1.0, fp), np.float32)
+        # numpy, not cv2, where one operand is a scalar: OpenCV reads a 1×1 array beside a scalar as a Scalar
+        # and returns 4×1 (a one-pixel box, a far or grazing view of the pad, crashed cv2.divide(1.0, fp)).
+        inv_fp = np.float32(1.0) / fp
         lim = inv_fp * np.float32(2.0 * half)
         cv2.threshold(lim, 2.0 * half / self._marker_max_footprint_m, 0.0, cv2.THRESH_TOZERO, dst=lim)
         cv2.threshold(lim, 1.0, 0.0, cv2.THRESH_TRUNC, dst=lim)
@@ -528,8 +530,8 @@ class Renderer:
         cover_e = np.asarray(cv2.subtract(reach, abs_e), np.float32)
         cover_e *= inv_fp
         for cover in (alpha, cover_e):
-            cv2.min(cover, lim, dst=cover)
-            cv2.max(cover, 0.0, dst=cover)
+            np.minimum(cover, lim, out=cover)
+            np.maximum(cover, np.float32(0.0), out=cover)
         alpha *= cover_e
         gnb, geb, qb = gn[box], ge[box], q[box]
         lum = self._marker_luminance(gnb, geb, qb, dn, de)
@@ -786,6 +788,14 @@ def _sample_tile(tile: F32, mx: F32, my: F32, fold: bool = True) -> F32:
             fl *= np.float32(TILE_TEXELS)
             m -= fl
     return np.asarray(cv2.remap(tile, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP), np.float32)
+
+
+def _absdiff(a: F32, value: float) -> F32:
+    """|a − value| elementwise: one cv2 pass, or numpy for an array OpenCV would take for a Scalar (≤ 4
+    elements beside a scalar come back 4×1)."""
+    if a.size <= 4:
+        return np.asarray(np.abs(a - np.float32(value)), np.float32)
+    return np.asarray(cv2.absdiff(a, cast(Any, value)), np.float32)
 
 
 def _affine(gn: F32, ge: F32, a0: float, a1: float, shift: float) -> F32:
