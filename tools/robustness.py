@@ -6,7 +6,7 @@ Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each con
 belief included; ``--condition`` keeps those whose label contains the text) with each preset (``--law``;
 default product and paper) and the ideal measurements' default noise or, with ``--measurements camera``, the
 rendered camera and the vision estimator, and prints landed count, worst touchdown error, worst vertical and
-total touchdown speed, and collisions.
+total touchdown speed, and collisions (``-v``: and each flight that did not land).
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--law", action="append", help="law preset(s) (default: product and paper)")
     ap.add_argument("--condition", action="append", help="keep the conditions whose label contains this")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("-v", "--verbose", action="store_true", help="also list each flight that did not land")
     args = ap.parse_args(argv)
     laws = args.law or ["product", "paper"]
     conditions = [k for k, c in enumerate(CONDITIONS)
@@ -77,6 +78,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{CONDITIONS[k][0]:<26} {law_name:<8} {len(landed):>3}/{len(results):<3} "
                       f"{worst[0]:9.3f} {worst[1]:7.3f} {worst[2]:6.3f} {sum(r.collided for r in results):>8}",
                       flush=True)
+                if args.verbose:
+                    for (x, h), r in zip(STARTS, results, strict=True):
+                        if not r.landed:
+                            print(f"    start x {x:g} m, h {h:g} m: {r.reason.value} after {r.time_s:.0f} s {r.detail}")
     return 0
 
 

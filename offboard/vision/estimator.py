@@ -22,9 +22,10 @@ Failure policy (what the law sees; its own lost-target policy acts on None, see 
 - too few tracks or a bad ground fit (texture-less or washed-out ground, blur): w is None (→ law BLIND);
 - optionally (``w_median_frames`` > 1) w is the per-axis median of the last valid fits, a run broken by an
   invalid frame restarting, so that one mistracked frame does not reach the law (off by default: lag);
-- marker not detected: the last bearing is moved by the ground flow for up to ``target.propagate_s`` while w
-  is valid, held unchanged for up to ``target.hold_s`` without it, then None (→ law HOLD or DESCEND, per
-  its preset);
+- marker not detected: the last bearing is moved by the ground flow while w is valid, for
+  ``target.propagate_s`` and beyond while its dead-reckoning error budget holds (target.py),
+  held unchanged for up to ``target.hold_s`` without valid w, then None (→ law HOLD or DESCEND, per its
+  preset);
 - obstacles: reported only while their cluster is seen moving against the ground; otherwise absent (γ_i
   in the law keeps its integral for a known id).
 Nothing here reads a clock or does I/O; the same inputs give the same outputs.
@@ -112,7 +113,8 @@ class Estimator:
         self.config = config or EstimatorConfig()
         self._tracker = Tracker(self.config.tracker)
         self._marker = MarkerDetector(self.config.target)
-        self._target = TargetTracker(self.config.target.hold_s, self.config.target.propagate_s)
+        t = self.config.target
+        self._target = TargetTracker(t.hold_s, t.propagate_s, t.propagate_max_s, t.flow_error, t.max_error)
         self._obstacles = ObstacleTracker(self.config.obstacles)
         self._r_bc = camera.body_from_camera
         self._prev_time_s: float | None = None

@@ -9,10 +9,17 @@ corners.
 
 When the marker is not detected (out of view, too close to fit in the image near touchdown, too small far
 away, blurred), the last bearing is carried forward: moved with each frame's ground-flow fit while it is
-valid, for at most ``propagate_s`` since the last detection (the target is a ground point, whose bearing obeys
-p2 ∥ p1/(p1·η) − u, the same model as ground.py: dead reckoning on measured flow, with an error that grows
-with the time since the marker was seen and the distance flown — in units of height, about the flow's
-relative error times the path), and frozen for at most ``hold_s`` when there is no valid flow to move it.
+valid (the target is a ground point, whose bearing obeys p2 ∥ p1/(p1·η) − u, the same model as ground.py:
+dead reckoning on measured flow), and frozen for at most ``hold_s`` when there is no valid flow to move it.
+The bearing is carried for ``propagate_s`` after the last detection, and beyond, up to ``propagate_max_s``,
+while a dead-reckoning error budget holds (a slow final descent over a pad too close to be seen takes longer
+than ``propagate_s`` without drifting). Dead reckoning drifts with the path flown, not with time: the
+target's position error in units of the current height, E, grows per frame as E ← (E + ε(|u_xy| +
+r|u_z|))/(1 − u_z) (ε = ``flow_error``, the flow's relative error; u = Δ/h the frame's displacement in units
+of the height then; r the target's horizontal offset in the same units; 1 − u_z = h_now/h_then), and the
+budget is E ≤ ``max_error`` (E·h is the error in metres, so a bounded E means an error that shrinks with
+the height down to touchdown). The budget is not applied within ``propagate_s``: its ε is a bound, and on
+the bundled scenarios it would drop bearings whose true error was 2° a few centimetres above touchdown.
 Every output says which it is (``TargetSource``); after that the bearing is None and the law's lost-target
 policy takes over.
 """
@@ -30,7 +37,12 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 HOLD_S = 1.0  # how long a bearing is held unchanged (no valid flow to move it) after the last detection
-PROPAGATE_S = 8.0  # how long a bearing is moved by the ground flow after the last detection
+PROPAGATE_S = 8.0  # a bearing is moved by the ground flow this long after the last detection in any case,
+PROPAGATE_MAX_S = 30.0  # and up to this long while its dead-reckoning error budget holds
+FLOW_ERROR = 0.02  # ε: relative error of a frame's flow displacement (w's median error is 0.6–1.8 %)
+# E: the largest position error, in units of the height, a carried bearing may have (≈ 27° seen from above;
+# E·h is the error in metres: 7.5 cm at the 0.15 m touchdown height)
+MAX_ERROR = 0.5
 ROI_MARGIN = 0.6  # search window: the last marker's bounding box grown by this fraction of its size per side
 
 
@@ -51,6 +63,9 @@ class TargetConfig:
     marker_id: int = 0
     hold_s: float = HOLD_S
     propagate_s: float = PROPAGATE_S
+    propagate_max_s: float = PROPAGATE_MAX_S
+    flow_error: float = FLOW_ERROR
+    max_error: float = MAX_ERROR
     roi_margin: float = ROI_MARGIN
     min_marker_px: float = 8.0  # smaller detections are not trusted (ArUco misreads at this size)
     upsample_below_px: float = 30.0  # a marker smaller than this is searched at twice the resolution
@@ -227,32 +242,48 @@ class TargetTracker:
 
     hold_s: float = HOLD_S
     propagate_s: float = PROPAGATE_S
+    propagate_max_s: float = PROPAGATE_MAX_S
+    flow_error: float = FLOW_ERROR
+    max_error: float = MAX_ERROR
 
     def __post_init__(self) -> None:
         self._bearing: FloatArray | None = None
         self._time_s = -math.inf
         self._frozen_since_s: float | None = None
+        self.error = 0.0  # E: the carried bearing's position error in units of the current height
 
     def reset(self) -> None:
         """Forget the target."""
         self._bearing = None
         self._time_s = -math.inf
+        self.error = 0.0
 
     def update(self, time_s: float, detected_ned: FloatArray | None, ground_u: FloatArray | None
                ) -> tuple[FloatArray | None, TargetSource, float]:
         """(bearing, source, age) for this frame; ``ground_u`` = Δ/h of the ground fit since the last frame."""
         if detected_ned is not None:
             self._bearing, self._time_s, self._frozen_since_s = detected_ned, time_s, None
+            self.error = 0.0
             return detected_ned, TargetSource.DETECTED, 0.0
         age = time_s - self._time_s
-        if self._bearing is None or age > self.propagate_s:
+        if self._bearing is None or age > max(self.propagate_s, self.propagate_max_s):
             self._bearing = None
             return None, TargetSource.NONE, age
         b = self._bearing
         if ground_u is not None and b[2] > 1e-3:
+            shrink = 1.0 - float(ground_u[2])  # h_now / h_then
+            # A horizontal step's error moves the target by ε|u_xy|; a vertical one's scales its offset
+            # (|b_xy|/b_z in units of the height) by ε|u_z|.
+            offset = math.hypot(float(b[0]), float(b[1])) / float(b[2])
+            step = math.hypot(float(ground_u[0]), float(ground_u[1])) + offset * abs(float(ground_u[2]))
+            error = (self.error + self.flow_error * step) / max(shrink, 1e-9)
+            if not shrink > 0.0 or (age > self.propagate_s and error > self.max_error):
+                self._bearing = None  # dead reckoning no longer good enough
+                return None, TargetSource.NONE, age
             moved = b / b[2] - ground_u
             self._bearing = moved / np.linalg.norm(moved)
             self._frozen_since_s = None
+            self.error = error
             return self._bearing, TargetSource.PROPAGATED, age
         # No flow to move it: the bearing is only as good as the vehicle is still; keep it briefly.
         if self._frozen_since_s is None:

@@ -45,7 +45,7 @@ def test_that_a_frame_of_the_wrong_size_is_refused():
 
 
 def test_that_a_lost_target_is_propagated_by_the_flow_then_dropped():
-    tr = TargetTracker(hold_s=0.2, propagate_s=1.0)
+    tr = TargetTracker(hold_s=0.2, propagate_s=1.0, propagate_max_s=1.0)
     b0 = np.array([0.0, 0.6, 0.8])
     assert tr.update(0.0, b0, None)[1] is TargetSource.DETECTED
     u = np.array([0.0, 0.03, 0.0])  # moving east by 3 % of the height per frame
@@ -65,7 +65,7 @@ def test_that_without_flow_a_lost_target_is_held_only_briefly():
 
 def test_that_a_target_leaving_the_view_is_carried_then_lost_in_a_rendered_sequence():
     # Target 1.2 m east at 2 m height, flying west: it leaves the pinhole's view after a few frames.
-    cfg = EstimatorConfig(target=TargetConfig(propagate_s=0.3))
+    cfg = EstimatorConfig(target=TargetConfig(propagate_s=0.3, propagate_max_s=0.3))
     steps = fly_straight("pinhole-320", (0.0, 0.0, -2.0), (0.0, -2.0, 0.0), 30, target_ned_m=(0.0, 1.2, 0.0),
                          config=cfg)
     sources = [s.diagnostics.target_source for s in steps]
@@ -87,3 +87,37 @@ def test_that_the_law_goes_blind_on_textureless_ground_and_holds_without_target(
     assert LandingLaw(LawGains()).step(steps[-1].measurements).mode is LawMode.HOLD
     descend = LandingLaw(LawGains(lost_target=LostTarget.DESCEND))
     assert descend.step(steps[-1].measurements).mode is LawMode.DESCEND
+
+
+def test_that_dead_reckoning_lasts_as_long_as_its_error_budget_not_a_fixed_time():
+    # Straight down over the target: no drift to accumulate, carried far past propagate_s (20 s at 30 Hz).
+    tr = TargetTracker(propagate_s=1.0, propagate_max_s=60.0)
+    tr.update(0.0, np.array([0.0, 0.0, 1.0]), None)
+    down = np.array([0.0, 0.0, 0.002])  # descending 0.2 % of the height per frame
+    for k in range(1, 600):
+        b, src, _ = tr.update(k / 30.0, None, down)
+        assert src is TargetSource.PROPAGATED and np.allclose(b, (0.0, 0.0, 1.0))
+    assert tr.error < 1e-9
+    # Sideways at 3 % of the height per frame: E grows by ε·0.03 a frame and, past propagate_s, the bearing
+    # is dropped once E passes max_error (0.3 / (0.05 · 0.03) = 200 frames here), long before the backstop.
+    tr = TargetTracker(propagate_s=1.0, propagate_max_s=60.0, flow_error=0.05, max_error=0.3)
+    tr.update(0.0, np.array([0.0, 0.6, 0.8]), None)
+    side = np.array([0.0, 0.03, 0.0])
+    sources = [tr.update(k / 30.0, None, side)[1] for k in range(1, 260)]
+    first_none = sources.index(TargetSource.NONE)
+    assert 195 <= first_none <= 205, first_none
+    assert set(sources[:first_none]) == {TargetSource.PROPAGATED}
+    # Descending multiplies the error in units of the height: the same budget goes faster going down.
+    tr = TargetTracker(propagate_s=1.0, propagate_max_s=60.0, flow_error=0.05, max_error=0.3)
+    tr.update(0.0, np.array([0.0, 0.6, 0.8]), None)
+    sources = [tr.update(k / 30.0, None, side + down)[1] for k in range(1, 260)]
+    assert sources.index(TargetSource.NONE) < first_none
+
+
+def test_that_within_propagate_s_the_bearing_is_carried_whatever_the_budget_says():
+    tr = TargetTracker(propagate_s=2.0, propagate_max_s=60.0, flow_error=0.05, max_error=0.01)
+    tr.update(0.0, np.array([0.0, 0.6, 0.8]), None)
+    side = np.array([0.0, 0.03, 0.0])
+    sources = [tr.update(k / 30.0, None, side)[1] for k in range(1, 90)]
+    assert sources[:59] == [TargetSource.PROPAGATED] * 59  # up to 2 s
+    assert sources[61:] == [TargetSource.NONE] * len(sources[61:])  # then the exhausted budget drops it
