@@ -4,7 +4,7 @@
 
 Each camera renders the same landing-like sequence: a descent from 20 m to 0.2 m over the marker with the
 attitude swinging up to ±20° and the yaw turning, three spheres around the path (so they are in view for part
-of it, as in a cluttered scenario). ``--marker-size-m 3`` renders camera mode's 3 m pad (default 0.5 m, the
+of it, as in a cluttered scenario). ``--marker-size-m 4`` renders camera mode's 4 m pad (default 0.5 m, the
 renderer's default), which near touchdown fills a fisheye's view. One core: OpenBLAS and OpenCV are held to
 one thread and the process is pinned to one CPU where the OS allows it. The machine is named in the output.
 Wall-clock figures include time the process waited for the CPU, so on a shared machine they overstate; the
@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--camera", action="append", help="camera names (default: pinhole-320 and fisheye-320)")
-    ap.add_argument("--marker-size-m", type=float, default=0.5, help="side of the marker (m; camera mode: 3)")
+    ap.add_argument("--marker-size-m", type=float, default=0.5, help="side of the marker (m; camera mode: 4)")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)

@@ -31,12 +31,13 @@ from sitl_mock.vehicle import VehicleState
 CAMERA_RATE_HZ = 30.0
 """The rate the lockstep simulator runs this source at (the default camera files' frame rate)."""
 
-DEFAULT_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 3.0}}
+DEFAULT_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 4.0}}
 """What a scenario's ``camera:`` section starts from in camera mode (its own keys, and its ``render`` keys one by
 one, replace these): the ~200° fisheye, the paper's spherical camera, so that a far target stays in view, and a
-3 m landing pad, the size at which the 320×240 fisheye decodes the marker from 15 m (a 0.5 m marker is
-first decoded below about 3 m; near touchdown the bearing is carried by the ground flow, see
-offboard/vision/target.py)."""
+4 m landing pad. At 320×240 the fisheye decodes a marker down to a side of about 15–20 px: a 4 m pad from
+about 20 m, which the bundled starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a
+3 m pad spans 12 px and is never decoded; a 0.5 m marker is first decoded below about 3 m). Near touchdown the
+pad outgrows the view and the bearing is carried by the ground flow (see offboard/vision/target.py)."""
 
 
 def camera_section(scenario: Scenario) -> dict[str, Any]:

@@ -112,7 +112,7 @@ class Estimator:
         self.camera = camera
         self.config = config or EstimatorConfig()
         self._tracker = Tracker(self.config.tracker)
-        self._marker = MarkerDetector(self.config.target)
+        self._marker = MarkerDetector(self.config.target, camera)
         t = self.config.target
         self._target = TargetTracker(t.hold_s, t.propagate_s, t.propagate_max_s, t.flow_error, t.max_error)
         self._obstacles = ObstacleTracker(self.config.obstacles)

@@ -34,6 +34,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.camera_model import CameraModel
+
 FloatArray = NDArray[np.float64]
 
 HOLD_S = 1.0  # how long a bearing is held unchanged (no valid flow to move it) after the last detection
@@ -76,6 +78,13 @@ class TargetConfig:
     # far markers, is skipped until it is seen again.
     downsample_above_px: float = 64.0
     large_lost_frames: int = 90  # frames after which a lost large marker is searched for at every size again
+    # Through a fisheye a large marker's straight edges image as curves, which ArUco's polygon fit rejects (a
+    # 4 m pad seen from 2 m is not found at any scale). Such a marker is searched first in a rectified view:
+    # a virtual pinhole image looking at its last centre, of rectified_px² pixels, its half field of view
+    # the marker's angular radius × rectified_margin (at most rectified_max_half_fov_deg).
+    rectified_px: int = 160
+    rectified_margin: float = 1.5
+    rectified_max_half_fov_deg: float = 70.0
     full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
     upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
     # In the window around the last detection the marker spans about 1/(1 + 2 roi_margin) of it, so contours
@@ -116,7 +125,7 @@ def centre_bearing(corner_bearings: FloatArray) -> FloatArray | None:
 class MarkerDetector:
     """Finds one ArUco marker's corners in a grayscale frame."""
 
-    def __init__(self, config: TargetConfig) -> None:
+    def __init__(self, config: TargetConfig, camera: CameraModel | None = None) -> None:
         if not config.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, config.dictionary):
             raise ValueError(f"not a cv2.aruco dictionary: {config.dictionary}")
         self.config = config
@@ -128,6 +137,10 @@ class MarkerDetector:
         self._last_box: tuple[int, int, int, int] | None = None
         self._last_side = 0.0
         self._missed = 0
+        # The rectified search needs the lens: only for a fisheye (a pinhole's edges stay nearly straight).
+        self._camera = camera if camera is not None and camera.model == "fisheye" else None
+        self._last_centre_cam: FloatArray | None = None  # the last marker's centre bearing, camera frame
+        self._last_radius_rad = 0.0  # and its angular radius (centre to farthest corner)
 
     @staticmethod
     def _parameters() -> cv2.aruco.DetectorParameters:
@@ -148,6 +161,7 @@ class MarkerDetector:
         self._last_box = None
         self._last_side = 0.0
         self._missed = 0
+        self._last_centre_cam = None
 
     def detect(self, frame: NDArray[np.uint8]) -> FloatArray | None:
         """The marker's four corners (4×2 pixels, cv2.aruco's order) or None.
@@ -160,6 +174,11 @@ class MarkerDetector:
         window and, for ``large_lost_frames`` after it is lost, in the whole frame."""
         cfg = self.config
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
+        if large and self._camera is not None and self._last_centre_cam is not None:
+            found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
+            if found is not None:
+                self._missed = 0
+                return found
         if self._last_box is not None:
             x0, y0, x1, y1 = self._last_box
             scale = 2.0 if self._last_side < cfg.upsample_below_px else 0.5 if large else 1.0
@@ -213,7 +232,50 @@ class MarkerDetector:
             return pts
         return None
 
+    def _detect_rectified(self, frame: NDArray[np.uint8], camera: CameraModel, centre: FloatArray,
+                          radius_rad: float) -> FloatArray | None:
+        """Search a virtual pinhole view centred on the last marker; its corners back in frame pixels."""
+        cfg = self.config
+        n = cfg.rectified_px
+        half_fov = min(math.radians(cfg.rectified_max_half_fov_deg), cfg.rectified_margin * radius_rad)
+        f = 0.5 * n / math.tan(half_fov)
+        rot = _frame_looking_along(centre)  # columns: the virtual camera's x, y, z in the camera frame
+        # The map is smooth: project a coarse lattice of virtual pixels through the lens and interpolate it.
+        k = 17
+        grid = np.linspace(-0.5, n - 0.5, k)
+        gu, gv = np.meshgrid(grid, grid)
+        rays = np.column_stack([(gu.ravel() - (n - 1) / 2.0) / f, (gv.ravel() - (n - 1) / 2.0) / f,
+                                np.ones(k * k)]) @ rot.T
+        px, _ = camera.project(rays)
+        maps = px.reshape(k, k, 2).astype(np.float32)
+        full = cv2.resize(maps, (n, n), interpolation=cv2.INTER_LINEAR)
+        view = cv2.remap(frame, full[..., 0], full[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        corners, ids, _ = self._detector.detectMarkers(view)
+        if ids is None:
+            return None
+        for c, i in zip(corners, ids.ravel(), strict=True):
+            if int(i) != cfg.marker_id:
+                continue
+            q = c.reshape(4, 2).astype(np.float64)
+            back = np.column_stack([(q[:, 0] - (n - 1) / 2.0) / f, (q[:, 1] - (n - 1) / 2.0) / f, np.ones(4)]) @ rot.T
+            pts, ok = camera.project(back)
+            if not bool(np.all(ok)):
+                return None  # a corner outside the real image: not a marker seen whole
+            # The virtual view is coarse at its centre (its field is wide); the corners are sharp in the frame.
+            pts = _refine_corners(frame, pts)
+            side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+            self._remember(pts, side, frame.shape)
+            self._last_side = side
+            return pts
+        return None
+
     def _remember(self, pts: FloatArray, side: float, shape: tuple[int, ...]) -> None:
+        if self._camera is not None:
+            rays = self._camera.unproject(pts)
+            c = centre_bearing(rays)
+            if c is not None:
+                self._last_centre_cam = c
+                self._last_radius_rad = float(np.max(np.arccos(np.clip(rays @ c, -1.0, 1.0))))
         m = self.config.roi_margin * side + 4.0
         x0, y0 = np.floor(pts.min(axis=0) - m).astype(int)
         x1, y1 = np.ceil(pts.max(axis=0) + m).astype(int)
@@ -221,6 +283,16 @@ class MarkerDetector:
 
 
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.01)
+
+
+def _frame_looking_along(axis: FloatArray) -> FloatArray:
+    """A rotation (3×3, columns x, y, z) whose z is ``axis`` (unit) and whose x stays near the camera's x."""
+    z = axis / np.linalg.norm(axis)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = ref - (ref @ z) * z
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.column_stack([x, y, z])
 
 
 def _refine_corners(img: NDArray[np.uint8], pts: FloatArray) -> FloatArray:

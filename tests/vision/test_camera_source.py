@@ -23,7 +23,7 @@ def test_that_the_camera_section_defaults_to_the_fisheye_and_merges_render_keys(
     s = _scenario(camera={"render": {"noise_sigma_dn": 1.0}})
     sec = camera_section(s)
     assert sec["file"] == "fisheye-320"
-    assert sec["render"] == {"marker_size_m": 3.0, "noise_sigma_dn": 1.0}
+    assert sec["render"] == {"marker_size_m": 4.0, "noise_sigma_dn": 1.0}
     assert camera_section(_scenario(camera={"file": "pinhole-320"}))["file"] == "pinhole-320"
 
 
@@ -41,8 +41,8 @@ def test_that_the_source_is_deterministic():
 
 def test_that_a_short_camera_landing_touches_down_on_the_point_softly():
     # The loop wired end to end (renderer → estimator → law → vehicle). The acceptance statistics are the
-    # camera sweep's: over the 3 m pad the last ~20 cm are marginal (of four nearby starts measured, two
-    # touched down outside 10 cm / 0.3 m/s), which this one start does not claim to cover.
+    # camera sweep's (offboard sweep configs/scenarios --measurements camera); this one start does not claim
+    # to cover them.
     s = dataclasses.replace(_scenario(), time_limit_s=20.0)
     flight = fly(s, load_law("product"), make_camera_source,
                  SimConfig(measurement_rate_hz=CAMERA_RATE_HZ, record_every_s=None))

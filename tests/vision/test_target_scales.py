@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from offboard.vision.target import MarkerDetector, TargetConfig
+from offboard.camera_model import load_camera as load_client_camera
+from offboard.vision.target import MarkerDetector, TargetConfig, centre_bearing
 from sitl_mock.camera_model import load_camera
 from sitl_mock.geometry import quat_from_euler
 from sitl_mock.render import Renderer, RenderSettings, Scene
@@ -80,3 +81,28 @@ def test_that_the_3_m_pad_is_decoded_from_16_m_and_nothing_is_decoded_without_it
     spheres = (Sphere((2.0, 1.0, -3.0), 1.0), Sphere((-3.0, -2.0, -2.0), 0.7))
     for cam in CAMERAS:
         assert not any(_found(f) for f in _views(cam, (500.0, 500.0, 0.0), blank, spheres))
+
+
+def test_that_a_large_marker_bent_by_the_fisheye_is_found_in_a_rectified_view():
+    # A 4 m pad from 3 m down to 1.75 m through the fisheye: its edges curve and ArUco on the frame itself
+    # loses it (measured: not found from about 2 m down); the detector given the lens searches a virtual
+    # pinhole view looking at its last centre and keeps it, the bearing within the half degree.
+    camera = load_client_camera("fisheye-320")
+    r = Renderer(load_camera("fisheye-320"), Scene((0.0, 0.0, 0.0), ()), RenderSettings(marker_size_m=4.0))
+    with_lens, without = MarkerDetector(TargetConfig(), camera), MarkerDetector(TargetConfig())
+    found_with, found_without, errors = 0, 0, []
+    heights = np.geomspace(3.0, 1.75, 12)
+    for k, h in enumerate(heights):
+        pos = (0.2, -0.6, -float(h))
+        frame = r.render(VehicleState(0.1 * k, pos, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0,
+                                      False))
+        c = with_lens.detect(frame)
+        found_without += without.detect(frame) is not None
+        if c is not None:
+            found_with += 1
+            b = centre_bearing(camera.unproject(c) @ (camera.body_from_camera).T)  # level, yaw 0: body = NED
+            to = -np.array(pos) / np.linalg.norm(pos)
+            errors.append(math.degrees(math.acos(min(1.0, float(b @ to)))))
+    assert found_with == len(heights), found_with
+    assert found_without <= len(heights) - 3, found_without
+    assert max(errors) < 0.5, errors
