@@ -170,8 +170,9 @@ class MarkerDetector:
         detection is searched upsampled ×2, then the whole frame. Once the marker has been missed in a frame
         the whole frame is searched only every ``full_search_every`` frames, and upsampled every
         ``upsampled_search_every`` frames: the costly searches are spread out (the propagated bearing covers
-        the frames between). A large marker (``downsample_above_px``) is searched at half resolution, in its
-        window and, for ``large_lost_frames`` after it is lost, in the whole frame."""
+        the frames between). A large marker (``downsample_above_px``) is searched first in a rectified view
+        when the lens is a fisheye, then at half resolution in its window and, for ``large_lost_frames`` after
+        it is lost, in the whole frame."""
         cfg = self.config
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
         if large and self._camera is not None and self._last_centre_cam is not None:
@@ -184,6 +185,7 @@ class MarkerDetector:
             scale = 2.0 if self._last_side < cfg.upsample_below_px else 0.5 if large else 1.0
             found = self._detect_in(frame, (x0, y0, x1, y1), scale, window=True)
             if found is not None:
+                self._missed = 0
                 return found
         found = None
         missed = self._missed  # frames in a row without the marker before this one
