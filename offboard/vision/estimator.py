@@ -45,7 +45,7 @@ from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vision.attitude import AttitudeHistory, matrix
 from offboard.vision.ground import GroundFit, GroundFitConfig, depth_scale, fit_ground_flow
 from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker
-from offboard.vision.target import MarkerDetector, TargetConfig, TargetSource, TargetTracker, centre_bearing
+from offboard.vision.target import MarkerDetector, TargetConfig, TargetSource, TargetTracker
 from offboard.vision.tracker import Tracker, TrackerConfig
 
 FloatArray = NDArray[np.float64]
@@ -210,10 +210,10 @@ class Estimator:
                                          for o in obstacles]).reshape(-1, 4)
 
         corners = self._marker.detect(frame)
-        detected_ned: FloatArray | None = None
-        if corners is not None:
-            c = centre_bearing(self.camera.unproject(corners) @ r_nc.T)
-            detected_ned = c
+        # The detector has the lens and computed the centre bearing (camera frame); rotating it is exact, as
+        # the centre construction commutes with rotation.
+        c_cam = self._marker.centre_cam if corners is not None else None
+        detected_ned = None if c_cam is None else c_cam @ r_nc.T
         bearing, source, age = self._target.update(time_s, detected_ned, self._last_u)
 
         self._prev_time_s = time_s

@@ -137,9 +137,12 @@ class MarkerDetector:
         self._last_box: tuple[int, int, int, int] | None = None
         self._last_side = 0.0
         self._missed = 0
-        # The rectified search needs the lens: only for a fisheye (a pinhole's edges stay nearly straight).
-        self._camera = camera if camera is not None and camera.model == "fisheye" else None
-        self._last_centre_cam: FloatArray | None = None  # the last marker's centre bearing, camera frame
+        # With the lens, each detection's centre bearing is computed here (``centre_cam``), and a fisheye's
+        # large markers are searched in a rectified view (a pinhole's edges stay nearly straight).
+        self._camera = camera
+        self._rectify = camera is not None and camera.model == "fisheye"
+        self.centre_cam: FloatArray | None = None  # this frame's detected centre bearing (camera frame) or None
+        self._last_centre_cam: FloatArray | None = None  # the last detected centre, kept while the marker is lost
         self._last_radius_rad = 0.0  # and its angular radius (centre to farthest corner)
 
     @staticmethod
@@ -161,10 +164,12 @@ class MarkerDetector:
         self._last_box = None
         self._last_side = 0.0
         self._missed = 0
+        self.centre_cam = None
         self._last_centre_cam = None
 
     def detect(self, frame: NDArray[np.uint8]) -> FloatArray | None:
-        """The marker's four corners (4×2 pixels, cv2.aruco's order) or None.
+        """The marker's four corners (4×2 pixels, cv2.aruco's order) or None; with the lens, ``centre_cam``
+        is then their centre's bearing in the camera frame (None when the corners are degenerate).
 
         Small markers (a far target) decode only at twice the resolution: the window around a small last
         detection is searched upsampled ×2, then the whole frame. Once the marker has been missed in a frame
@@ -174,8 +179,9 @@ class MarkerDetector:
         when the lens is a fisheye, then at half resolution in its window and, for ``large_lost_frames`` after
         it is lost, in the whole frame."""
         cfg = self.config
+        self.centre_cam = None
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
-        if large and self._camera is not None and self._last_centre_cam is not None:
+        if large and self._rectify and self._camera is not None and self._last_centre_cam is not None:
             found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
             if found is not None:
                 self._missed = 0
@@ -275,6 +281,7 @@ class MarkerDetector:
         if self._camera is not None:
             rays = self._camera.unproject(pts)
             c = centre_bearing(rays)
+            self.centre_cam = c
             if c is not None:
                 self._last_centre_cam = c
                 self._last_radius_rad = float(np.max(np.arccos(np.clip(rays @ c, -1.0, 1.0))))
