@@ -100,3 +100,50 @@ def bearing_error_deg(steps: list[Step], target_ned_m: tuple[float, float, float
         to = np.array(target_ned_m) - np.array(s.state.position_ned_m)
         out.append(math.degrees(math.acos(min(1.0, float(np.dot(b, to / np.linalg.norm(to)))))))
     return out
+
+
+# --- the acceptance sequences (issue 4): tests/vision/test_rendered.py asserts on them, tools/vision_accuracy.py
+# --- prints what they measure ----------------------------------------------------------------------------------
+
+ACCEPTANCE_HEIGHTS_M = (0.5, 1.5, 5.0, 15.0)
+BEARING_TARGET_NED_M = (0.0, 0.0, 0.0)
+
+
+def w_sequence(camera: str, height_m: float) -> list[Step]:
+    """20 frames moving at (0.3, −0.2, 0.15)·h per second from ``height_m``, coning at 30° tilt while yawing."""
+    h = height_m
+    return fly_straight(camera, (0.0, 0.0, -h), (0.3 * h, -0.2 * h, 0.15 * h), 20, tilted_rotating(30.0))
+
+
+def bearing_sequence(camera: str) -> list[Step]:
+    """20 frames from 2 m up, 1.1 m off the marker at BEARING_TARGET_NED_M, coning at 20°."""
+    return fly_straight(camera, (-1.0, 0.5, -2.0), (0.3, -0.1, 0.3), 20, tilted_rotating(20.0),
+                        target_ned_m=BEARING_TARGET_NED_M)
+
+
+@dataclass(frozen=True)
+class ObstacleSequence:
+    """30 frames closing on a 0.8 m sphere 4 m away, ``off_axis_deg`` off the optical axis at the start."""
+
+    steps: list[Step]
+    centre_ned_m: np.ndarray
+    radius_m: float
+    velocity_ned_m_s: np.ndarray
+
+    def truth(self, step: Step) -> tuple[np.ndarray, float]:
+        """The bearing of the sphere's centre (NED unit) and the true ḋ/d = −v·p/d at a step."""
+        to_c = self.centre_ned_m - np.array(step.state.position_ned_m)
+        dist = float(np.linalg.norm(to_c))
+        return to_c / dist, -float(self.velocity_ned_m_s @ to_c) / dist / (dist - self.radius_m)
+
+
+def obstacle_sequence(camera: str, off_axis_deg: float) -> ObstacleSequence:
+    a = math.radians(off_axis_deg)
+    p0 = np.array([0.0, 0.0, -8.0])
+    centre = p0 + 4.0 * np.array([0.0, math.sin(a), math.cos(a)])
+    radius = 0.8
+    v = np.array([0.3, 0.2, 0.8])
+    steps = fly_straight(camera, (0.0, 0.0, -8.0), (0.3, 0.2, 0.8), 30, tilted_rotating(10.0, 20.0),
+                         target_ned_m=(3.0, 3.0, 0.0),
+                         obstacles=(Sphere((float(centre[0]), float(centre[1]), float(centre[2])), radius),))
+    return ObstacleSequence(steps, centre, radius, v)

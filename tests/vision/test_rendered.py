@@ -21,16 +21,26 @@ from sitl_mock.geometry import quat_from_euler, quat_integrate
 from sitl_mock.render import Renderer, RenderSettings, Scene
 from sitl_mock.vehicle import VehicleState
 from sitl_mock.world import Sphere
-from tests.vision.helpers import FRAME_DT_S, bearing_error_deg, fly_straight, relative_w_errors, tilted_rotating
+from tests.vision.helpers import (
+    ACCEPTANCE_HEIGHTS_M,
+    BEARING_TARGET_NED_M,
+    FRAME_DT_S,
+    bearing_error_deg,
+    bearing_sequence,
+    fly_straight,
+    obstacle_sequence,
+    relative_w_errors,
+    tilted_rotating,
+    w_sequence,
+)
 
 CAMERAS = ("pinhole-320", "fisheye-320")
 
 
 @pytest.mark.parametrize("camera", CAMERAS)
-@pytest.mark.parametrize("height_m", [0.5, 1.5, 5.0, 15.0])
+@pytest.mark.parametrize("height_m", ACCEPTANCE_HEIGHTS_M)
 def test_that_w_has_under_5_percent_median_error_with_rotation_and_tilt(camera, height_m):
-    h = height_m
-    steps = fly_straight(camera, (0.0, 0.0, -h), (0.3 * h, -0.2 * h, 0.15 * h), 20, tilted_rotating(30.0))
+    steps = w_sequence(camera, height_m)
     tilts = [math.degrees(math.acos(1 - 2 * (s.state.attitude_q[1] ** 2 + s.state.attitude_q[2] ** 2))) for s in steps]
     assert max(tilts) > 25.0  # the sequence really is tilted
     errors = relative_w_errors(steps)
@@ -58,9 +68,7 @@ def test_that_a_sphere_under_the_path_does_not_pull_w(camera, height_m, radius_m
 
 @pytest.mark.parametrize("camera", CAMERAS)
 def test_that_the_target_bearing_is_within_half_a_degree(camera):
-    target = (0.0, 0.0, 0.0)
-    steps = fly_straight(camera, (-1.0, 0.5, -2.0), (0.3, -0.1, 0.3), 20, tilted_rotating(20.0), target_ned_m=target)
-    errors = bearing_error_deg(steps, target)
+    errors = bearing_error_deg(bearing_sequence(camera), BEARING_TARGET_NED_M)
     assert len(errors) >= 12
     assert max(errors) < 0.5, errors
 
@@ -68,22 +76,13 @@ def test_that_the_target_bearing_is_within_half_a_degree(camera):
 @pytest.mark.parametrize("camera", CAMERAS)
 @pytest.mark.parametrize("off_axis_deg", [0.0, 35.0])
 def test_that_an_obstacle_near_the_axis_has_ddot_over_d_within_15_percent(camera, off_axis_deg):
-    a = math.radians(off_axis_deg)
-    p0 = np.array([0.0, 0.0, -8.0])
-    centre = p0 + 4.0 * np.array([0.0, math.sin(a), math.cos(a)])
-    radius = 0.8
-    v = np.array([0.3, 0.2, 0.8])
-    steps = fly_straight(camera, tuple(p0), tuple(v), 30, tilted_rotating(10.0, 20.0), target_ned_m=(3.0, 3.0, 0.0),
-                         obstacles=(Sphere((float(centre[0]), float(centre[1]), float(centre[2])), radius),))
+    seq = obstacle_sequence(camera, off_axis_deg)
     rel, ids = [], set()
-    for s in steps[1:]:
-        pos = np.array(s.state.position_ned_m)
-        to_c = centre - pos
-        dist = float(np.linalg.norm(to_c))
-        truth = -float(v @ to_c) / dist / (dist - radius)  # ḋ/d = −v·p/d
+    for s in seq.steps[1:]:
+        to_c, truth = seq.truth(s)  # ḋ/d = −v·p/d
         assert len(s.measurements.obstacles) <= 1  # one sphere, one obstacle
         for ob in s.measurements.obstacles:
-            assert math.degrees(math.acos(min(1.0, float(np.dot(ob.bearing_ned, to_c / dist))))) < 15.0
+            assert math.degrees(math.acos(min(1.0, float(np.dot(ob.bearing_ned, to_c))))) < 15.0
             rel.append(ob.ddot_over_d_1_s / truth - 1.0)
             ids.add(ob.obstacle_id)
     assert len(rel) >= 25  # seen in (nearly) every frame
