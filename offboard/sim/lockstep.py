@@ -16,9 +16,10 @@ from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 from offboard.config import LawConfig, with_gain_overrides
-from offboard.law import LandingLaw, LawMode
+from offboard.law import LawMode
 from offboard.measurements import Measurements
-from offboard.setpoint import SetpointError, acceleration_to_setpoint
+from offboard.pipeline import Pipeline, PipelineConfig
+from offboard.setpoint import SetpointError
 from offboard.vec import Vec3
 from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
@@ -78,15 +79,17 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     law = with_gain_overrides(law, scenario.gains, scenario.source)
     params = scenario.vehicle
     hover = params.hover_thrust if cfg.assumed_hover_thrust is None else cfg.assumed_hover_thrust
+    source = make_source(scenario)
+    start = scenario.start
     try:
-        limits = law.limits(hover, params.gravity_m_s2)
+        # The same control path as the live client: law → touchdown detector → setpoint (offboard/pipeline.py).
+        # A camera source brings its estimator and attitude history, so that they are the pipeline's too.
+        pipeline = Pipeline(PipelineConfig(law, hover, start.yaw_deg, params.gravity_m_s2),
+                            estimator=getattr(source, "estimator", None), history=getattr(source, "history", None))
     except ValueError as exc:
         raise ConfigError(f"{scenario.source}: vehicle_params.hover_thrust: {hover} does not fit the law "
                           f"{law.name!r}'s thrust limits: {exc}") from None
-    controller = LandingLaw(law.gains)
-    source = make_source(scenario)
     rng = random.Random(scenario.noise.seed + 1)
-    start = scenario.start
     state = initial_state(params, start.position_ned_m, start.velocity_ned_m_s, math.radians(start.yaw_deg))
     dist0 = math.dist(start.position_ned_m, scenario.target_ned_m)
     monitor = LandingMonitor(scenario.name, scenario.target_ned_m, scenario.obstacles, params.radius_m,
@@ -97,27 +100,26 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     ctrl_every = max(1, round(cfg.physics_rate_hz / cfg.control_rate_hz))
     meas_every = max(1, round(cfg.physics_rate_hz / cfg.measurement_rate_hz))
     rec_every = None if cfg.record_every_s is None else max(1, round(cfg.record_every_s * cfg.physics_rate_hz))
-    yaw_deg = start.yaw_deg
     trajectory: list[TrajectorySample] = []
     latest: Measurements | None = None
     command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
-    mode = LawMode.BLIND
+    mode = LawMode.BLIND.value
     result: LandingResult | None = None
     for i in range(n_steps):
         if i % meas_every == 0:
             latest = source.measure(state, gyro_body_rad_s(params, state, rng))
         if i % ctrl_every == 0 and latest is not None:
-            out = controller.step(latest)
-            mode = out.mode
             try:
-                sp = acceleration_to_setpoint(out.accel_ned_m_s2, yaw_deg, limits)
+                tick = pipeline.control(latest)
             except SetpointError as exc:
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
+            mode = tick.law.mode.value if tick.law is not None else tick.phase.value
+            sp = tick.setpoint
             command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
         if rec_every is not None and i % rec_every == 0:
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
-                                               command.thrust, mode.value))
+                                               command.thrust, mode))
         state, event = step(params, state, command, dt, scenario.wind.at(state.time_s))
         result = monitor.observe(state, event)
         if result is not None:
@@ -126,6 +128,6 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         result = monitor.end_without_landing(state.time_s, EndReason.TIMED_OUT,
                                              f"still flying after {scenario.time_limit_s:g} s")
     trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, command.thrust,
-                                       mode.value))
+                                       mode))
     result = replace(result, law=law.name, measurements=source.name, source=scenario.source)
     return Flight(result, tuple(trajectory))

@@ -1,0 +1,272 @@
+"""The control path of one vehicle, shared by the lockstep simulator and the live client (pure).
+
+One ``Pipeline`` turns what the vehicle's sensors give — camera frames, the autopilot's attitude and body
+rates, the IMU's specific force — into the attitude/thrust setpoint to stream, with everything in between:
+
+    frame + attitude history ──estimator──▶ Measurements ──law──▶ acceleration ──setpoint──▶ attitude, thrust
+                      IMU specific force ──hover-thrust estimate──┘        touchdown detector ──┘
+
+``estimate(frame, t)`` runs the vision estimator, ``control(m)`` the law, the touchdown detector and the
+setpoint conversion; ``on_frame`` is both (the live client, one call per frame). The lockstep simulator
+calls them separately, because it estimates at the camera's rate and controls at the control rate on the
+latest measurement. Nothing here reads a clock or does I/O: times are the autopilot's boot clock (s) as the
+caller gives them, and the same inputs give the same outputs.
+
+Phases (``Phase``): ``fly`` — the law commands; ``cut`` — ground contact was detected and the thrust is
+ramped to zero with the attitude level, so that the autopilot's land detector (which in attitude offboard
+needs low thrust) declares the landing; ``landed`` — thrust held at zero. The touchdown detector needs no
+height: the ground shows as a downward command that the IMU does not see happen, with no vertical flow,
+with the pad below (see ``TouchdownDetector``). A cut that turns out to be in the air (the IMU sees the
+vehicle fall) goes back to ``fly``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from offboard.config import LawConfig
+from offboard.law import LandingLaw, LawMode, LawOutput
+from offboard.measurements import Measurements
+from offboard.setpoint import AttitudeSetpoint, ThrustLimits, acceleration_to_setpoint, attitude_from_body_z
+from offboard.vec import Vec3, finite
+from offboard.vision.attitude import AttitudeHistory, matrix
+from offboard.vision.estimator import Diagnostics, Estimator
+
+GRAVITY_M_S2 = 9.80665
+
+
+class Phase(StrEnum):
+    """Where the landing is."""
+
+    FLY = "fly"  # the law commands
+    CUT = "cut"  # ground contact detected: thrust ramping to zero, level
+    LANDED = "landed"  # thrust at zero, level: waiting for the autopilot to disarm
+
+
+class HoverEstimator(Protocol):
+    """An in-flight estimate of the normalized thrust that holds the vehicle (PX4's MPC_THR_HOVER)."""
+
+    @property
+    def estimate(self) -> float: ...
+
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3) -> None:
+        """One IMU sample: the vertical part of the commanded normalized thrust (positive up) and the
+        measured specific force rotated to NED (m/s², −g on z when at rest)."""
+        ...
+
+
+@dataclass(frozen=True)
+class TouchdownConfig:
+    """The touchdown detector's thresholds (units in the names).
+
+    Contact is declared when, for ``contact_time_s`` without a break, all hold: the law tracks the target;
+    the target's bearing is within ``max_bearing_tilt_deg`` of straight down; the vertical flow w_z (= v_z/h)
+    is below ``max_w_z_1_s`` (the vehicle no longer comes down, whatever its height); the law commands at
+    least ``min_command_down_m_s2`` downward; and the IMU's vertical acceleration is below
+    ``max_accel_ratio`` times that command (the ground holds the vehicle up). A free-flying vehicle follows a
+    downward command within the motor lag, so the last two together are the ground's signature.
+    """
+
+    enabled: bool = True
+    contact_time_s: float = 0.3
+    max_bearing_tilt_deg: float = 25.0
+    max_w_z_1_s: float = 0.15
+    min_command_down_m_s2: float = 0.5
+    max_accel_ratio: float = 0.3
+    accel_filter_s: float = 0.05  # low-pass time constant of the IMU's vertical acceleration
+    cut_ramp_s: float = 0.5  # thrust ramps from its last value to zero over this
+    fall_accel_m_s2: float = 3.0  # during the cut, a downward acceleration beyond this means "in the air"
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad threshold."""
+        for name in ("contact_time_s", "max_w_z_1_s", "min_command_down_m_s2", "max_accel_ratio",
+                     "accel_filter_s", "cut_ramp_s", "fall_accel_m_s2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"touchdown.{name} must be a finite number > 0, got {v}")
+        if not 0.0 < self.max_bearing_tilt_deg < 90.0:
+            raise ValueError(f"touchdown.max_bearing_tilt_deg must be in (0, 90), got {self.max_bearing_tilt_deg}")
+
+
+@dataclass
+class TouchdownDetector:
+    """Ground contact without a height (see TouchdownConfig). Pure: fed with the law's output, the
+    measurements and the filtered IMU vertical acceleration (NED, m/s², positive down)."""
+
+    config: TouchdownConfig
+    _since_s: float | None = None
+
+    def reset(self) -> None:
+        """Forget a contact in progress."""
+        self._since_s = None
+
+    def update(self, m: Measurements, out: LawOutput, accel_down_m_s2: float | None) -> bool:
+        """True once contact has held for ``contact_time_s``."""
+        c = self.config
+        ok = c.enabled and out.mode is LawMode.TRACK and accel_down_m_s2 is not None
+        if ok:
+            b, w = m.target_bearing_ned, m.w_ned_1_s
+            cmd_down = out.accel_ned_m_s2[2]
+            ok = (b is not None and w is not None
+                  and b[2] >= math.cos(math.radians(c.max_bearing_tilt_deg))
+                  and w[2] < c.max_w_z_1_s
+                  and cmd_down >= c.min_command_down_m_s2
+                  and accel_down_m_s2 is not None and accel_down_m_s2 < c.max_accel_ratio * cmd_down)
+        if not ok:
+            self._since_s = None
+            return False
+        if self._since_s is None:
+            self._since_s = m.time_s
+        return m.time_s - self._since_s >= c.contact_time_s
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """What a pipeline is built from: the law preset, the hover thrust it starts from, the yaw to hold."""
+
+    law: LawConfig
+    hover_thrust: float  # the seed (PX4's MPC_THR_HOVER); the estimator's value replaces it in flight
+    yaw_deg: float  # heading held during the landing (degrees from north towards east)
+    gravity_m_s2: float = GRAVITY_M_S2
+    touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One control step: what came in, what the law said, what goes out."""
+
+    time_s: float
+    phase: Phase
+    measurements: Measurements
+    law: LawOutput | None  # None once the thrust is being cut
+    setpoint: AttitudeSetpoint
+    hover_thrust: float
+    diagnostics: Diagnostics | None = None
+
+
+def level_setpoint(yaw_deg: float, thrust: float) -> AttitudeSetpoint:
+    """Roll and pitch zero at the given heading, with the given normalized thrust (may be 0)."""
+    q = attitude_from_body_z((0.0, 0.0, 1.0), math.radians(yaw_deg))
+    return AttitudeSetpoint(q, 0.0, 0.0, yaw_deg, thrust, False)
+
+
+class Pipeline:
+    """Estimator → law → touchdown → setpoint for one landing. Feed it in time order."""
+
+    def __init__(self, config: PipelineConfig, estimator: Estimator | None = None,
+                 hover: HoverEstimator | None = None, history: AttitudeHistory | None = None) -> None:
+        config.touchdown.validate()
+        self.config = config
+        self.estimator = estimator
+        self.hover = hover
+        self.law = LandingLaw(config.law.gains)
+        self.history = history if history is not None else AttitudeHistory()
+        self.touchdown = TouchdownDetector(config.touchdown)
+        self.limits(config.hover_thrust)  # refuses a hover thrust that does not fit the law's limits
+        self.phase = Phase.FLY
+        self.last_setpoint: AttitudeSetpoint | None = None
+        self._cut_start: tuple[float, float] | None = None  # (time_s, thrust) when the cut began
+        self._accel_down: float | None = None  # filtered vertical acceleration, NED, m/s²
+        self._accel_time_s: float | None = None
+
+    # -- inputs ---------------------------------------------------------------------------------------------
+
+    def add_attitude(self, time_s: float, q_wxyz: tuple[float, float, float, float],
+                     rate_body_rad_s: Vec3 | None = None) -> None:
+        """An attitude sample (FRD→NED) with the body rates (rad/s) at ``time_s`` (autopilot clock)."""
+        self.history.add(time_s, q_wxyz, rate_body_rad_s)
+
+    def add_imu(self, time_s: float, accel_body_frd_m_s2: Vec3, q_wxyz: tuple[float, float, float, float]
+                ) -> None:
+        """An accelerometer sample (specific force, body FRD, m/s²) with the attitude at that instant.
+
+        Feeds the hover-thrust estimator with the last commanded thrust and the touchdown detector with the
+        vehicle's vertical acceleration. Non-finite samples are ignored.
+        """
+        if not (math.isfinite(time_s) and finite(accel_body_frd_m_s2) and all(math.isfinite(c) for c in q_wxyz)):
+            return
+        r = matrix(q_wxyz)
+        f = r @ np.asarray(accel_body_frd_m_s2, dtype=float)
+        f_ned: Vec3 = (float(f[0]), float(f[1]), float(f[2]))
+        a_down = f_ned[2] + self.config.gravity_m_s2
+        if self._accel_down is None or self._accel_time_s is None or time_s <= self._accel_time_s:
+            self._accel_down = a_down if self._accel_down is None else self._accel_down
+        else:
+            alpha = 1.0 - math.exp(-(time_s - self._accel_time_s) / self.config.touchdown.accel_filter_s)
+            self._accel_down += alpha * (a_down - self._accel_down)
+        self._accel_time_s = time_s
+        sp = self.last_setpoint
+        if self.hover is not None and sp is not None and self.phase is Phase.FLY:
+            # Vertical part of the commanded thrust vector: thrust along −body z, whose NED z component is
+            # R[2, 2] of the commanded attitude (positive up once negated).
+            rz = float(matrix(sp.q_wxyz)[2, 2])
+            self.hover.update(time_s, sp.thrust * rz, f_ned)
+
+    # -- the two halves ---------------------------------------------------------------------------------------
+
+    @property
+    def hover_thrust(self) -> float:
+        """The hover thrust the setpoint conversion uses now (estimate if any, else the seed)."""
+        if self.hover is not None:
+            est = self.hover.estimate
+            if math.isfinite(est):
+                return est
+        return self.config.hover_thrust
+
+    def limits(self, hover_thrust: float) -> ThrustLimits:
+        """The setpoint limits at a hover thrust (raises ValueError when it does not fit the law's)."""
+        return self.config.law.limits(hover_thrust, self.config.gravity_m_s2)
+
+    def estimate(self, frame: NDArray[np.uint8], time_s: float) -> tuple[Measurements, Diagnostics]:
+        """The estimator on one frame (needs ``estimator`` and the attitude history around ``time_s``)."""
+        if self.estimator is None:
+            raise RuntimeError("this pipeline has no vision estimator")
+        return self.estimator.process(frame, time_s, self.history)
+
+    def control(self, m: Measurements, diagnostics: Diagnostics | None = None) -> Tick:
+        """The setpoint for one measurement instant (raises SetpointError on a non-finite command)."""
+        hover = self.hover_thrust
+        if self.phase is not Phase.FLY:
+            return self._cutting(m, hover, diagnostics)
+        out = self.law.step(m)
+        try:
+            limits = self.limits(hover)
+        except ValueError:
+            limits = self.limits(self.config.hover_thrust)  # an estimate outside the limits is not used
+            hover = self.config.hover_thrust
+        sp = acceleration_to_setpoint(out.accel_ned_m_s2, self.config.yaw_deg, limits)
+        if self.touchdown.update(m, out, self._accel_down):
+            self.phase = Phase.CUT
+            self._cut_start = (m.time_s, sp.thrust)
+            return self._cutting(m, hover, diagnostics)
+        self.last_setpoint = sp
+        return Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics)
+
+    def on_frame(self, frame: NDArray[np.uint8], time_s: float) -> Tick:
+        """Estimate, then control: one call per camera frame."""
+        m, diag = self.estimate(frame, time_s)
+        return self.control(m, diag)
+
+    def _cutting(self, m: Measurements, hover: float, diagnostics: Diagnostics | None) -> Tick:
+        c = self.config.touchdown
+        assert self._cut_start is not None
+        t0, thrust0 = self._cut_start
+        if self._accel_down is not None and self._accel_down > c.fall_accel_m_s2:
+            # Falling: the "contact" was not the ground. Back to the law (its state is intact).
+            self.phase = Phase.FLY
+            self._cut_start = None
+            self.touchdown.reset()
+            return self.control(m, diagnostics)
+        frac = min(1.0, max(0.0, (m.time_s - t0) / c.cut_ramp_s))
+        thrust = thrust0 * (1.0 - frac)
+        if frac >= 1.0:
+            self.phase = Phase.LANDED
+        sp = level_setpoint(self.config.yaw_deg, thrust)
+        self.last_setpoint = sp
+        return Tick(m.time_s, self.phase, m, None, sp, hover, diagnostics)
