@@ -27,7 +27,7 @@ import logging
 import struct
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 from urllib.parse import urlsplit
 
@@ -78,6 +78,7 @@ class Frame:
     frame_id: int
     timestamp_us: int
     pixels: NDArray[np.uint8]
+    arrival_s: float = float("nan")  # host monotonic clock (s) when the frame was complete; NaN if unknown
 
     @property
     def timestamp_s(self) -> float:
@@ -240,9 +241,11 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self._queue = queue
 
     def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
-        frame = self._assembler.feed_datagram(data, time.monotonic())
+        now = time.monotonic()
+        frame = self._assembler.feed_datagram(data, now)
         if frame is None:
             return
+        frame = replace(frame, arrival_s=now)
         if self._queue.full():
             self._queue.get_nowait()  # the reader is behind: skip the oldest frame
             self._assembler.stats.frames_dropped += 1
@@ -352,7 +355,7 @@ class VideoCaptureSource:
             return None
         self._stats.frames_completed += 1
         self._count += 1
-        return Frame(self._count - 1, got[1], got[0])
+        return Frame(self._count - 1, got[1], got[0], time.monotonic())
 
     def close(self) -> None:
         """Release the capture (after the read in flight, if any, has returned)."""

@@ -18,7 +18,8 @@ from pydantic import ConfigDict, TypeAdapter, ValidationError
 from offboard.law import LawGains, LostTarget, UnseenTarget
 from offboard.setpoint import ThrustLimits
 
-_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+_STRICT = STRICT
 CONFIG_DIR_ENV = "OFLOW_CONFIG_DIR"
 
 

@@ -20,6 +20,7 @@ import struct
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -233,15 +234,32 @@ class CameraStreamer:
         self._sock.close()
 
 
+DEFAULT_CAMERA_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 4.0}}
+"""What a scenario's ``camera:`` section starts from: the ~200° fisheye and a 4 m pad, the same defaults as the
+client's (configs/client.yaml) and the lockstep simulator's camera mode, so that the defaults fly together
+(tests/test_camera_contract.py pins the two copies). The section's own keys, and its ``render`` keys one by
+one, replace these."""
+
+
+def camera_section(scenario: Scenario) -> dict[str, Any]:
+    """The scenario's camera section over DEFAULT_CAMERA_SECTION (``render`` merged key by key)."""
+    own = dict(scenario.camera)
+    render = own.pop("render", {})
+    if isinstance(render, dict):  # anything else is left for the renderer's loader to refuse
+        render = {**DEFAULT_CAMERA_SECTION["render"], **render}
+    return {**DEFAULT_CAMERA_SECTION, **own, "render": render}
+
+
 def streamer_for_scenario(
     scenario: Scenario,
     address: tuple[str, int],
     camera_file: str | None = None,
     threaded: bool = True,
 ) -> CameraStreamer:
-    """The stream of a scenario's camera: its ``camera:`` section (or ``camera_file``, a name or path, which
-    replaces the section's ``file``), rendered with the section's ``render`` settings at the camera's rate."""
-    section = dict(scenario.camera)
+    """The stream of a scenario's camera: its ``camera:`` section over DEFAULT_CAMERA_SECTION (or
+    ``camera_file``, a name or path, which replaces the section's ``file``), rendered with the section's
+    ``render`` settings at the camera's rate."""
+    section = camera_section(scenario)
     if camera_file is not None:
         section["file"] = camera_file
     renderer = renderer_for_scenario(scenario, section)

@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="stream rendered camera frames (docs/camera.md datagrams) to this UDP address")
     ap.add_argument("--camera", metavar="FILE",
                     help="camera file (name under configs/camera/ or path) for --camera-udp; default: the "
-                         "scenario's camera section, else pinhole-320")
+                         "scenario's camera section, else fisheye-320 with a 4 m pad, as the client's defaults")
     return ap
 
 

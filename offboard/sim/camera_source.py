@@ -16,7 +16,6 @@ are taken from those settings (on a real vehicle they come from the client's con
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 from offboard.camera_model import camera_from_section as client_camera
 from offboard.measurements import Measurements
@@ -24,6 +23,7 @@ from offboard.vec import Vec3
 from offboard.vision.attitude import AttitudeHistory
 from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
 from sitl_mock.camera_model import camera_from_section as mock_camera
+from sitl_mock.camera_stream import DEFAULT_CAMERA_SECTION, camera_section
 from sitl_mock.render import Renderer, RenderSettings, Scene, render_settings_from_section
 from sitl_mock.scenario import Scenario
 from sitl_mock.vehicle import VehicleState
@@ -31,22 +31,12 @@ from sitl_mock.vehicle import VehicleState
 CAMERA_RATE_HZ = 30.0
 """The rate the lockstep simulator runs this source at (the default camera files' frame rate)."""
 
-DEFAULT_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 4.0}}
-"""What a scenario's ``camera:`` section starts from in camera mode (its own keys, and its ``render`` keys one by
-one, replace these): the ~200° fisheye, the paper's spherical camera, so that a far target stays in view, and a
-4 m landing pad. At 320×240 the fisheye decodes a marker down to a side of about 15–20 px: a 4 m pad from
-about 20 m, which the bundled starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a
-3 m pad spans 12 px and is never decoded; a 0.5 m marker is first decoded below about 3 m). Near touchdown the
-pad outgrows the view and the bearing is carried by the ground flow (see offboard/vision/target.py)."""
-
-
-def camera_section(scenario: Scenario) -> dict[str, Any]:
-    """The scenario's camera section over DEFAULT_SECTION (``render`` merged key by key)."""
-    own = dict(scenario.camera)
-    render = own.pop("render", {})
-    if isinstance(render, dict):  # anything else is left for the renderer's loader to refuse
-        render = {**DEFAULT_SECTION["render"], **render}
-    return {**DEFAULT_SECTION, **own, "render": render}
+# The camera section a scenario starts from (~200° fisheye, 4 m pad) is the mock's own default, so that the
+# lockstep simulator's camera mode, the mock's camera stream and the client's configs/client.yaml agree: at
+# 320×240 the fisheye decodes a marker down to a side of about 15–20 px, a 4 m pad from about 20 m, which the
+# bundled starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a 3 m pad spans 12 px);
+# near touchdown the pad outgrows the view and the bearing is carried by the ground flow (offboard/vision/target.py).
+DEFAULT_SECTION = DEFAULT_CAMERA_SECTION
 
 
 @dataclass

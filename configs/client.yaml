@@ -1,0 +1,28 @@
+# The offboard client's own configuration (offboard/client_config.py). Strict: every key is required, unknown
+# keys are errors, and the message names this file and the key. `offboard land --config FILE` takes another.
+law: product                    # law preset: configs/law/NAME.yaml, or a path
+camera: fisheye-320             # the camera model: configs/camera/NAME.yaml, or a path (its calibration)
+camera_url: udp://0.0.0.0:5600  # frames: udp://HOST:PORT (the mock's / side-car's stream) or cv:INDEX|PATH|URL
+connect_url: udpin://0.0.0.0:14540   # the autopilot (PX4 SITL's offboard-API port); udpout://, tcpout://, serial://
+# The landing pads the client knows, by number (pad 1 first). A pad is an ArUco marker: dictionary and id.
+pads:
+  - {dictionary: DICT_4X4_50, marker_id: 0}
+  - {dictionary: DICT_4X4_50, marker_id: 1}
+  - {dictionary: DICT_4X4_50, marker_id: 2}
+setpoint_rate_hz: 50.0          # our own setpoint stream (PX4 needs >= 2 Hz; MAVSDK re-sends at 20 Hz besides)
+hover_estimation: true          # estimate hover thrust in flight from the IMU (seeded from MPC_THR_HOVER)
+timeouts:
+  connect_s: 10.0               # autopilot discovered and healthy within this
+  frames_s: 1.0                 # no camera frame for this long while flying: stale, safe state
+  telemetry_s: 1.0              # no attitude telemetry for this long while flying: stale, safe state
+  watchdog_s: 0.5               # the control loop silent this long (blocked, dead): the watchdog exits offboard
+  mode_confirm_s: 3.0           # a mode change not seen in the heartbeat within this failed (PX4 heartbeats at 1 Hz)
+  acquire_s: 45.0               # the target never seen within this: give up
+  lost_s: 30.0                  # the target lost for this long: give up
+  landing_s: 150.0              # the whole visual landing
+  disarm_s: 10.0                # from the thrust cut to the autopilot's disarm
+# What the client does when it gives up, or the watchdog fires: land (PX4 AUTO.LAND) or hold (AUTO.LOITER).
+failsafe_action: land
+# COM_OBL_RC_ACT set before offboard starts: what PX4 does if our stream stops (4 = Land; PX4's default 0 means
+# Position, which without RC or GPS falls back further).
+offboard_loss_action: 4

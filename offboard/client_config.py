@@ -1,0 +1,145 @@
+"""The live client's configuration file (configs/client.yaml), strict like every loader of the project.
+
+A missing, unknown or mistyped key, a non-finite number or a value out of range raises ConfigError naming
+the file and the key. The law preset and the camera file it names are loaded (and so validated) too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import cv2
+
+from offboard.camera_model import CameraModel, load_camera
+from offboard.config import STRICT, ConfigError, LawConfig, config_dir, load_law, read_yaml, validate_as
+
+DEFAULT_CLIENT_CONFIG = "client.yaml"
+
+
+class FailsafeAction(StrEnum):
+    """Where the client puts the vehicle when it gives up or its watchdog fires."""
+
+    LAND = "land"  # PX4 AUTO.LAND
+    HOLD = "hold"  # PX4 AUTO.LOITER
+
+
+@dataclass(frozen=True)
+class PadConfig:
+    """A landing pad the client can look for: an ArUco marker by dictionary and id."""
+
+    __pydantic_config__ = STRICT
+    dictionary: str
+    marker_id: int
+
+
+@dataclass(frozen=True)
+class Timeouts:
+    """Every bound the client waits within (seconds of wall time); see configs/client.yaml."""
+
+    __pydantic_config__ = STRICT
+    connect_s: float
+    frames_s: float
+    telemetry_s: float
+    watchdog_s: float
+    mode_confirm_s: float
+    acquire_s: float
+    lost_s: float
+    landing_s: float
+    disarm_s: float
+
+
+@dataclass(frozen=True)
+class _ClientFile:
+    __pydantic_config__ = STRICT
+    law: str
+    camera: str
+    camera_url: str
+    connect_url: str
+    pads: tuple[PadConfig, ...]
+    setpoint_rate_hz: float
+    hover_estimation: bool
+    timeouts: Timeouts
+    failsafe_action: FailsafeAction
+    offboard_loss_action: int
+
+
+@dataclass(frozen=True)
+class ClientConfig:
+    """The client's configuration, with the law preset and camera model it names already loaded."""
+
+    source: str
+    law: LawConfig
+    camera: CameraModel
+    camera_name: str
+    camera_url: str
+    connect_url: str
+    pads: tuple[PadConfig, ...]
+    setpoint_rate_hz: float
+    hover_estimation: bool
+    timeouts: Timeouts
+    failsafe_action: FailsafeAction
+    offboard_loss_action: int
+
+    def pad(self, number: int) -> PadConfig:
+        """Pad ``number`` (1-based); ConfigError when the configuration has no such pad."""
+        if not 1 <= number <= len(self.pads):
+            raise ConfigError(f"{self.source}: pads: no pad {number} (the configuration has {len(self.pads)})")
+        return self.pads[number - 1]
+
+    def with_timeouts(self, **changes: float) -> ClientConfig:
+        """A copy with some timeouts changed (tests shorten them)."""
+        return replace(self, timeouts=replace(self.timeouts, **changes))
+
+
+def _check(raw: _ClientFile, source: str) -> None:
+    for f in fields(Timeouts):
+        v = getattr(raw.timeouts, f.name)
+        if not (math.isfinite(v) and v > 0.0):
+            raise ConfigError(f"{source}: timeouts.{f.name}: must be a finite number > 0")
+    if not (math.isfinite(raw.setpoint_rate_hz) and 2.0 <= raw.setpoint_rate_hz <= 500.0):
+        raise ConfigError(f"{source}: setpoint_rate_hz: must be in 2..500 (PX4 needs at least 2 Hz)")
+    if not raw.pads:
+        raise ConfigError(f"{source}: pads: at least one pad")
+    for i, pad in enumerate(raw.pads):
+        if not pad.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, pad.dictionary):
+            raise ConfigError(f"{source}: pads.{i}.dictionary: not a cv2.aruco dictionary: {pad.dictionary}")
+        n = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, pad.dictionary)).bytesList.shape[0]
+        if not 0 <= pad.marker_id < n:
+            raise ConfigError(f"{source}: pads.{i}.marker_id: must be in 0..{n - 1}")
+    if len({(p.dictionary, p.marker_id) for p in raw.pads}) != len(raw.pads):
+        raise ConfigError(f"{source}: pads: two pads with the same marker")
+    if raw.offboard_loss_action not in (1, 2, 3, 4, 5, 6, 7):
+        raise ConfigError(f"{source}: offboard_loss_action: a COM_OBL_RC_ACT value the client may rely on "
+                          "(1..7; 0 means Position, which needs a position estimate)")
+    for key in ("camera_url", "connect_url"):
+        if "://" not in getattr(raw, key) and not getattr(raw, key).startswith("cv:"):
+            raise ConfigError(f"{source}: {key}: not a URL: {getattr(raw, key)!r}")
+
+
+def parse_client_config(data: Any, source: str) -> ClientConfig:
+    """Validate a client configuration document (as YAML gives it)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: (top level): expected a mapping")
+    raw: _ClientFile = validate_as(_ClientFile, data, source)
+    _check(raw, source)
+    try:
+        law = load_law(raw.law)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: law: {exc}") from None
+    try:
+        camera = load_camera(raw.camera)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: camera: {exc}") from None
+    return ClientConfig(source, law, camera, raw.camera, raw.camera_url, raw.connect_url, raw.pads,
+                        raw.setpoint_rate_hz, raw.hover_estimation, raw.timeouts, raw.failsafe_action,
+                        raw.offboard_loss_action)
+
+
+def load_client_config(path: str | Path | None = None) -> ClientConfig:
+    """configs/client.yaml, or the file given."""
+    p = Path(path) if path is not None else config_dir() / DEFAULT_CLIENT_CONFIG
+    return parse_client_config(read_yaml(p), str(p))
