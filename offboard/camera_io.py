@@ -295,6 +295,14 @@ class UdpFrameSource:
             self._assembler.expire(time.monotonic())
             return None
 
+    def newest(self, frame: Frame) -> Frame:
+        """``frame``, or a newer one already waiting (the older are counted as dropped): a controller that
+        fell behind acts on the latest view, not on a queue of old ones."""
+        while not self._queue.empty():
+            frame = self._queue.get_nowait()
+            self._assembler.stats.frames_dropped += 1
+        return frame
+
     def close(self) -> None:
         """Close the socket."""
         if self._transport is not None:

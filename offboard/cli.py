@@ -1,9 +1,14 @@
-"""The ``offboard`` command line. A composition root: it wires the client's law to sitl_mock's simulator.
+"""The ``offboard`` command line. A composition root: it wires the client to an autopilot, and the client's law
+to sitl_mock's simulator.
 
+  offboard land [--connect URL] [--camera URL] [--config FILE] [--pad N] [--json OUT]
+  offboard mission FILE [--connect URL] [--camera URL] [--config FILE] [--json OUT]
+  offboard demo [--scenario FILE] [--out DIR] [--speed X]
   offboard sweep SCENARIO_OR_DIR... [--law NAME ...] [--measurements ideal|camera] [--json OUT] [--plot OUT.png]
 
-Exit status: 0 when every flight landed without collision, 1 when some did not, 2 for refused scenarios or
-bad arguments.
+Exit status: 0 when every landing succeeded, 1 when one did not (the message says how it ended and where the
+vehicle was left), 2 for bad arguments, a bad configuration, scenario or mission file, or an autopilot or
+camera that cannot be reached.
 """
 
 from __future__ import annotations
@@ -17,9 +22,18 @@ import argparse
 import json
 import logging
 import sys
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 DEFAULT_LAWS = ("product", "paper")
+DEMO_SCENARIO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml"
+
+if TYPE_CHECKING:
+    from offboard.client_config import ClientConfig
+    from offboard.landing import LandingReport
+    from offboard.pipeline import HoverEstimator
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -64,6 +78,134 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0 if all(r.landed and not r.collided for r in results) else 1
 
 
+def _client_config(args: argparse.Namespace) -> ClientConfig:
+    from offboard.client_config import load_client_config
+
+    cfg = load_client_config(args.config)
+    if getattr(args, "connect", None):
+        cfg = replace(cfg, connect_url=args.connect)
+    if getattr(args, "camera", None):
+        cfg = replace(cfg, camera_url=args.camera)
+    return cfg
+
+
+def _hover_factory(cfg: ClientConfig) -> Callable[[float], HoverEstimator] | None:
+    return None
+
+
+def _print_report(rep: LandingReport, as_json: Path | None) -> None:
+    verdict = "LANDED" if rep.ok else f"NOT LANDED ({rep.outcome.value})"
+    print(f"{verdict}: {rep.detail}; pad {rep.pad}, {rep.duration_s:.1f} s, {rep.frames} frames, "
+          f"{rep.setpoints_sent} setpoints at {rep.setpoint_rate_hz:.1f} Hz (largest gap "
+          f"{rep.max_setpoint_gap_s * 1e3:.0f} ms), hover thrust {rep.hover_thrust_final:.3f}, mode {rep.final_mode}"
+          + (f", failsafe {rep.failsafe}" if rep.failsafe else ""))
+    if as_json is not None:
+        as_json.parent.mkdir(parents=True, exist_ok=True)
+        as_json.write_text(json.dumps(rep.as_dict(), indent=1) + "\n", encoding="utf-8")
+
+
+def _status_printer(quiet: bool) -> Callable[[str], None] | None:
+    if quiet:
+        return None
+    tty = sys.stdout.isatty()
+
+    def show(line: str) -> None:
+        if tty:
+            print("\r" + line, end="", flush=True)
+        else:
+            print(line, flush=True)
+
+    return show
+
+
+def _land(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from offboard.camera_io import CameraSourceError, open_frame_source
+    from offboard.config import ConfigError
+    from offboard.landing import visual_landing
+    from offboard.link import Link, LinkError
+
+    try:
+        cfg = _client_config(args)
+        frames = open_frame_source(cfg.camera_url)
+    except (ConfigError, CameraSourceError) as exc:
+        print(f"offboard land: {exc}", file=sys.stderr)
+        return 2
+
+    async def run() -> LandingReport | None:
+        try:
+            await frames.start()
+        except CameraSourceError as exc:
+            print(f"offboard land: camera {cfg.camera_url}: {exc}", file=sys.stderr)
+            return None
+        try:
+            link = await Link.connect(cfg.connect_url, cfg.timeouts.connect_s)
+        except LinkError as exc:
+            print(f"offboard land: {exc}", file=sys.stderr)
+            frames.close()
+            return None
+        try:
+            await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
+                                "attitude and arming state")
+            return await visual_landing(link, frames, cfg, args.pad, make_hover=_hover_factory(cfg),
+                                        status=_status_printer(args.quiet))
+        except LinkError as exc:
+            print(f"offboard land: {exc}", file=sys.stderr)
+            return None
+        finally:
+            await link.close()
+            frames.close()
+
+    rep = asyncio.run(run())
+    if rep is None:
+        return 2
+    print()
+    _print_report(rep, args.json)
+    return 0 if rep.ok else 1
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from offboard.config import ConfigError
+    from offboard.demo import fly_against_mock
+    from offboard.link import LinkError
+    from offboard.mockproc import MockProcessError
+
+    try:
+        cfg = _client_config(args)
+    except ConfigError as exc:
+        print(f"offboard demo: {exc}", file=sys.stderr)
+        return 2
+    if not args.scenario.exists():
+        print(f"offboard demo: no such scenario file: {args.scenario}", file=sys.stderr)
+        return 2
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    report_path, tlog_path = out / "report.json", out / "flight.tlog"
+    report_path.unlink(missing_ok=True)
+    print(f"offboard demo: the bundled mock (air spawn, {args.scenario}) and the client over loopback UDP",
+          flush=True)
+    try:
+        result = asyncio.run(fly_against_mock(cfg, args.scenario, report_path, tlog_path, speed=args.speed,
+                                              make_hover=_hover_factory(cfg), status=_status_printer(args.quiet)))
+    except (MockProcessError, LinkError) as exc:
+        print(f"offboard demo: {exc}", file=sys.stderr)
+        return 2
+    print()
+    _print_report(result.landing, out / "landing.json")
+    t = result.touchdown
+    if t is None:
+        print("mock ground truth: no touchdown reported")
+    else:
+        print(f"mock ground truth: {t['reason']}, touchdown {t['touchdown_error_m']:.3f} m from the pad, "
+              f"{t['touchdown_vertical_speed_m_s']:.3f} m/s vertical, {t['touchdown_speed_m_s']:.3f} m/s total, "
+              f"collided {t['collided']}")
+    print(f"wrote {report_path}, {tlog_path}, {out / 'landing.json'}")
+    return 0 if result.ok else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and docs)."""
     parser = argparse.ArgumentParser(prog="offboard", description="Optical-flow landing client")
@@ -79,6 +221,23 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=_sweep)
+
+    ld = sub.add_parser("land", help="land now on a pad, on the autopilot at --connect, with the camera at --camera")
+    ld.add_argument("--connect", metavar="URL", help="autopilot (default: configs/client.yaml connect_url)")
+    ld.add_argument("--camera", metavar="URL", help="frames: udp://HOST:PORT or cv:INDEX|PATH|URL (default: config)")
+    ld.add_argument("--config", type=Path, metavar="FILE", help="client configuration (default configs/client.yaml)")
+    ld.add_argument("--pad", type=int, default=1, help="pad number in the configuration (default 1)")
+    ld.add_argument("--json", type=Path, metavar="OUT", help="write the landing report as JSON")
+    ld.add_argument("-q", "--quiet", action="store_true", help="no status line")
+    ld.set_defaults(func=_land)
+
+    dm = sub.add_parser("demo", help="fly a visual landing against the bundled mock over loopback MAVLink")
+    dm.add_argument("--scenario", type=Path, default=DEMO_SCENARIO, help=f"scenario file (default {DEMO_SCENARIO})")
+    dm.add_argument("--out", type=Path, default=Path("out/demo"), help="where the report, tlog and log go")
+    dm.add_argument("--speed", type=float, default=1.0, help="mock clock speed factor (default 1)")
+    dm.add_argument("--config", type=Path, metavar="FILE", help="client configuration (default configs/client.yaml)")
+    dm.add_argument("-q", "--quiet", action="store_true", help="no status line")
+    dm.set_defaults(func=_demo)
     return parser
 
 

@@ -52,6 +52,7 @@ log = logging.getLogger(__name__)
 PRESTREAM_S = 0.3  # level hover setpoints streamed before OFFBOARD is asked for
 STATUS_PERIOD_S = 0.5
 DISARM_POLL_S = 0.05
+FRAME_WAIT_SLICE_S = 0.05  # the watchdog is kicked at least this often while waiting for a frame
 
 
 class Outcome(StrEnum):
@@ -291,7 +292,7 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
                                         tel.age_s("attitude", handed)))
                 if tick.phase is Phase.LANDED:
                     break
-            frame = await frames.read(t.frames_s)
+            frame = await _next_frame(frames, t.frames_s, watchdog)
         # 5. Thrust is cut: wait for the autopilot's land detector to disarm.
         deadline = clock() + t.disarm_s
         while tel.armed is not False:
@@ -331,6 +332,20 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
         await stream.stop()
         for remove in removers:
             remove()
+
+
+async def _next_frame(frames: FrameSource, timeout_s: float, watchdog: Watchdog) -> Frame | None:
+    """The next frame within ``timeout_s``, kicking the watchdog while waiting: a loop that waits for frames
+    is alive (the frame timeout handles a stalled camera); only a loop that cannot run lets the watchdog fire."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        watchdog.kick()
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            return None
+        frame = await frames.read(min(left, FRAME_WAIT_SLICE_S))
+        if frame is not None:
+            return frames.newest(frame) if isinstance(frames, UdpFrameSource) else frame
 
 
 def _watch_target(st: _State, tick: Tick, acquire_s: float, lost_s: float) -> None:

@@ -49,6 +49,7 @@ def test_that_one_module_per_package_speaks_mavlink():
 
 def test_that_the_pure_core_has_no_sockets_or_clocks():
     pure = ["offboard/law.py", "offboard/setpoint.py", "offboard/measurements.py", "offboard/camera_model.py",
+            "offboard/pipeline.py", "offboard/clock.py", "offboard/client_config.py",
             "sitl_mock/vehicle.py", "sitl_mock/world.py", "sitl_mock/geometry.py", "sitl_mock/result.py",
             "sitl_mock/autopilot.py", "sitl_mock/setpoints.py", "sitl_mock/land_detector.py",
             "sitl_mock/poscontrol.py", "sitl_mock/px4_params.py", "sitl_mock/telemetry.py", "sitl_mock/geodesy.py",

@@ -1,0 +1,35 @@
+"""Acceptance: the client lands over loopback UDP MAVLink on the bundled mock — two processes (the mock with its
+camera stream, the client through MAVSDK) — and the mock's ground truth says how well.
+
+CI flies a few scenarios (one among spheres); `python tools/live_sweep.py configs/scenarios` flies all of them
+beside the lockstep simulator's result for the same scenarios.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+
+from offboard.client_config import load_client_config
+from offboard.demo import fly_against_mock
+from offboard.landing import Outcome
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+REPO = Path(__file__).resolve().parents[2]
+FLIGHT_TIMEOUT_S = 120.0
+
+
+@pytest.mark.parametrize("scenario", ["fig1/fig1-v1-x-5-h7.yaml", "fig2/fig2-start4.yaml"])
+def test_that_the_client_lands_on_the_pad_within_10_cm_and_disarms(scenario, tmp_path):
+    cfg = load_client_config()
+    result = asyncio.run(asyncio.wait_for(
+        fly_against_mock(cfg, REPO / "configs" / "scenarios" / scenario, tmp_path / "report.json", None),
+        FLIGHT_TIMEOUT_S))
+    assert result.landing.outcome is Outcome.LANDED, result.landing
+    truth = result.touchdown
+    assert truth is not None and truth["landed"] and not truth["collided"], result.truth
+    assert truth["touchdown_error_m"] < 0.10, truth
+    assert abs(truth["touchdown_vertical_speed_m_s"]) < 0.3, truth
+    assert result.landing.setpoints_refused == 0
