@@ -87,6 +87,9 @@ class LandingReport:
     failsafe: str = ""  # the failsafe action taken and its result, if any
     latency_ms_median: float = math.nan  # frame arrival → setpoint handed to the stream
     latency_ms_p99: float = math.nan
+    # After a takeover: host seconds from the heartbeat that showed the new mode to our last setpoint (≤ 0:
+    # none was sent after it).
+    last_setpoint_after_takeover_s: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -128,6 +131,7 @@ class _State:
     offboard_asked: bool = False
     offboard_confirmed: bool = False
     takeover_mode: str | None = None
+    takeover_seen_s: float = math.nan
     first_target_s: float | None = None
     target_lost_since_s: float | None = None
 
@@ -176,7 +180,8 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
                             s.sent if s else 0, s.refused if s else 0, s.rate_hz if s else 0.0,
                             s.max_gap_s if s else 0.0, seed,
                             pipeline.hover_thrust if pipeline is not None else math.nan, tel.flight_mode, failsafe,
-                            statistics.median(lat) if lat else math.nan, p99)
+                            statistics.median(lat) if lat else math.nan, p99,
+                            (s.last_send_s or math.nan) - st.takeover_seen_s if s else math.nan)
         log.info("visual landing on pad %d: %s (%s)", pad, outcome.value, detail)
         return rep
 
@@ -229,6 +234,7 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
         # Called from the telemetry pump the moment the heartbeat shows a new mode.
         if st.offboard_confirmed and mode != "OFFBOARD" and st.takeover_mode is None:
             st.takeover_mode = mode
+            st.takeover_seen_s = clock()
             stream.halt()  # stop commanding now, not at the next frame
 
     removers = [link.on_attitude(on_attitude), link.on_imu(on_imu), link.on_mode(on_mode)]
