@@ -15,7 +15,7 @@ timeouts:
   connect_s: 10.0               # autopilot discovered and healthy within this
   frames_s: 1.0                 # no camera frame for this long while flying: stale, safe state
   telemetry_s: 1.0              # no attitude telemetry for this long while flying: stale, safe state
-  watchdog_s: 0.5               # the control loop silent this long (blocked, dead): the watchdog exits offboard
+  watchdog_s: 1.0               # the control loop silent this long (blocked, dead): the watchdog exits offboard
   mode_confirm_s: 3.0           # a mode change not seen in the heartbeat within this failed (PX4 heartbeats at 1 Hz)
   acquire_s: 45.0               # the target never seen within this: give up
   lost_s: 30.0                  # the target lost for this long: give up

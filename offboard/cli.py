@@ -165,6 +165,65 @@ def _land(args: argparse.Namespace) -> int:
     return 0 if rep.ok else 1
 
 
+def _mission(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from offboard.camera_io import CameraSourceError, open_frame_source
+    from offboard.config import ConfigError
+    from offboard.link import Link, LinkError
+    from offboard.mission import MissionError, MissionReport, load_mission, run_mission
+
+    try:
+        cfg = _client_config(args)
+        mission = load_mission(args.file)
+        for step in mission.steps:
+            if step.kind == "land":
+                cfg.pad(int(step.args["pad"]))
+        frames = open_frame_source(cfg.camera_url)
+    except (ConfigError, CameraSourceError, MissionError) as exc:
+        print(f"offboard mission: {exc}", file=sys.stderr)
+        return 2
+
+    async def run() -> MissionReport | None:
+        try:
+            await frames.start()
+        except CameraSourceError as exc:
+            print(f"offboard mission: camera {cfg.camera_url}: {exc}", file=sys.stderr)
+            return None
+        try:
+            link = await Link.connect(cfg.connect_url, cfg.timeouts.connect_s)
+        except LinkError as exc:
+            print(f"offboard mission: {exc}", file=sys.stderr)
+            frames.close()
+            return None
+        try:
+            await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
+                                "attitude and arming state")
+            return await run_mission(link, frames, cfg, mission, make_hover=_hover_factory(cfg),
+                                     status=_status_printer(args.quiet))
+        except LinkError as exc:
+            print(f"offboard mission: {exc}", file=sys.stderr)
+            return None
+        finally:
+            await link.close()
+            frames.close()
+
+    rep = asyncio.run(run())
+    if rep is None:
+        return 2
+    print()
+    for landing in rep.landings:
+        _print_report(landing, None)
+    print(f"mission {rep.mission}: {len(rep.completed)} of {len(mission.steps)} steps done"
+          + (f"; stopped: {rep.error}" if rep.error else ""))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"mission": rep.mission, "completed": rep.completed, "error": rep.error,
+                                         "landings": [r.as_dict() for r in rep.landings]}, indent=1) + "\n",
+                             encoding="utf-8")
+    return 0 if rep.ok else 1
+
+
 def _demo(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -230,6 +289,15 @@ def build_parser() -> argparse.ArgumentParser:
     ld.add_argument("--json", type=Path, metavar="OUT", help="write the landing report as JSON")
     ld.add_argument("-q", "--quiet", action="store_true", help="no status line")
     ld.set_defaults(func=_land)
+
+    ms = sub.add_parser("mission", help="run a scripted mission (arm, takeoff, go to, visual landings, ...)")
+    ms.add_argument("file", type=Path, metavar="FILE", help="mission YAML (see offboard/mission.py)")
+    ms.add_argument("--connect", metavar="URL", help="autopilot (default: configs/client.yaml connect_url)")
+    ms.add_argument("--camera", metavar="URL", help="frames: udp://HOST:PORT or cv:INDEX|PATH|URL (default: config)")
+    ms.add_argument("--config", type=Path, metavar="FILE", help="client configuration (default configs/client.yaml)")
+    ms.add_argument("--json", type=Path, metavar="OUT", help="write the mission report as JSON")
+    ms.add_argument("-q", "--quiet", action="store_true", help="no status line")
+    ms.set_defaults(func=_mission)
 
     dm = sub.add_parser("demo", help="fly a visual landing against the bundled mock over loopback MAVLink")
     dm.add_argument("--scenario", type=Path, default=DEMO_SCENARIO, help=f"scenario file (default {DEMO_SCENARIO})")

@@ -9,7 +9,8 @@ value into ``Telemetry`` (and calling the registered listeners, e.g. the pipelin
   the body rates (rad/s) of the same stream; IMU specific force and rates (HIGHRES_IMU, boot-clock stamp);
 - armed, flight mode (from the HEARTBEAT: PX4 sends it at 1 Hz, so a mode change shows up to 1 s late),
   landed state, health, status texts;
-- position is logged by nobody and fed to nothing: the law sees only the camera and the IMU.
+- the autopilot's own position estimate (LOCAL_POSITION_NED), kept only so that mission steps (take off, go
+  to a point) know when the autopilot got there: the law never sees it — only the camera and the IMU.
 
 Errors are ours, not MAVSDK's: ``LinkError`` and its subclasses name what failed and MAVSDK's result.
 Every wait is bounded. ``exit_offboard_blocking`` may be called from any thread (the watchdog's): it uses
@@ -100,6 +101,9 @@ class Telemetry:
     flight_mode: str = "UNKNOWN"
     landed_state: str = "UNKNOWN"
     health_ok: bool = False
+    # The autopilot's estimate (local NED, origin at its home/EKF origin): for mission steps, never for the law.
+    position_ned_m: Vec3 | None = None
+    velocity_ned_m_s: Vec3 | None = None
     status_texts: deque[str] = field(default_factory=lambda: deque(maxlen=STATUS_TEXTS_KEPT))
     arrival_s: dict[str, float] = field(default_factory=dict)
     mode_changes: list[tuple[float, str]] = field(default_factory=list)  # (arrival, new mode)
@@ -213,7 +217,7 @@ class Link:
         pumps: dict[str, Callable[[], Coroutine[Any, Any, None]]] = {
             "attitude": self._pump_attitude, "rates": self._pump_rates, "imu": self._pump_imu,
             "armed": self._pump_armed, "flight_mode": self._pump_mode, "landed_state": self._pump_landed,
-            "health": self._pump_health, "status_text": self._pump_status,
+            "health": self._pump_health, "status_text": self._pump_status, "position": self._pump_position,
         }
         for name, pump in pumps.items():
             self._tasks.append(asyncio.create_task(self._guard(name, pump), name=f"link-{name}"))
@@ -280,6 +284,13 @@ class Link:
         async for ok in self._tel.subscribe_health_all_ok():
             self._arrived("health")
             self.telemetry.health_ok = bool(ok)
+
+    async def _pump_position(self) -> None:
+        async for pv in self._tel.subscribe_position_velocity_ned():
+            self._arrived("position")
+            p, v = pv.position, pv.velocity
+            self.telemetry.position_ned_m = (float(p.north_m), float(p.east_m), float(p.down_m))
+            self.telemetry.velocity_ned_m_s = (float(v.north_m_s), float(v.east_m_s), float(v.down_m_s))
 
     async def _pump_status(self) -> None:
         async for st in self._tel.subscribe_status_text():

@@ -1,0 +1,85 @@
+"""Missions: the file format's strictness (unit) and a mission flown against the mock (integration)."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+
+from offboard.camera_io import UdpFrameSource
+from offboard.client_config import load_client_config
+from offboard.link import Link
+from offboard.mission import MissionError, load_mission, parse_mission, run_mission
+from offboard.mockproc import MockProcess
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_that_a_mission_file_is_parsed_with_defaults():
+    m = parse_mission({"name": "m", "steps": ["arm", {"takeoff": {"altitude_m": 5}},
+                                             {"land": {"pad": 2, "timeout_s": 50}}]}, "m.yaml")
+    assert [s.kind for s in m.steps] == ["arm", "takeoff", "land"]
+    assert m.steps[1].args == {"altitude_m": 5.0} and m.steps[2].timeout_s == 50.0
+    assert str(m.steps[2]) == "step 3 (land: pad=2)"
+
+
+@pytest.mark.parametrize(("doc", "message"), [
+    ({"steps": [{"fly": {}}]}, "steps.1: unknown step 'fly'"),
+    ({"steps": [{"takeoff": {}}]}, "steps.1.takeoff.altitude_m: missing key"),
+    ({"steps": [{"takeoff": {"altitude_m": "high"}}]}, "steps.1.takeoff.altitude_m: expected a number"),
+    ({"steps": ["arm", {"goto": {"north_m": 1, "east_m": 2, "up_m": float("nan")}}]}, "steps.2.goto.up_m: must be"),
+    ({"steps": [{"land": {"pad": 1, "speed": 2}}]}, "steps.1.land.speed: unknown key"),
+    ({"steps": [{"land": {"pad": 1.5}}]}, "steps.1.land.pad: expected a whole number"),
+    ({"steps": []}, "steps: expected a non-empty list"),
+    ({"name": "x", "step": []}, "step: unknown key"),
+    ([1, 2], "(top level)"),
+])
+def test_that_a_malformed_mission_is_refused_naming_the_step_and_key(doc, message):
+    with pytest.raises(MissionError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        parse_mission(doc, "m.yaml")
+
+
+def test_that_an_unreadable_or_invalid_yaml_mission_is_refused(tmp_path):
+    with pytest.raises(MissionError, match="cannot read"):
+        load_mission(tmp_path / "none.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("steps: [arm\n")
+    with pytest.raises(MissionError, match="not valid YAML"):
+        load_mission(bad)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_that_a_mission_takes_off_flies_to_the_start_and_lands_visually_twice(tmp_path):
+    # Ground start under fig1-v1-x-5-h7's start (5 m south of the pad): take off, go up to 7 m, land on the
+    # pad, take off again, fly 6 m past the pad, land on it again from there.
+    mission = parse_mission({"name": "twice", "steps": [
+        "arm", {"takeoff": {"altitude_m": 7.0}}, {"land": {"pad": 1}}, {"wait": {"seconds": 1.0}},
+        "arm", {"takeoff": {"altitude_m": 6.0}}, {"goto": {"north_m": 11.0, "east_m": 0.0, "up_m": 6.0}},
+        {"land": {"pad": 1}}]}, "twice")
+    cfg = load_client_config()
+
+    async def run():
+        frames = UdpFrameSource("127.0.0.1", 0)
+        await frames.start()
+        try:
+            mock = MockProcess(REPO / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml", frames.local_port,
+                               tmp_path / "report.json", spawn="ground")
+            async with mock:
+                link = await Link.connect(f"udpout://127.0.0.1:{mock.port}", 10.0)
+                try:
+                    await link.wait_for(lambda t: t.attitude is not None and t.health_ok, 10.0, "healthy")
+                    rep = await run_mission(link, frames, cfg, mission)
+                finally:
+                    await link.close()
+            return rep, mock.results()
+        finally:
+            frames.close()
+
+    rep, truth = asyncio.run(asyncio.wait_for(run(), 240.0))
+    assert rep.ok, rep
+    landed = [r for r in truth if r["landed"] and r["time_s"] > 1.0]  # hops after a thrust cut are short
+    assert len(landed) == 2, truth
+    for r in landed:
+        assert r["touchdown_error_m"] < 0.10 and abs(r["touchdown_vertical_speed_m_s"]) < 0.3, r
