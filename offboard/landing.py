@@ -85,11 +85,12 @@ class LandingReport:
     hover_thrust_final: float = math.nan
     final_mode: str = ""
     failsafe: str = ""  # the failsafe action taken and its result, if any
-    latency_ms_median: float = math.nan  # frame arrival → setpoint handed to the stream
+    latency_ms_median: float = math.nan  # frame complete on the host → its setpoint sent to the autopilot
     latency_ms_p99: float = math.nan
     # After a takeover: host seconds from the heartbeat that showed the new mode to our last setpoint (≤ 0:
     # none was sent after it).
     last_setpoint_after_takeover_s: float = math.nan
+    latencies_ms: tuple[float, ...] = field(default=(), repr=False)  # per frame, for benchmarks (not in as_dict)
 
     @property
     def ok(self) -> bool:
@@ -98,7 +99,7 @@ class LandingReport:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "latencies_ms"}
         d["outcome"] = self.outcome.value
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
 
@@ -127,7 +128,6 @@ class _StopError(Exception):
 @dataclass
 class _State:
     frames: int = 0
-    latencies_ms: list[float] = field(default_factory=list)
     offboard_asked: bool = False
     offboard_confirmed: bool = False
     takeover_mode: str | None = None
@@ -174,14 +174,14 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
     def report(outcome: Outcome, detail: str, stream: SetpointStream | None = None,
                pipeline: Pipeline | None = None, seed: float = math.nan, failsafe: str = "") -> LandingReport:
         s = stream.stats if stream is not None else None
-        lat = sorted(st.latencies_ms)
+        lat = sorted(1e3 * x for x in stream.latencies_s) if stream is not None else []
         p99 = lat[min(len(lat) - 1, math.ceil(0.99 * len(lat)) - 1)] if lat else math.nan
         rep = LandingReport(outcome, detail, pad, clock() - started, st.frames,
                             s.sent if s else 0, s.refused if s else 0, s.rate_hz if s else 0.0,
                             s.max_gap_s if s else 0.0, seed,
                             pipeline.hover_thrust if pipeline is not None else math.nan, tel.flight_mode, failsafe,
                             statistics.median(lat) if lat else math.nan, p99,
-                            (s.last_send_s or math.nan) - st.takeover_seen_s if s else math.nan)
+                            (s.last_send_s or math.nan) - st.takeover_seen_s if s else math.nan, tuple(lat))
         log.info("visual landing on pad %d: %s (%s)", pad, outcome.value, detail)
         return rep
 
@@ -279,12 +279,10 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
             frame_time = frame.timestamp_s if autopilot_stamped else clock_map.to_autopilot(frame.arrival_s)
             if frame_time is not None:
                 tick = pipeline.on_frame(frame.pixels, frame_time)
-                stream.set(tick.setpoint)
+                stream.set(tick.setpoint, frame.arrival_s)
                 handed = clock()
                 st.frames += 1
                 latency_ms = (handed - frame.arrival_s) * 1e3 if math.isfinite(frame.arrival_s) else math.nan
-                if math.isfinite(latency_ms):
-                    st.latencies_ms.append(latency_ms)
                 ap_now = clock_map.to_autopilot(handed)
                 age_ms = (ap_now - frame_time) * 1e3 if ap_now is not None else math.nan
                 if on_tick is not None:

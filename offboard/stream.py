@@ -85,6 +85,8 @@ class SetpointStream:
         self.clock = clock
         self.stats = StreamStats()
         self._latest: AttitudeSetpoint | None = None
+        self._origin_s: float | None = None  # host time the latest setpoint's input arrived, until it is sent
+        self.latencies_s: list[float] = []  # input arrival → first send of its setpoint, per setpoint
         self._wake = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self.sent_at: list[float] = []  # send times (host monotonic), for the latency benchmark
@@ -94,14 +96,18 @@ class SetpointStream:
         """The setpoint being streamed."""
         return self._latest
 
-    def set(self, sp: AttitudeSetpoint) -> None:
-        """Stream ``sp`` from now on (sent at once); SetpointRefusedError leaves the previous one streaming."""
+    def set(self, sp: AttitudeSetpoint, origin_s: float | None = None) -> None:
+        """Stream ``sp`` from now on (sent at once); SetpointRefusedError leaves the previous one streaming.
+
+        ``origin_s``: the host time (this stream's clock) the input behind ``sp`` arrived, e.g. the camera
+        frame; its first send then records the latency in ``latencies_s``."""
         try:
             check_setpoint(sp, self.max_tilt_deg)
         except SetpointRefusedError:
             self.stats.refused += 1
             raise
         self._latest = sp
+        self._origin_s = origin_s if origin_s is not None and math.isfinite(origin_s) else None
         self._wake.set()
 
     def start(self) -> None:
@@ -132,7 +138,7 @@ class SetpointStream:
     async def _run(self) -> None:
         while True:
             self._wake.clear()
-            sp = self._latest
+            sp, origin = self._latest, self._origin_s
             if sp is not None:
                 now = self.clock()
                 try:
@@ -149,6 +155,9 @@ class SetpointStream:
                     s.last_send_s = now
                     s.sent += 1
                     self.sent_at.append(now)
+                    if origin is not None and self._origin_s is origin:
+                        self.latencies_s.append(self.clock() - origin)  # sent: the setpoint has left us
+                        self._origin_s = None
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._wake.wait(), self.period_s)
 
