@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, help="write both result sets as JSON")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    paths = [p for root in args.paths for p in scenario_files(root)]
+    paths = scenario_files(args.paths)
     lock = {f.result.scenario: f.result for f in run_sweep(paths, ["product"], "camera", progress=False)}
     live = asyncio.run(_live(paths, args.speed))
     print(f"machine: {describe()}")
