@@ -8,7 +8,8 @@ NaN sent as an integer) or a COMMAND_LONG with INT32_MAX in params 5 and 6 is fl
 ``InCommand.wire_error`` for the shell to answer DENIED. It never raises on input: bad CRCs, truncated frames, junk
 bytes, unknown message ids and messages whose fields pymavlink cannot unpack are counted in
 ``DecodeStats`` and dropped. Each datagram is parsed with a fresh parser state, so a truncated frame cannot
-swallow the start of the next datagram.
+swallow the start of the next datagram. ``decode_telemetry`` is the other direction's decoder, for the camera
+side-car that listens to an autopilot (PX4 SITL or the mock): it returns ``sitl_mock.truth``'s types.
 
 ``UdpLink`` is an asyncio ``DatagramProtocol``: no ``mavutil``, no polling, no threads. A link either sends
 to a fixed address (``udpout://host:port``, like PX4 SITL towards 14540/14550) and hears the replies on the
@@ -35,6 +36,18 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sitl_mock.autopilot import CommandRequest
 from sitl_mock.setpoints import AttitudeTarget, PositionTarget
 from sitl_mock.telemetry import OutMsg
+from sitl_mock.truth import (
+    AttitudeQuaternion,
+    AutopilotHeartbeat,
+    BootTime,
+    CommandAck,
+    HilStateQuaternion,
+    HomePosition,
+    LocalPositionNed,
+    OtherTelemetry,
+    ParamValue,
+    Telemetry,
+)
 
 log = logging.getLogger(__name__)
 
@@ -211,28 +224,34 @@ class Codec:
         """A STATUSTEXT frame."""
         return self.encode(OutMsg("STATUSTEXT", {"severity": severity, "text": text}))
 
-    def decode(self, data: bytes) -> list[Inbound]:
-        """Every message in one datagram, as project types; malformed input is counted, never raised."""
+    def _parse(self, data: bytes) -> list[Any]:
+        """The valid pymavlink messages of one datagram; everything malformed is counted in ``stats``."""
         parser = mavlink2.MAVLink(None, 0, 0)
         parser.robust_parsing = True
-        out: list[Inbound] = []
         try:
             msgs = parser.parse_buffer(data) or []
             leftover = parser.buf_len()
         except Exception:  # pymavlink raises many types on junk; none may escape the endpoint
             self.stats.undecodable += 1
-            return out
+            return []
         if leftover:
             # The datagram ended inside a frame: truncated (a UDP datagram never continues in the next).
             self.stats.truncated += 1
+        out = []
         for m in msgs:
             if isinstance(m, mavlink2.MAVLink_bad_data):
                 self.stats.bad_frames += 1
-                continue
-            if isinstance(m, mavlink2.MAVLink_unknown):
+            elif isinstance(m, mavlink2.MAVLink_unknown):
                 self.stats.unknown_ids += 1
-                continue
-            self.stats.frames += 1
+            else:
+                self.stats.frames += 1
+                out.append(m)
+        return out
+
+    def decode(self, data: bytes) -> list[Inbound]:
+        """Every message in one datagram, as project types; malformed input is counted, never raised."""
+        out: list[Inbound] = []
+        for m in self._parse(data):
             try:
                 inbound = self._translate(m)
             except Exception:  # a field of the wrong shape: count it, drop it
@@ -241,6 +260,17 @@ class Codec:
             if isinstance(inbound, InOther):
                 self.stats.ignored_by_name[inbound.name] = self.stats.ignored_by_name.get(inbound.name, 0) + 1
             out.append(inbound)
+        return out
+
+    def decode_telemetry(self, data: bytes) -> list[Telemetry]:
+        """An autopilot's messages in one datagram, as ``sitl_mock.truth`` types (the camera side-car's view of
+        the link); malformed input is counted, never raised."""
+        out: list[Telemetry] = []
+        for m in self._parse(data):
+            try:
+                out.append(_telemetry(m))
+            except Exception:  # a field of the wrong shape: count it, drop it
+                self.stats.undecodable += 1
         return out
 
     @staticmethod
@@ -300,6 +330,39 @@ def _command_int_xy(x: int, y: int, frame: int) -> tuple[float, float, str | Non
         return math.nan, math.nan, None
     scale = 1e-7 if frame in GLOBAL_FRAMES else 1e-4
     return x * scale, y * scale, None
+
+
+def _telemetry(m: Any) -> Telemetry:
+    """One pymavlink message as the side-car's telemetry type (MAVLink units kept; see ``sitl_mock.truth``)."""
+    sysid, compid, name = m.get_srcSystem(), m.get_srcComponent(), m.get_type()
+    if name == "HEARTBEAT":
+        return AutopilotHeartbeat(sysid, compid, int(m.autopilot), int(m.type))
+    if name == "HIL_STATE_QUATERNION":
+        q = m.attitude_quaternion
+        if len(q) != 4:
+            raise ValueError("quaternion of the wrong length")
+        return HilStateQuaternion(
+            sysid, compid, int(m.time_usec), (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            (float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)), int(m.lat), int(m.lon), int(m.alt),
+            (float(m.vx), float(m.vy), float(m.vz)))
+    if name == "ATTITUDE_QUATERNION":
+        return AttitudeQuaternion(sysid, compid, int(m.time_boot_ms),
+                                  (float(m.q1), float(m.q2), float(m.q3), float(m.q4)),
+                                  (float(m.rollspeed), float(m.pitchspeed), float(m.yawspeed)))
+    if name == "LOCAL_POSITION_NED":
+        return LocalPositionNed(sysid, compid, int(m.time_boot_ms), (float(m.x), float(m.y), float(m.z)),
+                                (float(m.vx), float(m.vy), float(m.vz)))
+    if name in ("ATTITUDE", "SYSTEM_TIME"):
+        return BootTime(sysid, compid, name, int(m.time_boot_ms))
+    if name == "HOME_POSITION":
+        return HomePosition(sysid, compid, int(m.latitude), int(m.longitude), int(m.altitude),
+                            (float(m.x), float(m.y), float(m.z)))
+    if name == "PARAM_VALUE":
+        return ParamValue(sysid, compid, _text(m.param_id), float(m.param_value))
+    if name == "COMMAND_ACK":
+        return CommandAck(sysid, compid, int(m.command), int(m.result), int(m.target_system),
+                          int(m.target_component))
+    return OtherTelemetry(sysid, compid, name)
 
 
 @dataclass(frozen=True)
