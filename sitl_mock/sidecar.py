@@ -264,6 +264,8 @@ class CameraSidecar:
         if result.time_s > limit:
             extra["exceeded_time_limit_s"] = limit
         extra["state_source"] = self.reconstructor.source
+        if self.latest is not None:
+            extra["end_position_ned_m"] = list(self.latest.position_ned_m)  # scenario frame, where it ended
         result = replace(result, source=SOURCE, extra=extra)
         self.results.append(result)
         log.info("flight ended: %s", result.to_json())

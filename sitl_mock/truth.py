@@ -359,13 +359,16 @@ class StreamRequests:
     """Which SET_MESSAGE_INTERVAL / REQUEST_MESSAGE / PARAM_REQUEST_READ to send next, one command in flight at a
     time (so each ACK is known to answer it).
 
-    Streams already heard are never requested (on the mock they serve its other clients at their own rates); a
-    refused one is never asked again (HIL_STATE_QUATERNION on an autopilot without it: the state then comes from
-    ATTITUDE_QUATERNION + LOCAL_POSITION_NED). HOME_POSITION is asked for until one arrives; ``GROUND_PARAM``
+    HIL_STATE_QUATERNION (``rate_set``) is asked for at ``interval_us`` until ACCEPTED even when it is already heard
+    (PX4's SIH display link sends it at 25 Hz by default). The other streams are requested only when missing (on
+    the mock they serve its other clients at their own rates). A refused one is never asked again
+    (HIL_STATE_QUATERNION on an autopilot without it: the state then comes from ATTITUDE_QUATERNION +
+    LOCAL_POSITION_NED). HOME_POSITION is asked for until one arrives; ``GROUND_PARAM``
     up to ``GROUND_PARAM_TRIES`` times (an autopilot without it, like the mock, stays silent, as PX4 does).
     """
 
     streams: tuple[int, ...] = (MSG_HIL_STATE_QUATERNION, MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED)
+    rate_set: tuple[int, ...] = (MSG_HIL_STATE_QUATERNION,)
     interval_us: int = STATE_INTERVAL_US
     refused: set[int] = field(default_factory=set)
     accepted: set[int] = field(default_factory=set)
@@ -414,7 +417,8 @@ class StreamRequests:
                     continue
                 cmd, params = MAV_CMD_REQUEST_MESSAGE, (float(msg_id), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             else:
-                if last is not None and t_s - last < MISSING_S:
+                wanted_rate = msg_id in self.rate_set and msg_id not in self.accepted
+                if not wanted_rate and last is not None and t_s - last < MISSING_S:
                     continue
                 cmd = MAV_CMD_SET_MESSAGE_INTERVAL
                 params = (float(msg_id), float(self.interval_us), 0.0, 0.0, 0.0, 0.0, 0.0)
