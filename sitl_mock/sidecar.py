@@ -16,7 +16,7 @@ for what it lacks (``truth.StreamRequests``).
 Frames fall on the autopilot's boot clock at start + k/rate; each shows the newest state carried forward to
 the frame's time (``truth.predict``, at most 0.1 s) and carries that time. When no state arrives for
 ``LINK_SILENT_S`` the side-car says so and stops streaming (resuming when states return); after ``give_up_s``
-of silence, or without any state that long after the start, ``done`` is set and the CLI exits 1. Corrupt
+of silence, or without any state ``first_state_timeout_s`` after the start, ``done`` is set and the CLI exits 1. Corrupt
 MAVLink is counted by the codec and dropped; a NaN state is counted and dropped (``truth.BadStateError``).
 """
 
@@ -65,7 +65,8 @@ COMPONENT_ID = 100  # MAV_COMP_ID_CAMERA
 HEARTBEAT_PERIOD_S = 1.0
 REQUEST_POLL_S = 0.05  # how often the request state machine is consulted
 LINK_SILENT_S = 1.0  # no state for this long: the stream stops (and says so)
-DEFAULT_GIVE_UP_S = 10.0  # silent (or never heard) this long: the side-car is done
+DEFAULT_GIVE_UP_S = 10.0  # silent this long: the side-car is done
+DEFAULT_FIRST_STATE_TIMEOUT_S = 15.0  # no state at all this long after the start: done too
 IDLE_POLL_S = 0.02  # frame loop's sleep while it has nothing to stream
 LATENCY_SAMPLES = 2000
 SOURCE = "sitl-camera"
@@ -114,7 +115,8 @@ class CameraSidecar:
     """One side-car: ``start()``, then ``await done.wait()`` (or ``stop()``); ``async with`` works too.
 
     ``connect``: the link URL (udpin/udpout, see the module doc). ``camera_address``: where frames go.
-    ``report_path``: the landing results (a JSON array, rewritten after each). ``clock_us``: the local
+    ``report_path``: the landing results (a JSON array, rewritten after each). ``give_up_s``: silence after
+    which it is done; ``first_state_timeout_s``: the same before the first state. ``clock_us``: the local
     monotonic clock in µs (tests may replace it).
     """
 
@@ -127,6 +129,7 @@ class CameraSidecar:
         camera_file: str | None = None,
         report_path: Path | None = None,
         give_up_s: float = DEFAULT_GIVE_UP_S,
+        first_state_timeout_s: float = DEFAULT_FIRST_STATE_TIMEOUT_S,
         clock_us: Callable[[], int] = _now_us,
     ) -> None:
         self.scenario = scenario
@@ -145,6 +148,7 @@ class CameraSidecar:
         self.done_reason = ""
         self._report_path = report_path
         self._give_up_s = give_up_s
+        self._first_state_timeout_s = first_state_timeout_s
         self._clock_us = clock_us
         self._latest_local_us: int | None = None
         self._monitor: LandingMonitor | None = None
@@ -333,7 +337,7 @@ class CameraSidecar:
                     self.stats.silences += 1
                     log.warning("sitl-camera: no state from the autopilot for %.1f s: camera stream stopped",
                                 silent_s)
-                if silent_s > self._give_up_s:
+                if silent_s > (self._give_up_s if latest is not None else self._first_state_timeout_s):
                     what = "no state from the autopilot" if latest is None else "the autopilot went silent"
                     self._finish(f"{what} for {silent_s:.1f} s ({self._heard_summary()})")
                     return

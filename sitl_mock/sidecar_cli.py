@@ -5,7 +5,8 @@
 
 ``--connect``: PX4 SITL instance N: ``udpin://127.0.0.1:1941N`` (its SIH display link, 19410+N); sitl-mock
 with a ``--mavlink udpin://127.0.0.1:PORT`` link: ``udpout://127.0.0.1:PORT``. Runs until SIGINT/SIGTERM
-(exit 0) or until the autopilot has been silent for ``--give-up-s`` (exit 1); 2 for a bad argument or scenario.
+(exit 0) or until the autopilot has been silent for ``--give-up-s`` (exit 1; also when no state came within
+15 s of the start); 2 for a bad argument or scenario.
 """
 
 from __future__ import annotations

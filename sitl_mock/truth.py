@@ -342,6 +342,7 @@ _REFUSALS = frozenset({2, 3, 4})  # MAV_RESULT DENIED, UNSUPPORTED, FAILED
 
 GROUND_PARAM = "SIH_LOC_H0"  # PX4 SIH's ground altitude (m AMSL): where its fake ground and its start are
 GROUND_PARAM_TRIES = 3  # PARAM_REQUEST_READs before concluding the autopilot has no such parameter
+GROUND_PARAM_RETRY_S = 0.3  # between them (PX4 answers within milliseconds on loopback)
 
 
 @dataclass(frozen=True)
@@ -401,7 +402,7 @@ class StreamRequests:
 
     def next_request(self, t_s: float) -> Request | None:
         """The next message to send at local time ``t_s``, or None."""
-        if not self.ground_param_settled and t_s - self._param_asked >= ACK_TIMEOUT_S:
+        if not self.ground_param_settled and t_s - self._param_asked >= GROUND_PARAM_RETRY_S:
             self._param_asked = t_s
             self.ground_param_tries += 1
             return Request(param_name=GROUND_PARAM)

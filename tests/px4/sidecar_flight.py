@@ -24,13 +24,13 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import LandedState
 
 from offboard.camera_io import UdpFrameSource
+from sitl_mock.camera_model import CameraModel, rotation_matrix
 from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.result import LandingResult
 from sitl_mock.scenario import Scenario, parse_scenario
 from sitl_mock.sidecar import CameraSidecar
 from sitl_mock.vehicle import VehicleState
 from tests.px4.sitl import Px4Sitl
-from tests.render.helpers import project_world
 
 PAD_NORTH_M, PAD_EAST_M = 1.0, 0.5  # the pad's offset from home (the vehicle's start)
 
@@ -59,6 +59,8 @@ class HoverNumbers:
     clock_offset_ms: float | None = None
     state_source: str = ""
     ready_to_first_frame_s: float = 0.0
+    discovery_s: float = 0.0  # MAVSDK add_any_connection → first_autopilot
+    health_s: float = 0.0  # side-car start → MAVSDK health all OK (PX4 already "Ready for takeoff")
     results: list[LandingResult] = field(default_factory=list)
     extrapolation_s: list[float] = field(default_factory=list)
 
@@ -86,6 +88,15 @@ def marker_centre(pixels: np.ndarray) -> tuple[float, float] | None:
     return float(c[0]), float(c[1])
 
 
+def project_point(cam: CameraModel, state: VehicleState, point_ned_m: tuple[float, float, float]
+                  ) -> tuple[float, float] | None:
+    """The pixel a NED point is seen at from ``state`` (None when out of the image)."""
+    rel = np.asarray(point_ned_m, float) - np.asarray(state.position_ned_m, float)
+    cam_pt = rel @ rotation_matrix(state.attitude_q) @ cam.body_from_camera  # (R_nb R_bc)ᵀ rel
+    px, ok = cam.project(cam_pt[None, :])
+    return (float(px[0][0]), float(px[0][1])) if bool(ok[0]) else None
+
+
 async def reported_state(tel: Any, scenario: Scenario) -> VehicleState:
     """Where PX4 says the camera is, in the scenario frame: its global position about its home, its attitude."""
     home, pos, q = await tel.home(), await tel.position(), await tel.attitude_quaternion()
@@ -107,15 +118,18 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
     try:
         t_start = time.monotonic()
         await sidecar.start()
+        t_connect = time.monotonic()
         await mavsdk.add_any_connection(px4.mavsdk_url)
         system = await mavsdk.first_autopilot(timeout_s=10.0)
         assert system is not None, "MAVSDK found no autopilot"
+        out.discovery_s = time.monotonic() - t_connect
         tel, action = TelemetryAsync(system), ActionAsync(system)
         first = await source.read(10.0)
         assert first is not None, f"no frame from the side-car within 10 s: {sidecar.stats}"
         out.ready_to_first_frame_s = time.monotonic() - t_start
         await eventually(tel.health, lambda h: h.is_home_position_ok and h.is_local_position_ok
                          and h.is_global_position_ok and h.is_armable, 30.0, "health all ok")
+        out.health_s = time.monotonic() - t_start
         await action.arm()
         await action.takeoff()
         await eventually(tel.position_velocity_ned, lambda p: -p.position.down_m > 2.3, 30.0, "climb")
@@ -136,10 +150,10 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
                 centre = marker_centre(frame.pixels)
                 if centre is not None:
                     state = await reported_state(tel, scenario)
-                    px, ok = project_world(sidecar.renderer.camera, state, np.array([scenario.target_ned_m]))
-                    if ok[0]:
+                    px = project_point(sidecar.renderer.camera, state, scenario.target_ned_m)
+                    if px is not None:
                         out.marker_px.append(centre)
-                        out.predicted_px.append((float(px[0][0]), float(px[0][1])))
+                        out.predicted_px.append(px)
         out.wall_s = time.monotonic() - t0
         out.hil_rate_hz = (sidecar.reconstructor.stats.states_hil - hil0) / out.wall_s
         off = sidecar.reconstructor.clock.offset_us
@@ -162,20 +176,21 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
 
 def summary(n: HoverNumbers) -> dict[str, Any]:
     """The numbers as a JSON-ready dict (medians and percentiles)."""
-    def pct(xs: list[float], q: float) -> float | None:
-        return None if not xs else float(np.percentile(xs, q))
+    def pct(xs: list[float], q: float) -> float:
+        return float(np.percentile(xs, q)) if xs else math.nan
     err = [math.hypot(m[0] - p[0], m[1] - p[1]) for m, p in zip(n.marker_px, n.predicted_px, strict=True)]
     return {
         "frames": n.frames, "frame_rate_hz": n.frames / n.wall_s if n.wall_s else None,
         "stamp_step_ms": {"min": 1e3 * min(n.stamp_steps_s), "median": 1e3 * pct(n.stamp_steps_s, 50),
                           "max": 1e3 * max(n.stamp_steps_s)} if n.stamp_steps_s else None,
-        "latency_ms": {"p50": 1e3 * (pct(n.latency_s, 50) or 0), "p95": 1e3 * (pct(n.latency_s, 95) or 0),
+        "latency_ms": {"p50": 1e3 * pct(n.latency_s, 50), "p95": 1e3 * pct(n.latency_s, 95),
                        "max": 1e3 * max(n.latency_s)} if n.latency_s else None,
-        "extrapolation_ms": {"p50": 1e3 * (pct(n.extrapolation_s, 50) or 0),
-                             "p95": 1e3 * (pct(n.extrapolation_s, 95) or 0)} if n.extrapolation_s else None,
+        "extrapolation_ms": {"p50": 1e3 * pct(n.extrapolation_s, 50),
+                             "p95": 1e3 * pct(n.extrapolation_s, 95)} if n.extrapolation_s else None,
         "hil_state_rate_hz": n.hil_rate_hz, "clock_offset_ms": n.clock_offset_ms, "state_source": n.state_source,
-        "start_to_first_frame_s": n.ready_to_first_frame_s,
+        "start_to_first_frame_s": n.ready_to_first_frame_s, "mavsdk_discovery_s": n.discovery_s,
+        "start_to_health_ok_s": n.health_s,
         "marker_px": n.marker_px[:3], "predicted_px": n.predicted_px[:3],
-        "marker_vs_reported_px": {"median": pct(err, 50), "max": max(err) if err else None},
+        "marker_vs_reported_px": {"median": pct(err, 50) if err else None, "max": max(err) if err else None},
         "results": [r.to_json() for r in n.results],
     }
