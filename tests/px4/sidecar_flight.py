@@ -21,7 +21,7 @@ import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from mavsdk.plugins.telemetry import LandedState
+from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from offboard.camera_io import UdpFrameSource
 from sitl_mock.camera_model import CameraModel, rotation_matrix
@@ -132,7 +132,8 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
         out.health_s = time.monotonic() - t_start
         await action.arm()
         await action.takeoff()
-        await eventually(tel.position_velocity_ned, lambda p: -p.position.down_m > 2.3, 30.0, "climb")
+        await eventually(tel.position_velocity_ned, lambda p: -p.position.down_m > 1.5, 30.0, "climb")
+        await eventually(tel.flight_mode, lambda m: FlightMode(m) is FlightMode.HOLD, 30.0, "Hold after takeoff")
         await asyncio.sleep(3.0)  # let the climb settle into the hover
         hil0, t0 = sidecar.reconstructor.stats.states_hil, time.monotonic()
         last_stamp = None

@@ -12,7 +12,7 @@ import pytest
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from mavsdk.plugins.telemetry import LandedState
+from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from tests.px4.sitl import Px4Sitl
 
@@ -49,9 +49,12 @@ async def takeoff_and_land(px4: Px4Sitl) -> None:
         assert LandedState(await tel.landed_state()) is LandedState.ON_GROUND
         await action.arm()
         await action.takeoff()
-        pos = await eventually(tel.position_velocity_ned, lambda p: -p.position.down_m > 2.2, TAKEOFF_TIMEOUT_S,
-                               "climb past 2.2 m")
-        assert -pos.position.down_m < 3.5  # MIS_TAKEOFF_ALT is 2.5 m
+        await eventually(tel.flight_mode, lambda m: FlightMode(m) is FlightMode.TAKEOFF, 5.0, "Takeoff mode")
+        await eventually(tel.flight_mode, lambda m: FlightMode(m) is FlightMode.HOLD, TAKEOFF_TIMEOUT_S,
+                         "Hold after the takeoff")
+        # MIS_TAKEOFF_ALT is 2.5 m above home (the EKF's local z differs from home's by decimetres).
+        pos = await tel.position_velocity_ned()
+        assert 1.5 < -pos.position.down_m < 3.5, pos
         await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.IN_AIR, 5.0, "in air")
         await action.land()
         await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.ON_GROUND, LAND_TIMEOUT_S,
