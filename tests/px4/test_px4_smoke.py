@@ -46,7 +46,7 @@ async def takeoff_and_land(px4: Px4Sitl) -> None:
         tel, action = TelemetryAsync(system), ActionAsync(system)
         await eventually(tel.health, lambda h: h.is_home_position_ok and h.is_local_position_ok
                          and h.is_global_position_ok and h.is_armable, HEALTH_TIMEOUT_S, "health all ok")
-        assert LandedState(await tel.landed_state()) is LandedState.ON_GROUND
+        await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.ON_GROUND, 5.0, "on the ground")
         await action.arm()
         await action.takeoff()
         await eventually(tel.flight_mode, lambda m: FlightMode(m) is FlightMode.TAKEOFF, 5.0, "Takeoff mode")
