@@ -6,7 +6,7 @@
 ``--connect``: PX4 SITL instance N: ``udpin://127.0.0.1:1941N`` (its SIH display link, 19410+N); sitl-mock
 with a ``--mavlink udpin://127.0.0.1:PORT`` link: ``udpout://127.0.0.1:PORT``. Runs until SIGINT/SIGTERM
 (exit 0) or until the autopilot has been silent for ``--give-up-s`` (exit 1; also when no state came within
-15 s of the start); 2 for a bad argument or scenario.
+``--give-up-s`` + 5 s of the start); 2 for a bad argument or scenario.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from sitl_mock.camera_stream import parse_host_port
 from sitl_mock.config import ConfigError
 from sitl_mock.scenario import load_scenario
 from sitl_mock.sidecar import DEFAULT_GIVE_UP_S, CameraSidecar
+
+FIRST_STATE_GRACE_S = 5.0  # the first state may take this much longer than --give-up-s (PX4 still booting)
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -96,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--report {args.report}: directory {args.report.resolve().parent} does not exist")
         scenario = load_scenario(args.scenario)
         sidecar = CameraSidecar(scenario, args.connect, args.camera_udp, camera_file=args.camera,
-                                report_path=args.report, give_up_s=args.give_up_s)
+                                report_path=args.report, give_up_s=args.give_up_s,
+                                first_state_timeout_s=args.give_up_s + FIRST_STATE_GRACE_S)
     except (ConfigError, ValueError) as exc:
         print(f"sitl-camera: {exc}", file=sys.stderr)
         return 2
