@@ -22,7 +22,7 @@ from sitl_mock.mavlink_io import Codec, InCommand
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
 from sitl_mock.sidecar import CameraSidecar
-from sitl_mock.telemetry import OutMsg
+from sitl_mock.telemetry import MSG_IDS, OutMsg
 from sitl_mock.truth import predict
 
 pytestmark = pytest.mark.integration
@@ -83,6 +83,25 @@ def test_that_the_fallback_path_films_the_mock_on_its_boot_clock(tmp_path: Path)
                     expect = car.renderer.render(predict(mock.state, frame.timestamp_s))
                     diff = np.abs(frame.pixels.astype(int) - expect.astype(int))
                     assert diff.mean() < 1.0
+        finally:
+            source.close()
+    asyncio.run(run())
+
+
+@pytest.mark.skipif("HIL_STATE_QUATERNION" not in MSG_IDS, reason="the mock does not offer HIL_STATE_QUATERNION yet")
+def test_that_the_hil_path_rebuilds_the_mocks_true_state():
+    async def run():
+        sc = scenario()
+        source = UdpFrameSource("127.0.0.1", 0)
+        await source.start()
+        try:
+            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air") as mock, \
+                    CameraSidecar(sc, f"udpout://127.0.0.1:{mock.port}", ("127.0.0.1", source.local_port)) as car:
+                await frames_for(source, 1.0)
+                assert car.reconstructor.source == "hil"
+                assert car.latest is not None
+                assert car.latest.position_ned_m == pytest.approx(mock.state.position_ned_m, abs=0.02)
+                assert car.latest.time_s == pytest.approx(mock.time_us * 1e-6, abs=0.2)
         finally:
             source.close()
     asyncio.run(run())
