@@ -56,7 +56,7 @@ from sitl_mock.truth import (
     WorldPlacement,
     predict,
 )
-from sitl_mock.vehicle import VehicleState
+from sitl_mock.vehicle import StepEvent, VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -250,7 +250,7 @@ class CameraSidecar:
         self.latest, self._latest_local_us = state, now_us
         self._judge(state, event, lifted)
 
-    def _judge(self, state: VehicleState, event: Any, lifted: bool) -> None:
+    def _judge(self, state: VehicleState, event: StepEvent | None, lifted: bool) -> None:
         if self._monitor is None and lifted:
             v = self.scenario.vehicle
             self._monitor = LandingMonitor(self.scenario.name, self.scenario.target_ned_m, self.scenario.obstacles,

@@ -375,6 +375,7 @@ class StreamRequests:
     accepted: set[int] = field(default_factory=set)
     ground_param_tries: int = 0
     ground_param_answered: bool = False
+    _ground_param_gave_up: bool = False
     _heard: dict[int, float] = field(default_factory=dict)
     _asked: dict[int, float] = field(default_factory=dict)
     _param_asked: float = -math.inf
@@ -386,8 +387,9 @@ class StreamRequests:
 
     @property
     def ground_param_settled(self) -> bool:
-        """The ground parameter was answered, or asked for in vain ``GROUND_PARAM_TRIES`` times."""
-        return self.ground_param_answered or self.ground_param_tries >= GROUND_PARAM_TRIES
+        """The ground parameter was answered, or asked for in vain ``GROUND_PARAM_TRIES`` times (the last one
+        ``GROUND_PARAM_RETRY_S`` ago)."""
+        return self.ground_param_answered or self._ground_param_gave_up
 
     def on_ack(self, command: int, result: int) -> None:
         """A COMMAND_ACK arrived."""
@@ -403,9 +405,12 @@ class StreamRequests:
     def next_request(self, t_s: float) -> Request | None:
         """The next message to send at local time ``t_s``, or None."""
         if not self.ground_param_settled and t_s - self._param_asked >= GROUND_PARAM_RETRY_S:
-            self._param_asked = t_s
-            self.ground_param_tries += 1
-            return Request(param_name=GROUND_PARAM)
+            if self.ground_param_tries >= GROUND_PARAM_TRIES:
+                self._ground_param_gave_up = True
+            else:
+                self._param_asked = t_s
+                self.ground_param_tries += 1
+                return Request(param_name=GROUND_PARAM)
         if self._pending is not None and t_s - self._pending[2] < ACK_TIMEOUT_S:
             return None
         self._pending = None

@@ -56,6 +56,7 @@ class HoverNumbers:
     marker_px: list[tuple[float, float]] = field(default_factory=list)
     predicted_px: list[tuple[float, float]] = field(default_factory=list)  # from PX4's reported state
     hil_rate_hz: float = 0.0
+    hil_interval_accepted: bool = False  # PX4 ACKed SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 20000 µs)
     clock_offset_ms: float | None = None
     state_source: str = ""
     ready_to_first_frame_s: float = 0.0
@@ -160,6 +161,7 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
         off = sidecar.reconstructor.clock.offset_us
         out.clock_offset_ms = None if off is None else off / 1000.0
         out.state_source = sidecar.reconstructor.source
+        out.hil_interval_accepted = 115 in sidecar.requests.accepted
         out.extrapolation_s = list(sidecar.stats.extrapolation_s)
         if land:
             await action.land()
@@ -188,7 +190,8 @@ def summary(n: HoverNumbers) -> dict[str, Any]:
                        "max": 1e3 * max(n.latency_s)} if n.latency_s else None,
         "extrapolation_ms": {"p50": 1e3 * pct(n.extrapolation_s, 50),
                              "p95": 1e3 * pct(n.extrapolation_s, 95)} if n.extrapolation_s else None,
-        "hil_state_rate_hz": n.hil_rate_hz, "clock_offset_ms": n.clock_offset_ms, "state_source": n.state_source,
+        "hil_state_rate_hz": n.hil_rate_hz, "hil_interval_accepted": n.hil_interval_accepted,
+        "clock_offset_ms": n.clock_offset_ms, "state_source": n.state_source,
         "start_to_first_frame_s": n.ready_to_first_frame_s, "mavsdk_discovery_s": n.discovery_s,
         "start_to_health_ok_s": n.health_s,
         "marker_px": n.marker_px[:3], "predicted_px": n.predicted_px[:3],

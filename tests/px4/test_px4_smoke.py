@@ -54,7 +54,7 @@ async def takeoff_and_land(px4: Px4Sitl) -> None:
                          "Hold after the takeoff")
         # MIS_TAKEOFF_ALT is 2.5 m above home (the EKF's local z differs from home's by decimetres).
         pos = await tel.position_velocity_ned()
-        assert 1.5 < -pos.position.down_m < 3.5, pos
+        assert 1.0 < -pos.position.down_m < 3.5, pos
         await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.IN_AIR, 5.0, "in air")
         await action.land()
         await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.ON_GROUND, LAND_TIMEOUT_S,

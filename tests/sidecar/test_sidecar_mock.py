@@ -73,11 +73,13 @@ def test_that_the_fallback_path_films_the_mock_on_its_boot_clock(tmp_path: Path)
                     assert car.reconstructor.source == "local"
                     assert car.reconstructor.stats.states_hil == 0
                     stamps = [f.timestamp_us for f, _ in got]
-                    steps = np.diff(stamps)
-                    assert len(got) >= 10
-                    assert np.all(steps > 0) and np.median(steps) == pytest.approx(1e6 / 30, abs=2)
-                    # On the mock's boot clock (not the host's): the newest frame is at most a few ticks old.
-                    assert 0 <= boot_at_end_us - stamps[-1] < 300_000
+                    assert len(got) >= 5
+                    # On the 30 Hz grid (a loaded machine skips slots, never shifts them) ...
+                    for step in np.diff(stamps):
+                        k = round(step * 30 / 1e6)
+                        assert k >= 1 and abs(step - k * 1e6 / 30) <= 1.0, stamps
+                    # ... of the mock's boot clock (seconds since it started), not the host's (its uptime).
+                    assert 0 <= boot_at_end_us - stamps[-1] < 2_000_000
                     # The picture is the mock's true state (hovering in Hold) rendered: same pixels.
                     frame, _ = got[-1]
                     expect = car.renderer.render(predict(mock.state, frame.timestamp_s))

@@ -147,7 +147,8 @@ class TestRequests:
         assert r.next_request(0.25) is None  # HOME answered, ACK not yet: nothing
         assert r.next_request(0.3).param_name == GROUND_PARAM  # no answer: asked again
         assert r.next_request(0.6).param_name == GROUND_PARAM
-        assert r.ground_param_tries == GROUND_PARAM_TRIES and r.ground_param_settled
+        assert r.ground_param_tries == GROUND_PARAM_TRIES and not r.ground_param_settled  # the last may still come
+        assert r.next_request(0.95) is None and r.ground_param_settled
         r.heard(31, 4.9)
         r.heard(32, 4.9)
         assert r.next_request(5.0) is None  # streams heard, HIL refused, home heard, parameter given up
