@@ -37,6 +37,18 @@ from sitl_mock import poscontrol
 from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.geometry import Vec3, euler_from_quat, is_finite, quat_from_euler
 from sitl_mock.land_detector import LandDetector, LandDetectorInput, LandDetectorParams, LandStage
+from sitl_mock.mission import (
+    DO_CHANGE_SPEED,
+    NAV_COMMANDS,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_LOITER_TIME,
+    NAV_LOITER_UNLIM,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    RELATIVE_FRAMES,
+    MissionItem,
+)
 from sitl_mock.poscontrol import PosControlState, PosGains, PosTarget
 from sitl_mock.px4_params import ParamStore
 from sitl_mock.setpoints import (
@@ -52,6 +64,11 @@ from sitl_mock.vehicle import VehicleCommand, VehicleParams, VehicleState
 FORCE_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/disarming
 TAKEOFF_ACCEPT_M = 0.3  # takeoff is complete within this height of its target
 RTL_LAND_RADIUS_M = 0.5  # return's horizontal leg is done this close to home
+# PX4's commander runs its health checks (which notice a lost offboard stream) every 100 ms; the failsafe acts
+# on the next commander cycle. Tests may set it to 0 (checked every tick).
+HEALTH_CHECK_PERIOD_S = 0.1
+# A STATUSTEXT about bad-but-applied offboard setpoints goes out at the first one and then at most this often.
+BAD_SETPOINT_REPORT_PERIOD_S = 5.0
 
 
 class MavResult(IntEnum):
@@ -128,7 +145,13 @@ class FlightMode(Enum):
         return None
 
 
-_ARMABLE = frozenset({FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.OFFBOARD})
+_ARMABLE = frozenset({FlightMode.HOLD, FlightMode.TAKEOFF, FlightMode.OFFBOARD, FlightMode.MISSION})
+_AUTO = frozenset({FlightMode.TAKEOFF, FlightMode.HOLD, FlightMode.MISSION, FlightMode.RTL, FlightMode.LAND,
+                   FlightMode.READY})
+_PX4_NAMES = {FlightMode.MANUAL: "Manual", FlightMode.ALTCTL: "Altitude", FlightMode.POSCTL: "Position",
+              FlightMode.READY: "Ready", FlightMode.TAKEOFF: "Takeoff", FlightMode.HOLD: "Hold",
+              FlightMode.MISSION: "Mission", FlightMode.RTL: "Return", FlightMode.LAND: "Land",
+              FlightMode.ACRO: "Acro", FlightMode.OFFBOARD: "Offboard", FlightMode.STABILIZED: "Stabilized"}
 _NEEDS_PILOT = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL, FlightMode.ACRO,
                           FlightMode.STABILIZED})
 
@@ -166,7 +189,8 @@ class StatusText:
 
 @dataclass(frozen=True)
 class ModeChange:
-    """The mode or arming state changed at ``time_us`` (boot clock); the shell sends a heartbeat at once."""
+    """The mode or arming state changed at ``time_us`` (boot clock); the next HEARTBEAT carries it (PX4 sends
+    no extra heartbeat on a change)."""
 
     time_us: int
     mode: FlightMode
@@ -174,7 +198,21 @@ class ModeChange:
     reason: str
 
 
-Event = StatusText | ModeChange
+@dataclass(frozen=True)
+class MissionCurrent:
+    """The current mission item changed (the shell sends MISSION_CURRENT)."""
+
+    seq: int
+
+
+@dataclass(frozen=True)
+class MissionReached:
+    """A mission item was reached (the shell sends MISSION_ITEM_REACHED)."""
+
+    seq: int
+
+
+Event = StatusText | ModeChange | MissionCurrent | MissionReached
 
 
 @dataclass(frozen=True)
@@ -188,18 +226,38 @@ class AutopilotConfig:
 
 @dataclass
 class Counters:
-    """Inputs refused by the state machine (they never reached the physics)."""
+    """Inputs refused by the state machine (they never reached the physics), and offboard setpoints that were
+    applied the way PX4 applies them although something in them was wrong (``bad_setpoints``)."""
 
     rejected_setpoints: int = 0
     rejected_commands: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
+    bad_setpoints: int = 0
+    bad_reasons: dict[str, int] = field(default_factory=dict)
 
     def count(self, reason: str) -> None:
         self.rejected_setpoints += 1
         self.reasons[reason] = self.reasons.get(reason, 0) + 1
 
+    def count_bad(self, anomalies: tuple[str, ...]) -> None:
+        self.bad_setpoints += 1
+        for a in anomalies:
+            self.bad_reasons[a] = self.bad_reasons.get(a, 0) + 1
+
+    def summary(self) -> dict[str, object]:
+        """For the report: counts and reasons (empty when nothing was wrong)."""
+        out: dict[str, object] = {}
+        if self.bad_setpoints:
+            out["bad_setpoints_applied"] = self.bad_setpoints
+            out["bad_setpoint_reasons"] = dict(self.bad_reasons)
+        if self.rejected_setpoints:
+            out["setpoints_rejected"] = self.rejected_setpoints
+            out["setpoint_rejection_reasons"] = dict(self.reasons)
+        return out
+
 
 _CLIMB_DEMAND_M = 0.3  # a setpoint this far above, or climbing this fast (m/s), lifts a landed vehicle
+NAV_WAYPOINT_CMD = 16
 
 
 def _demands_climb(v: VehicleState, target: PosTarget) -> bool:
@@ -248,6 +306,19 @@ class Autopilot:
         self._climb_rate_control = True
         # PX4's UserModeIntention: the last user-chosen mode that allows arming, restored on disarm.
         self._mode_after_disarm = FlightMode.HOLD
+        self._takeoff_alt_z: float = math.nan  # requested takeoff altitude (NED z), NaN: MIS_TAKEOFF_ALT
+        self._next_health_check_us = time_us
+        self._offboard_lost = False
+        self._bad_reported_us: int | None = None
+        self._bad_reported_count = 0
+        self._rtl_z = initial.position_ned_m[2]
+        # The mission (set_mission) and where the flight is in it.
+        self.mission: tuple[MissionItem, ...] = ()
+        self.mission_seq = 0
+        self._mission_finished = False
+        self._mis_hold_until_us: int | None = None
+        self._mis_speed_m_s: float | None = None
+        self._mis_climb_first = False
         self._log(ModeChange(time_us, self.mode, armed, "boot"))
 
     # ----------------------------------------------------------------- status for telemetry
@@ -275,13 +346,35 @@ class Autopilot:
 
     @property
     def base_mode(self) -> int:
-        """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, plus SAFETY_ARMED when armed."""
-        return 1 | (128 if self.armed else 0)
+        """HEARTBEAT.base_mode as PX4's HEARTBEAT stream builds it from vehicle_control_mode.
+
+        CUSTOM_MODE_ENABLED (1) always; SAFETY_ARMED (128) when armed; the automatic modes (Takeoff, Hold,
+        Mission, Return, Land) add AUTO (4) | GUIDED (8) | STABILIZE (16): 29 disarmed, 157 armed; Offboard adds
+        STABILIZE when its setpoints control attitude or more (not for body rates); the stick modes add
+        MANUAL_INPUT (64), and STABILIZE except in Acro.
+        """
+        flags = 1 | (128 if self.armed else 0)
+        if self.mode in _AUTO:
+            flags |= 4 | 8 | 16
+        elif self.mode is FlightMode.OFFBOARD:
+            sp = self._offboard_sp
+            if isinstance(sp, PosTarget) or (isinstance(sp, ValidAttitude) and sp.uses_attitude):
+                flags |= 16
+        elif self.mode is FlightMode.ACRO:
+            flags |= 64
+        else:
+            flags |= 64 | 16
+        return flags
 
     @property
     def system_status(self) -> int:
         """MAV_STATE: ACTIVE (4) when armed, STANDBY (3) otherwise."""
         return 4 if self.armed else 3
+
+    @property
+    def mission_finished(self) -> bool:
+        """True once the last mission item was done (until the mission restarts or changes)."""
+        return self._mission_finished
 
     @property
     def last_setpoint_us(self) -> int | None:
@@ -328,6 +421,8 @@ class Autopilot:
                     return self._refuse(f"Arming denied: not possible in {self.mode.name}")
                 if self.mode is FlightMode.OFFBOARD and not self._stream_live():
                     return self._refuse("Arming denied: no offboard signal")
+                if self.mode is FlightMode.MISSION and not self._mission_flyable():
+                    return self._refuse("Arming denied: no valid mission available")
             self._set_armed(True, "arm command" + (" (forced)" if force else ""))
             return MavResult.ACCEPTED
         if arm == 0.0:
@@ -351,13 +446,21 @@ class Autopilot:
     def _request_mode(self, mode: FlightMode) -> MavResult:
         if mode is self.mode:
             return MavResult.ACCEPTED
+        # Modes whose requirement is missing: PX4 SITL (measured) ACKs ACCEPTED and stays in the mode it is in,
+        # saying so; the mock does the same rather than TEMPORARILY_REJECTED.
+        reason = None
         if mode in _NEEDS_PILOT:
-            return self._refuse(f"Switching to {mode.name} is not possible: no manual control input")
-        if mode in (FlightMode.MISSION, FlightMode.READY):
-            return self._refuse(f"Switching to {mode.name} is not possible: no mission")
+            reason = "no manual control input"
+        elif mode is FlightMode.OFFBOARD and not self._stream_live():
+            reason = "no offboard signal"
+        elif mode is FlightMode.MISSION and not self._mission_flyable():
+            reason = "no valid mission available"
+        elif mode is FlightMode.READY:
+            reason = "not a selectable mode"
+        if reason is not None:
+            self._say(Severity.CRITICAL, f"Switching to {_PX4_NAMES[mode]} is currently not available: {reason}")
+            return MavResult.ACCEPTED
         if mode is FlightMode.OFFBOARD:
-            if not self._stream_live():
-                return self._refuse("Switching to Offboard is not possible: no offboard signal")
             self._set_mode(mode, "offboard requested", user=True)
             return MavResult.ACCEPTED
         if mode is FlightMode.TAKEOFF:
@@ -367,6 +470,9 @@ class Autopilot:
             return MavResult.ACCEPTED
         if mode is FlightMode.RTL:
             return self._start_rtl()
+        if mode is FlightMode.MISSION:
+            self._start_mission()
+            return MavResult.ACCEPTED
         self._start_hold(None, "hold requested", user=True)
         return MavResult.ACCEPTED
 
@@ -393,17 +499,33 @@ class Autopilot:
         return self._start_takeoff(self._ned_z_of(alt, req.frame) if math.isfinite(alt) else math.nan)
 
     def _start_takeoff(self, target_z_ned_m: float) -> MavResult:
-        if not self.armed:
-            return self._refuse("Takeoff denied: disarmed")
-        p = self._vehicle.position_ned_m
-        if math.isfinite(target_z_ned_m):
-            z = target_z_ned_m
-        else:
-            z = self.config.home_ned_m[2] - self.params.get("MIS_TAKEOFF_ALT")
-        self._takeoff_target = (p[0], p[1], min(z, p[2]))
-        self._set_mode(FlightMode.TAKEOFF, "takeoff")
-        self._say(Severity.INFO, f"Takeoff to {-self._takeoff_target[2]:.1f} m")
+        """Takeoff mode, armed or not (PX4 accepts it disarmed and takes off once armed).
+
+        ``target_z_ned_m``: the requested altitude as NED z (NaN: MIS_TAKEOFF_ALT above the vehicle, as PX4's
+        navigator takes it when no altitude is given).
+        """
+        self._takeoff_alt_z = target_z_ned_m
+        self._set_mode(FlightMode.TAKEOFF, "takeoff", user=True)
+        if self.armed:
+            self._plan_takeoff()
         return MavResult.ACCEPTED
+
+    def _plan_takeoff(self) -> None:
+        """Fix the takeoff target from the request and the vehicle's position now (PX4's set_takeoff_position)."""
+        p = self._vehicle.position_ned_m
+        home_z = self.config.home_ned_m[2]
+        z = self._takeoff_alt_z
+        if not math.isfinite(z):
+            tko = self.params.get("MIS_TAKEOFF_ALT")
+            z = p[2] - tko
+            self._say(Severity.INFO, f"Using default takeoff altitude: {tko:.1f} m")
+        if z > p[2]:
+            # PX4: a requested altitude below the vehicle is not flown down to; it takes off to where it is.
+            z = p[2]
+            self._say(Severity.CRITICAL, "Already higher than takeoff altitude")
+        self._takeoff_target = (p[0], p[1], z)
+        amsl = self.config.origin.alt_amsl_m - z
+        self._say(Severity.INFO, f"Takeoff to {home_z - z:.1f} m above home ({amsl:.1f} m AMSL)")
 
     def _cmd_land(self, req: CommandRequest) -> MavResult:
         refused = self._location_refused(req, "Land")
@@ -425,12 +547,34 @@ class Autopilot:
     def _cmd_rtl(self, req: CommandRequest) -> MavResult:
         return self._start_rtl()
 
-    def _start_rtl(self) -> MavResult:
-        if not self.armed or self._detector.landed:
-            return self._refuse("Return denied: not flying")
-        self._rtl_phase = _RtlPhase.CLIMB
-        self._set_mode(FlightMode.RTL, "return")
+    def _start_rtl(self, reason: str = "return") -> MavResult:
+        """Return mode. On the ground (or disarmed) PX4 accepts it and does nothing: the vehicle stays put."""
+        self._rtl_z = self._return_z()
+        landed = not self.armed or self._detector.landed
+        self._rtl_phase = _RtlPhase.LAND if landed else _RtlPhase.CLIMB
+        self._set_mode(FlightMode.RTL, reason)
         return MavResult.ACCEPTED
+
+    def _return_z(self) -> float:
+        """The return altitude (NED z), fixed when Return starts: PX4's cone rule (RTL_CONE_ANG, RTL_MIN_DIST)
+        lowers RTL_RETURN_ALT near home, never below where the vehicle is, never above home + RTL_RETURN_ALT."""
+        home, p = self.config.home_ned_m, self._vehicle.position_ned_m
+        g = self.params.get
+        dist = math.hypot(p[0] - home[0], p[1] - home[1])
+        max_h = g("RTL_RETURN_ALT")
+        acc = g("NAV_ACC_RAD")
+        cone = self.params.get_int("RTL_CONE_ANG")
+        h = max_h
+        if cone > 0:
+            if dist <= acc:
+                h = 2.0 * dist
+            else:
+                if dist <= g("RTL_MIN_DIST"):
+                    h = min(dist / math.tan(math.radians(min(max(cone, 1), 89))), h)
+                h = max(h, 2.0 * acc)
+        now_h = home[2] - p[2]
+        h = min(max(h, now_h), max(max_h, now_h))
+        return home[2] - h
 
     def _cmd_reposition(self, req: CommandRequest) -> MavResult:
         refused = self._location_refused(req, "Reposition")
@@ -469,6 +613,135 @@ class Autopilot:
         self._hold_speed_m_s = speed
         self._set_mode(FlightMode.HOLD, reason, user=user)
 
+    # ----------------------------------------------------------------- mission
+    def set_mission(self, items: tuple[MissionItem, ...], current_seq: int = 0) -> None:
+        """A new mission (from the mission protocol); flying restarts at ``current_seq``."""
+        self.mission = items
+        self.set_mission_current(current_seq)
+
+    def set_mission_current(self, seq: int) -> None:
+        """Jump to item ``seq`` (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT); out-of-range values are ignored."""
+        if self.mission and not 0 <= seq < len(self.mission):
+            return
+        self.mission_seq = seq
+        self._mission_finished = False
+        self._events.append(MissionCurrent(seq))
+        if self.mode is FlightMode.MISSION and self.armed:
+            self._begin_item()
+
+    def _mission_flyable(self) -> bool:
+        """PX4 needs a valid mission to enter or arm in Mission: here, one with a navigation item."""
+        return any(it.command in NAV_COMMANDS for it in self.mission)
+
+    def _start_mission(self) -> None:
+        if self._mission_finished:
+            self.mission_seq = 0
+            self._mission_finished = False
+            self._events.append(MissionCurrent(0))
+        self._set_mode(FlightMode.MISSION, "mission", user=True)
+        if self.armed:
+            self._begin_item()
+
+    def _begin_item(self) -> None:
+        """Start flying the current item (its hold timer and, on the ground, the climb before it)."""
+        self._mis_hold_until_us = None
+        self._mis_climb_first = False
+        if self.mission_seq < len(self.mission):
+            it = self.mission[self.mission_seq]
+            self._mis_climb_first = self._detector.landed and it.command in (NAV_WAYPOINT_CMD, NAV_LOITER_TIME,
+                                                                             NAV_LOITER_UNLIM)
+            if it.command == NAV_LAND:
+                p = self._vehicle.position_ned_m
+                self._land_xy = self._item_xy(it) or (p[0], p[1])
+
+    def _item_xy(self, it: MissionItem) -> tuple[float, float] | None:
+        if not is_finite((it.lat_deg, it.lon_deg)) or (it.lat_deg == 0.0 and it.lon_deg == 0.0):
+            return None
+        ned = self.config.origin.to_local(it.lat_deg, it.lon_deg, self.config.origin.alt_amsl_m)
+        return ned[0], ned[1]
+
+    def _item_z(self, it: MissionItem) -> float | None:
+        if not math.isfinite(it.alt_m):
+            return None
+        return self._ned_z_of(it.alt_m, 3 if it.frame in RELATIVE_FRAMES else 0)
+
+    def _advance(self, reached: bool = True) -> None:
+        if reached:
+            self._events.append(MissionReached(self.mission_seq))
+        if self.mission_seq + 1 < len(self.mission):
+            self.mission_seq += 1
+            self._events.append(MissionCurrent(self.mission_seq))
+            self._begin_item()
+        else:
+            self._mission_finished = True
+            self._say(Severity.INFO, "Mission finished, loitering")
+
+    def _fly_mission(self, v: VehicleState, yaw: float, dt_s: float) -> VehicleCommand:
+        """AUTO.MISSION: take off, fly to waypoints, loiter, land or return, in order; reached items are
+        reported. After the last item the vehicle holds where it is (on the ground it idles)."""
+        stage = self._detector.stage
+        p = v.position_ned_m
+        # Items that do not move the vehicle pass at once (speed changes apply).
+        while not self._mission_finished and self.mission_seq < len(self.mission):
+            it = self.mission[self.mission_seq]
+            if it.command in NAV_COMMANDS:
+                break
+            if it.command == DO_CHANGE_SPEED and math.isfinite(it.params[1]) and it.params[1] > 0.0:
+                self._mis_speed_m_s = it.params[1]
+            self._advance()
+        if self._mission_finished or self.mission_seq >= len(self.mission):
+            self._mission_finished = True
+            if stage is LandStage.LANDED:
+                return self._idle(yaw)
+            target = PosTarget(position_ned_m=self._hold_target, yaw_rad=self._hold_yaw)
+            return self._run_pos(v, target, dt_s, allow_idle=False)
+        it = self.mission[self.mission_seq]
+        if it.command == NAV_RETURN_TO_LAUNCH:
+            self._advance()
+            self._start_rtl("mission: return")
+            return self._run_pos(v, self._rtl_target(v), dt_s, allow_idle=True)
+        if it.command == NAV_LAND:
+            if stage is LandStage.LANDED:
+                self._advance()
+                return self._idle(yaw)
+            return self._run_pos(v, self._land_target(v, self._land_xy), dt_s, allow_idle=True)
+        xy = self._item_xy(it) or (p[0], p[1])
+        z = self._item_z(it)
+        if z is None:
+            z = p[2]
+        alt_rad = self.params.get("NAV_MC_ALT_RAD")
+        if it.command == NAV_TAKEOFF:
+            xy = (p[0], p[1])
+            z = min(z, p[2])
+        elif self._mis_climb_first:
+            # Started on the ground: PX4 takes off to the item's altitude before flying to it.
+            if p[2] > z + alt_rad:
+                xy = (p[0], p[1])
+            else:
+                self._mis_climb_first = False
+        self._hold_target = (xy[0], xy[1], z)
+        acc_rad = it.params[1] if it.command == NAV_WAYPOINT_CMD and it.params[1] > 0.0 else self.params.get(
+            "NAV_ACC_RAD")
+        dist = math.hypot(p[0] - xy[0], p[1] - xy[1])
+        there = dist <= acc_rad and abs(p[2] - z) <= alt_rad and not v.on_ground
+        if it.command == NAV_TAKEOFF:
+            there = abs(p[2] - z) <= alt_rad and (not v.on_ground or z >= p[2])
+        if there and it.command != NAV_LOITER_UNLIM:
+            hold_s = it.params[0] if it.command in (NAV_WAYPOINT_CMD, NAV_LOITER_TIME, NAV_DELAY) else 0.0
+            if not math.isfinite(hold_s) or hold_s < 0.0:
+                hold_s = 0.0
+            if self._mis_hold_until_us is None:
+                self._mis_hold_until_us = self._now_us + round(hold_s * 1e6)
+            if self._now_us >= self._mis_hold_until_us:
+                self._advance()
+        speed = self._mis_speed_m_s or self.params.get("MPC_XY_CRUISE")
+        up = self.params.get("MPC_TKO_SPEED") if (it.command == NAV_TAKEOFF or self._mis_climb_first) else None
+        target = PosTarget(position_ned_m=(xy[0], xy[1], z), yaw_rad=self._hold_yaw, max_speed_xy_m_s=speed,
+                           max_speed_up_m_s=up)
+        if stage is LandStage.LANDED and z >= p[2] - _CLIMB_DEMAND_M:
+            return self._idle(yaw)
+        return self._run_pos(v, target, dt_s, allow_idle=False)
+
     def crash(self, reason: str, now_us: int) -> None:
         """The vehicle hit something: motors stop (a forced disarm), as a real crash would end the flight."""
         self._now_us = now_us
@@ -490,9 +763,24 @@ class Autopilot:
         if isinstance(valid, Rejected):
             self.counters.count(valid.reason)
             return False
+        if isinstance(valid, ValidAttitude) and valid.anomalies:
+            self.counters.count_bad(valid.anomalies)
+            self._report_bad(now_us)
         self._offboard_sp = valid
         self._last_sp_us = now_us
+        self._offboard_lost = False  # PX4 re-runs its checks at once when a setpoint arrives
         return True
+
+    def _report_bad(self, now_us: int) -> None:
+        """A STATUSTEXT at the first bad-but-applied setpoint, then at most every BAD_SETPOINT_REPORT_PERIOD_S."""
+        c = self.counters
+        due = self._bad_reported_us is None or now_us - self._bad_reported_us >= BAD_SETPOINT_REPORT_PERIOD_S * 1e6
+        if not due or c.bad_setpoints == self._bad_reported_count:
+            return
+        self._bad_reported_us = now_us
+        self._bad_reported_count = c.bad_setpoints
+        worst = max(c.bad_reasons, key=lambda k: c.bad_reasons[k])
+        self._say(Severity.WARNING, f"Offboard: {c.bad_setpoints} bad setpoints applied as PX4 would ({worst})")
 
     def _stream_live(self) -> bool:
         if self._last_sp_us is None or self._offboard_sp is None:
@@ -521,31 +809,46 @@ class Autopilot:
                 self._say(Severity.INFO, "Takeoff detected")
             elif was is not LandStage.LANDED and stage is LandStage.LANDED:
                 self._say(Severity.INFO, "Landing detected")
+        if self._health_check_due(now_us):
+            # Commander's health check (10 Hz) notices the lost stream; the failsafe acts on it at once.
+            self._offboard_lost = not self._stream_live()
         self._check_offboard_loss()
         self._check_auto_disarm()
         cmd = self._control(vehicle, dt_s)
         self._last_thrust = cmd.thrust
         return cmd
 
+    def _health_check_due(self, now_us: int) -> bool:
+        if now_us < self._next_health_check_us:
+            return False
+        period_us = round(HEALTH_CHECK_PERIOD_S * 1e6)
+        self._next_health_check_us = now_us + period_us if period_us > 0 else now_us
+        return True
+
     def _check_offboard_loss(self) -> None:
         # PX4's failsafes act only on an armed vehicle: a disarmed one sitting in Offboard (after landing
         # there) just cannot arm until the stream is back.
-        if not self.armed or self.mode is not FlightMode.OFFBOARD or self._stream_live():
+        if not self.armed or self.mode is not FlightMode.OFFBOARD or not self._offboard_lost:
             return
-        action = self.params.get_int("COM_OBL_RC_ACT")
+        # PX4 switches on the value as stored, so an out-of-range one takes the switch's default: Position.
+        action = self.params.get_raw_int("COM_OBL_RC_ACT")
         self.last_failsafe_us = self._now_us
-        self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal")
         if action in (6, 7):
+            self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal, "
+                      + ("flight termination" if action == 6 else "disarming"))
             # The mode then reverts like after any disarm (the mock has no termination state).
             self._set_armed(False, "offboard lost: " + ("terminate" if action == 6 else "disarm"))
-        elif action == 3 and self.armed and not self._detector.landed:
-            self._rtl_phase = _RtlPhase.CLIMB
-            self._set_mode(FlightMode.RTL, "offboard lost")
         elif action == 4:
+            self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal, switching to Land")
             self._start_land(None, "offboard lost")
-        else:
-            # 5 Hold, and 0/1/2 (Position/Altitude/Manual need RC, which the mock has not): Hold.
+        elif action == 5:
+            self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal, switching to Hold")
             self._start_hold(None, "offboard lost")
+        else:
+            # 3 Return; 0 Position, 1 Altitude, 2 Stabilized and any other value: without RC PX4's mode
+            # fallback chain (Position → Altitude → Stabilized, none can run without sticks) ends in Return.
+            self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal, switching to Return")
+            self._start_rtl("offboard lost")
 
     def _check_auto_disarm(self) -> None:
         if not self.armed:
@@ -578,6 +881,9 @@ class Autopilot:
                 self._pc = PosControlState()
                 if sp.attitude_q is not None:
                     return VehicleCommand(thrust=sp.thrust, attitude_q=sp.attitude_q)
+                if sp.rate_body_rad_s is None:
+                    # No attitude torque (PX4 with a NaN setpoint): the body rates stay where they are.
+                    return VehicleCommand(thrust=sp.thrust, rate_body_rad_s=v.rate_body_rad_s)
                 return VehicleCommand(thrust=sp.thrust, rate_body_rad_s=sp.rate_body_rad_s)
             assert isinstance(sp, PosTarget)
             return self._run_pos(v, sp, dt_s, allow_idle=True)
@@ -585,24 +891,34 @@ class Autopilot:
             tko = self.params.get("MPC_TKO_SPEED")
             target = PosTarget(position_ned_m=self._takeoff_target, yaw_rad=self._hold_yaw,
                                max_speed_up_m_s=tko)
-            if abs(v.position_ned_m[2] - self._takeoff_target[2]) < TAKEOFF_ACCEPT_M and not v.on_ground:
+            if abs(v.position_ned_m[2] - self._takeoff_target[2]) < TAKEOFF_ACCEPT_M:
+                # Reached (at once when the target was not above the vehicle): PX4's navigator reports the
+                # mode complete and commander switches to Hold; a vehicle still on the ground idles there.
                 self._hold_target = self._takeoff_target
                 self._hold_speed_m_s = None
                 self._set_mode(FlightMode.HOLD, "takeoff complete", user=True)
+                if stage is LandStage.LANDED:
+                    return self._idle(yaw)
             return self._run_pos(v, target, dt_s, allow_idle=False)
+        if self.mode is FlightMode.MISSION:
+            return self._fly_mission(v, yaw, dt_s)
         if self.mode is FlightMode.LAND:
             return self._run_pos(v, self._land_target(v, self._land_xy), dt_s, allow_idle=True)
         if self.mode is FlightMode.RTL:
             return self._run_pos(v, self._rtl_target(v), dt_s, allow_idle=True)
         # HOLD: on the ground an armed vehicle idles (it takes off only when told to).
         if stage is LandStage.LANDED:
-            self._climb_rate_control = True
-            self._last_vsp_down = None
-            self._pc = PosControlState((0.0, 0.0, 0.0), self._hold_yaw)
-            return VehicleCommand(thrust=0.0, attitude_q=quat_from_euler(0.0, 0.0, yaw))
+            return self._idle(yaw)
         speed = self._hold_speed_m_s or self.params.get("MPC_XY_CRUISE")
         target = PosTarget(position_ned_m=self._hold_target, yaw_rad=self._hold_yaw, max_speed_xy_m_s=speed)
         return self._run_pos(v, target, dt_s, allow_idle=False)
+
+    def _idle(self, yaw: float) -> VehicleCommand:
+        """Armed on the ground, not asked to climb: motors at idle (zero thrust)."""
+        self._climb_rate_control = True
+        self._last_vsp_down = None
+        self._pc = PosControlState((0.0, 0.0, 0.0), self._hold_yaw)
+        return VehicleCommand(thrust=0.0, attitude_q=quat_from_euler(0.0, 0.0, yaw))
 
     def _land_target(self, v: VehicleState, xy: tuple[float, float]) -> PosTarget:
         h = self.config.home_ned_m[2] - v.position_ned_m[2]
@@ -620,16 +936,15 @@ class Autopilot:
     def _rtl_target(self, v: VehicleState) -> PosTarget:
         home = self.config.home_ned_m
         p = v.position_ned_m
-        return_z = home[2] - self.params.get("RTL_RETURN_ALT")
+        return_z = self._rtl_z
         cruise = self.params.get("MPC_XY_CRUISE")
         if self._rtl_phase is _RtlPhase.CLIMB:
             if p[2] <= return_z + TAKEOFF_ACCEPT_M:
                 self._rtl_phase = _RtlPhase.RETURN
-                self._say(Severity.INFO, "RTL: return at %.0f m" % (home[2] - p[2]))
-            return PosTarget(position_ned_m=(p[0], p[1], min(return_z, self._hold_target[2])),
-                             yaw_rad=self._hold_yaw)
+                self._say(Severity.INFO, "RTL: return at %.0f m" % (home[2] - return_z))
+            return PosTarget(position_ned_m=(p[0], p[1], return_z), yaw_rad=self._hold_yaw)
         if self._rtl_phase is _RtlPhase.RETURN:
-            z = min(p[2], return_z) if p[2] < return_z else return_z
+            z = return_z
             if math.hypot(p[0] - home[0], p[1] - home[1]) < RTL_LAND_RADIUS_M:
                 self._rtl_phase = _RtlPhase.LAND
                 self._say(Severity.INFO, "RTL: landing at home")
@@ -672,7 +987,7 @@ class Autopilot:
 
     def _set_mode(self, mode: FlightMode, reason: str, user: bool = False) -> None:
         """Switch modes; ``user``: the user chose it (a command, not a failsafe or a landing)."""
-        if user and mode in (FlightMode.HOLD, FlightMode.OFFBOARD):
+        if user and mode in (FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.MISSION):
             self._mode_after_disarm = mode
         if mode is self.mode:
             return
@@ -691,6 +1006,10 @@ class Autopilot:
         else:
             self._say(Severity.INFO, f"Disarmed by {reason}")
         self._log(ModeChange(self._now_us, self.mode, armed, reason))
+        if armed and self.mode is FlightMode.TAKEOFF:
+            self._plan_takeoff()
+        if armed and self.mode is FlightMode.MISSION:
+            self._begin_item()
         if not armed:
             # PX4 (UserModeIntention::onDisarm) returns to the last armable mode the user chose.
             if self._mode_after_disarm is FlightMode.HOLD:

@@ -33,6 +33,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: MAVLink 2 fra
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl_mock.autopilot import CommandRequest
+from sitl_mock.mission import MissionItem, as_item
 from sitl_mock.setpoints import AttitudeTarget, PositionTarget
 from sitl_mock.telemetry import OutMsg
 
@@ -41,7 +42,8 @@ log = logging.getLogger(__name__)
 PEER_TIMEOUT_S = 10.0  # wall seconds after which a silent udpin peer stops getting telemetry
 SYSTEM_ID = 1
 COMPONENT_ID = 1
-_STATUSTEXT_MAX = 50
+_STATUSTEXT_MAX = 50  # bytes of text in one STATUSTEXT
+STATUSTEXT_TEXT_MAX = 126  # PX4's mavlink_log text is char[127]: longer texts are cut there
 
 # COMMAND_INT x/y conventions PX4's mavlink_receiver applies before anything else:
 INT32_MAX = 2**31 - 1  # x = y = INT32_MAX: "no position given" (PX4 turns both into NaN)
@@ -154,6 +156,33 @@ class InPing:
 
 
 @dataclass(frozen=True)
+class InMission:
+    """One of the mission-protocol messages, by ``name`` (MISSION_COUNT, MISSION_ITEM(_INT),
+    MISSION_REQUEST(_INT), MISSION_REQUEST_LIST, MISSION_CLEAR_ALL, MISSION_SET_CURRENT, MISSION_ACK).
+
+    ``item`` is set for MISSION_ITEM(_INT); ``value`` is the count, seq or ack type the message carries.
+    """
+
+    src: Source
+    target_system: int
+    target_component: int
+    name: str
+    mission_type: int
+    value: int
+    item: MissionItem | None = None
+
+
+@dataclass(frozen=True)
+class InFtp:
+    """FILE_TRANSFER_PROTOCOL: the 251-byte payload."""
+
+    src: Source
+    target_system: int
+    target_component: int
+    payload: bytes
+
+
+@dataclass(frozen=True)
 class InOther:
     """A valid message the mock does not act on (counted by name)."""
 
@@ -162,7 +191,7 @@ class InOther:
 
 
 Inbound = (InHeartbeat | InCommand | InAttitudeTarget | InPositionTarget | InParamRequestList
-           | InParamRequestRead | InParamSet | InTimesync | InPing | InOther)
+           | InParamRequestRead | InParamSet | InTimesync | InPing | InMission | InFtp | InOther)
 
 
 @dataclass
@@ -194,9 +223,10 @@ class Codec:
     def __init__(self, sysid: int = SYSTEM_ID, compid: int = COMPONENT_ID) -> None:
         self._enc = mavlink2.MAVLink(None, sysid, compid)
         self.stats = DecodeStats()
+        self._statustext_id = 0
 
     def encode(self, msg: OutMsg) -> bytes:
-        """One frame; strings become bytes and STATUSTEXT is cut to its 50 characters."""
+        """One frame; strings become bytes (16 for ids; STATUSTEXT's 50, see ``statustext_frames``)."""
         fields: dict[str, Any] = {}
         for k, v in msg.fields.items():
             if isinstance(v, str):
@@ -207,9 +237,18 @@ class Codec:
         self._enc.seq = (self._enc.seq + 1) % 256
         return frame
 
-    def statustext(self, severity: int, text: str) -> bytes:
-        """A STATUSTEXT frame."""
-        return self.encode(OutMsg("STATUSTEXT", {"severity": severity, "text": text}))
+    def statustext_frames(self, severity: int, text: str) -> list[bytes]:
+        """STATUSTEXT frames for one text, as PX4's STATUSTEXT stream sends it: cut to 126 bytes, split into
+        50-byte chunks that share an ``id`` (a counter per text, from 0, wrapping at 65536) with ``chunk_seq``
+        0, 1, …; a text of 50 bytes or fewer is one frame. A client that knows MAVLink 2 chunking joins them.
+        """
+        raw = text.encode("utf-8")[:STATUSTEXT_TEXT_MAX]
+        ident = self._statustext_id
+        self._statustext_id = (self._statustext_id + 1) % 65536
+        chunks = [raw[i:i + _STATUSTEXT_MAX] for i in range(0, len(raw), _STATUSTEXT_MAX)] or [b""]
+        return [self.encode(OutMsg("STATUSTEXT", {"severity": severity, "text": chunk, "id": ident,
+                                                  "chunk_seq": seq}))
+                for seq, chunk in enumerate(chunks)]
 
     def decode(self, data: bytes) -> list[Inbound]:
         """Every message in one datagram, as project types; malformed input is counted, never raised."""
@@ -285,7 +324,27 @@ class Codec:
             return InTimesync(src, m.tc1, m.ts1)
         if name == "PING":
             return InPing(src, m.time_usec, m.seq, m.target_system, m.target_component)
+        if name in _MISSION_VALUE_FIELD:
+            value_field = _MISSION_VALUE_FIELD[name]
+            mission_type = int(getattr(m, "mission_type", 0))
+            item = None
+            if name in ("MISSION_ITEM", "MISSION_ITEM_INT"):
+                item = as_item(m.seq, m.frame, m.command, (float(m.param1), float(m.param2), float(m.param3),
+                                                            float(m.param4)),
+                               float(m.x), float(m.y), float(m.z), bool(m.autocontinue), mission_type,
+                               name == "MISSION_ITEM_INT")
+            value = int(getattr(m, value_field)) if value_field else 0
+            return InMission(src, m.target_system, m.target_component, name, mission_type, value, item)
+        if name == "FILE_TRANSFER_PROTOCOL":
+            return InFtp(src, m.target_system, m.target_component, bytes(bytearray(m.payload)))
         return InOther(src, name)
+
+
+_MISSION_VALUE_FIELD = {
+    "MISSION_COUNT": "count", "MISSION_ITEM": "seq", "MISSION_ITEM_INT": "seq", "MISSION_REQUEST": "seq",
+    "MISSION_REQUEST_INT": "seq", "MISSION_REQUEST_LIST": "", "MISSION_CLEAR_ALL": "", "MISSION_SET_CURRENT": "seq",
+    "MISSION_ACK": "type",
+}
 
 
 def _command_int_xy(x: int, y: int, frame: int) -> tuple[float, float, str | None]:

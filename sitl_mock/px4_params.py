@@ -3,8 +3,14 @@
 Names, types, units, defaults and ranges follow PX4's parameter reference (v1.14-era defaults); only the
 parameters the mock actually uses are listed, so a ground station sees a short but truthful table. Values
 are plain Python numbers; the MAVLink encoding (PX4 sends INT32 values bytewise inside PARAM_VALUE's
-float) lives in ``mavlink_io``. A set that would break the mock (unknown name, wrong type, non-finite,
-out of range) is refused with ``ParamError`` and the stored value is unchanged, as PX4 refuses it.
+float) lives in ``mavlink_io``.
+
+Like PX4's parameter protocol (mavlink_parameters.cpp: no range check on PARAM_SET), any number of the
+right type is stored, out of range or not, and ``raw`` returns it as stored (the value PARAM_VALUE echoes).
+The mock's own modules read ``get``/``get_int``, which return the value constrained to the documented range
+(a non-finite float: the default), so a bad value cannot break the simulation; ``out_of_range`` lists the
+parameters where the two differ. Only what cannot be stored at all is refused with ``ParamError``: an
+unknown name, a non-number, a fractional value for an INT32 parameter.
 """
 
 from __future__ import annotations
@@ -80,9 +86,12 @@ PARAM_TABLE: tuple[ParamSpec, ...] = tuple(sorted((
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "maximum climb speed"),
     _f("MPC_Z_VEL_P_ACC", 4.0, 2.0, 15.0, "1/s", "vertical velocity gain"),
     _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent speed in auto modes above MPC_LAND_ALT1"),
-    _f("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "acceptance radius of a waypoint (return's legs)"),
+    _f("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "horizontal acceptance radius of a waypoint"),
+    _f("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "m", "vertical acceptance radius of a waypoint (multicopter)"),
+    _i("RTL_CONE_ANG", 45, 0, 90, "return: half angle of the cone that lowers the return altitude near home"),
     _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "m", "return: descend to this height above home before landing"),
-    _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "return: climb to at least this height above home"),
+    _f("RTL_MIN_DIST", 10.0, 0.5, 100.0, "m", "return: within this distance of home the cone applies"),
+    _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "return: climb to at most this height above home"),
 ), key=lambda s: s.name))
 
 _SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAM_TABLE}
@@ -97,18 +106,25 @@ def spec(name: str) -> ParamSpec:
 
 
 def check_value(s: ParamSpec, value: float) -> float | int:
-    """The value as stored (int for INT32), or ParamError naming the limit it breaks."""
+    """The value as stored (int for INT32), or ParamError when it cannot be stored at all.
+
+    No range check: PX4 stores out-of-range values too (see ``constrained`` for what the mock uses).
+    """
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ParamError(f"{s.name}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ParamError(f"{s.name}: must be finite, got {value}")
     if s.type is ParamType.INT32:
-        if float(value) != float(int(value)):
+        if not math.isfinite(value) or float(value) != float(int(value)):
             raise ParamError(f"{s.name}: INT32 parameter, got {value}")
-        value = int(value)
-    if not s.minimum <= value <= s.maximum:
-        raise ParamError(f"{s.name}: {value} outside [{s.minimum:g}, {s.maximum:g}]")
-    return value if s.type is ParamType.INT32 else float(value)
+        return int(value)
+    return float(value)
+
+
+def constrained(s: ParamSpec, value: float | int) -> float | int:
+    """What the mock's modules use: the stored value clamped to the range; non-finite → the default."""
+    if not math.isfinite(value):
+        value = s.default
+    value = min(max(value, s.minimum), s.maximum)
+    return int(value) if s.type is ParamType.INT32 else float(value)
 
 
 class ParamStore:
@@ -128,15 +144,26 @@ class ParamStore:
         return iter(PARAM_TABLE)
 
     def get(self, name: str) -> float:
-        """Current value as a float (INT32 values are exact in a float)."""
-        spec(name)
-        return float(self._values[name])
+        """Current value as a float (INT32 values are exact in a float), constrained to its range."""
+        return float(constrained(spec(name), self._values[name]))
 
     def get_int(self, name: str) -> int:
-        """Current value of an INT32 parameter."""
+        """Current value of an INT32 parameter, constrained to its range."""
+        s = spec(name)
+        if s.type is not ParamType.INT32:
+            raise ParamError(f"{name}: not an INT32 parameter")
+        return int(constrained(s, self._values[name]))
+
+    def get_raw_int(self, name: str) -> int:
+        """Current value of an INT32 parameter exactly as stored (PX4 modules that switch on a value see this)."""
         if spec(name).type is not ParamType.INT32:
             raise ParamError(f"{name}: not an INT32 parameter")
         return int(self._values[name])
+
+    def out_of_range(self) -> list[str]:
+        """Names of the parameters whose stored value differs from what the mock uses."""
+        return [s.name for s in PARAM_TABLE if constrained(s, self._values[s.name]) != self._values[s.name]
+                or not math.isfinite(self._values[s.name])]
 
     def raw(self, name: str) -> float | int:
         """Current value in its own type (int for INT32)."""
@@ -154,7 +181,7 @@ class ParamStore:
         return PARAM_TABLE[index]
 
     def set(self, name: str, value: float) -> float | int:
-        """Validate and store; return the stored value. Refusals leave the old value."""
+        """Store (any number of the right type, as PX4); return the stored value. Refusals leave the old value."""
         stored = check_value(spec(name), value)
         self._values[name] = stored
         return stored

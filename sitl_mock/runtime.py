@@ -49,10 +49,14 @@ from sitl_mock.autopilot import (
     Autopilot,
     AutopilotConfig,
     CommandRequest,
+    FlightMode,
     MavResult,
+    MissionCurrent,
+    MissionReached,
     ModeChange,
     StatusText,
 )
+from sitl_mock.ftp import FtpServer
 from sitl_mock.mavlink_io import (
     COMPONENT_ID,
     SYSTEM_ID,
@@ -61,6 +65,8 @@ from sitl_mock.mavlink_io import (
     InAttitudeTarget,
     Inbound,
     InCommand,
+    InFtp,
+    InMission,
     InParamRequestList,
     InParamRequestRead,
     InParamSet,
@@ -71,6 +77,7 @@ from sitl_mock.mavlink_io import (
     open_link,
     parse_link_url,
 )
+from sitl_mock.mission import MissionProtocol, Reply
 from sitl_mock.mock_config import MockConfig, load_mock_config
 from sitl_mock.px4_params import ParamError, ParamStore, ParamType, spec
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
@@ -98,6 +105,12 @@ CATCHUP_LIMIT_S = 0.5  # wall seconds of backlog the loop catches up on; a longe
 YIELD_EVERY_TICKS = 25  # while catching up, let the event loop handle datagrams this often
 LATENESS_SAMPLES = 20000  # ring buffer of tick lateness for the benchmark
 HEARTBEAT_WALL_PERIOD_S = 1.0  # longest wall-time gap between heartbeats (MAVSDK's link timeout is 3 s)
+# PX4 sends HEARTBEAT strictly at its stream rate (1 Hz), not on a mode or arming change, so a client sees a
+# change up to 1 s late. True sends one more at once (a test that wants speed may set it).
+HEARTBEAT_ON_CHANGE = False
+MISSION_CURRENT_PERIOD_S = 1.0  # PX4's mission manager repeats MISSION_CURRENT at 1 Hz (and sends it on change)
+MAV_CMD_MISSION_START = 300
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
 UID = 0x4D4F434B  # "MOCK", AUTOPILOT_VERSION.uid
 
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
@@ -106,7 +119,8 @@ MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 
 # Messages that name a target system and component; the mock acts only on those addressed to it (or to all).
-_ADDRESSED = (InCommand, InAttitudeTarget, InPositionTarget, InParamRequestList, InParamRequestRead, InParamSet)
+_ADDRESSED = (InCommand, InAttitudeTarget, InPositionTarget, InParamRequestList, InParamRequestRead, InParamSet,
+              InMission, InFtp)
 
 TickObserver = Callable[[VehicleState, int], None]
 InputFilter = Callable[[Inbound], bool]
@@ -151,6 +165,8 @@ class RuntimeStats:
     param_refusals: int = 0
     report_errors: int = 0
     malformed_commands: int = 0  # COMMAND_INT/LONG frames PX4 refuses by their markers (answered DENIED)
+    params_out_of_range: int = 0  # PARAM_SETs stored although outside the documented range (PX4 stores them)
+    ftp_requests: int = 0
     wall_heartbeats: int = 0  # heartbeats sent because the boot-clock stream was slower than the wall limit
 
 
@@ -225,6 +241,10 @@ class MockRuntime:
         self._task: asyncio.Task[None] | None = None
         self._unix0_us = 0
         self._last_heartbeat_wall = -math.inf  # monotonic time of the last HEARTBEAT sent
+        self.heartbeat_on_change = HEARTBEAT_ON_CHANGE
+        self.missions = MissionProtocol()
+        self._ftp = FtpServer()
+        self._next_mission_current_us = 0
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self) -> None:
@@ -380,6 +400,9 @@ class MockRuntime:
         self._flush_events()
         for name in self.schedule.due(t_us):
             self._broadcast(self._build(name))
+        if t_us >= self._next_mission_current_us:
+            self._next_mission_current_us = t_us + round(MISSION_CURRENT_PERIOD_S * 1e6)
+            self._broadcast(self._mission_current())
 
     def _heartbeat_needs_wall_guard(self) -> bool:
         """True when the boot-clock heartbeat stream is slower in wall time than HEARTBEAT_WALL_PERIOD_S
@@ -411,6 +434,9 @@ class MockRuntime:
         limit = self.scenario.time_limit_s
         if result.time_s > limit:  # kept, not cut: the limit is the lockstep simulator's, not a live one's
             result = replace(result, extra={**result.extra, "exceeded_time_limit_s": limit})
+        bad = self.autopilot.counters.summary()
+        if bad:  # a client's bad setpoints show in its results (counts since boot)
+            result = replace(result, extra={**result.extra, **bad})
         self.results.append(result)
         log.info("flight ended: %s", result.to_json())
         if result.collided and self._crash_on_collision and self.autopilot.armed:
@@ -467,10 +493,37 @@ class MockRuntime:
     def _flush_events(self) -> None:
         for ev in self.autopilot.take_events():
             if isinstance(ev, ModeChange):
-                self._broadcast(heartbeat(self.autopilot))
+                if self.heartbeat_on_change:
+                    self._broadcast(heartbeat(self.autopilot))
             elif isinstance(ev, StatusText):
                 log.info("STATUSTEXT %s", ev.text)
-                self._send_frame(self.codec.statustext(int(ev.severity), ev.text), "STATUSTEXT")
+                self._send_statustext(int(ev.severity), ev.text)
+            elif isinstance(ev, MissionCurrent):
+                self.missions.current_seq = ev.seq
+                self._broadcast(self._mission_current())
+            elif isinstance(ev, MissionReached):
+                self._broadcast(OutMsg("MISSION_ITEM_REACHED", {"seq": ev.seq}))
+
+    def _send_statustext(self, severity: int, text: str, links: Sequence[UdpLink] | None = None) -> None:
+        for frame in self.codec.statustext_frames(severity, text):
+            self._send_frame(frame, "STATUSTEXT", links)
+
+    def _mission_current(self) -> OutMsg:
+        # PX4: total is UINT16_MAX without a mission; mission_state 1 = no mission, 2 not started, 3 active,
+        # 5 complete (MISSION_STATE).
+        n = len(self.missions.mission)
+        ap = self.autopilot
+        if n == 0:
+            state = 1
+        elif ap.mission_finished:
+            state = 5
+        elif ap.mode is FlightMode.MISSION and ap.armed:
+            state = 3
+        else:
+            state = 2
+        return OutMsg("MISSION_CURRENT", {"seq": ap.mission_seq if n else 0, "total": n if n else 65535,
+                                          "mission_state": state,
+                                          "mission_mode": 1 if ap.mode is FlightMode.MISSION else 0})
 
     # ----------------------------------------------------------------- receiving
     def _on_datagram(self, link: UdpLink, data: bytes, addr: Address) -> None:
@@ -522,6 +575,13 @@ class MockRuntime:
             if msg.tc1 == 0:  # a request: answer with our boot clock in ns (never 0, that means "request")
                 now_ns = max(1, self.clock.now_us() * 1000)
                 self._broadcast(OutMsg("TIMESYNC", {"tc1": now_ns, "ts1": msg.ts1}), reply)
+        elif isinstance(msg, InMission):
+            self._mission(msg, reply)
+        elif isinstance(msg, InFtp):
+            self.stats.ftp_requests += 1
+            self._broadcast(OutMsg("FILE_TRANSFER_PROTOCOL", {
+                "target_network": 0, "target_system": msg.src.sysid, "target_component": msg.src.compid,
+                "payload": list(self._ftp.reply(msg.payload))}), reply)
         elif isinstance(msg, InPing) and msg.target_system == 0:
             self._broadcast(OutMsg("PING", {"time_usec": msg.time_usec, "seq": msg.seq,
                                             "target_system": msg.src.sysid,
@@ -539,6 +599,14 @@ class MockRuntime:
             interval = self.schedule.interval_us(MSG_NAMES[int(p[0])])
             return MavResult.ACCEPTED, [OutMsg("MESSAGE_INTERVAL", {"message_id": int(p[0]),
                                                                     "interval_us": interval or -1})]
+        if req.command == MAV_CMD_DO_SET_MISSION_CURRENT:
+            seq = int(p[0]) if math.isfinite(p[0]) else -1
+            if not self.missions.set_current(seq):
+                return MavResult.DENIED, []
+            self.autopilot.set_mission_current(seq)
+            return MavResult.ACCEPTED, []
+        if req.command == MAV_CMD_MISSION_START:
+            return self.autopilot.handle_command(CommandRequest(176, (1.0, 4.0, 4.0, *p[3:])), self.time_us), []
         if req.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return MavResult.ACCEPTED, [autopilot_version(UID)]
         if req.command == MAV_CMD_REQUEST_MESSAGE:
@@ -563,20 +631,71 @@ class MockRuntime:
         self._broadcast(param_value(s, self.params.raw(s.name), len(self.params), self.params.index_of(s.name)),
                         reply)
 
+    def _param_error(self, msg: InParamSet, error: int, reply: Sequence[UdpLink]) -> None:
+        self.stats.param_refusals += 1
+        self._broadcast(OutMsg("PARAM_ERROR", {"target_system": msg.src.sysid, "target_component": msg.src.compid,
+                                               "param_id": msg.name, "param_index": -1, "error": error}), reply)
+
     def _param_set(self, msg: InParamSet, reply: Sequence[UdpLink]) -> None:
+        """PARAM_SET as PX4's mavlink_parameters handles it: only for our system id; unknown name → PARAM_ERROR
+        DOES_NOT_EXIST, a type other than INT32/REAL32 → TYPE_UNSUPPORTED, the other of the two → TYPE_MISMATCH;
+        otherwise the value is stored whatever its range and PARAM_VALUE answers at once."""
+        if msg.target_system != SYSTEM_ID:
+            self.stats.not_for_us += 1
+            return
         try:
             s = spec(msg.name)
         except ParamError:
-            self.stats.param_refusals += 1
+            self._param_error(msg, 1, reply)  # MAV_PARAM_ERROR_DOES_NOT_EXIST
             return
-        expected = s.type.value
+        if msg.param_type not in (ParamType.INT32.value, ParamType.REAL32.value):
+            self._param_error(msg, 6, reply)  # MAV_PARAM_ERROR_TYPE_UNSUPPORTED
+            return
+        if msg.param_type != s.type.value:
+            self._param_error(msg, 7, reply)  # MAV_PARAM_ERROR_TYPE_MISMATCH
+            return
         try:
-            if msg.param_type != expected:
-                raise ParamError(f"{s.name}: type {msg.param_type} sent, {ParamType(expected).name} expected")
             self.params.set(s.name, decode_param_wire(msg.wire_value, msg.param_type))
-        except ParamError as exc:
+        except ParamError:  # cannot happen for a decoded INT32/REAL32 value; answered with the old value
             self.stats.param_refusals += 1
-            self._send_frame(self.codec.statustext(4, f"Param set refused: {exc}"), "STATUSTEXT", reply)
-        # Answer with the value now stored (unchanged after a refusal, as PX4 does).
+        if s.name in self.params.out_of_range():
+            self.stats.params_out_of_range += 1
+            log.warning("parameter %s set to %s, outside its range: the mock uses %s", s.name,
+                        self.params.raw(s.name), self.params.get(s.name))
         self._broadcast(param_value(s, self.params.raw(s.name), len(self.params), self.params.index_of(s.name)),
                         reply)
+
+    def _mission(self, msg: InMission, reply: Sequence[UdpLink]) -> None:
+        """The mission protocol (``mission.MissionProtocol``); a new mission goes to the autopilot."""
+        src = (msg.src.sysid, msg.src.compid)
+        mp = self.missions
+        out: list[Reply]
+        if msg.name == "MISSION_COUNT":
+            out = mp.on_count(src, msg.value, msg.mission_type)
+        elif msg.name in ("MISSION_ITEM", "MISSION_ITEM_INT"):
+            assert msg.item is not None
+            out = mp.on_item(src, msg.item, msg.name == "MISSION_ITEM_INT")
+        elif msg.name == "MISSION_REQUEST_LIST":
+            out = mp.on_request_list(src, msg.mission_type)
+        elif msg.name in ("MISSION_REQUEST", "MISSION_REQUEST_INT"):
+            out = mp.on_request(src, msg.value, msg.mission_type, msg.name == "MISSION_REQUEST_INT")
+        elif msg.name == "MISSION_CLEAR_ALL":
+            out = mp.on_clear_all(src, msg.mission_type)
+        elif msg.name == "MISSION_SET_CURRENT":
+            if mp.set_current(msg.value):
+                self.autopilot.set_mission_current(msg.value)
+                out = []
+            else:
+                out = [Reply("MISSION_ACK", {"type": 13, "mission_type": 0}, src)]  # INVALID_SEQUENCE
+        else:  # MISSION_ACK from the client ends a download; nothing to answer
+            out = []
+        if mp.changed:
+            mp.changed = False
+            if self.autopilot.mission != mp.mission:
+                self.autopilot.set_mission(mp.mission, mp.current_seq)
+        for r in out:
+            fields = dict(r.fields)
+            if r.name != "MISSION_CURRENT":
+                fields.update({"target_system": r.to[0], "target_component": r.to[1]})
+            self._broadcast(OutMsg(r.name, fields), reply)
+        self._flush_events()

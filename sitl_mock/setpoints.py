@@ -2,9 +2,20 @@
 
 Pure. ``validate_attitude`` and ``validate_position`` honour the MAVLink type_mask and return either what the
 autopilot may track (``ValidAttitude``, or a ``poscontrol.PosTarget`` in local NED) or ``Rejected`` with the
-reason. Rejected: NaN/inf in any used field, a zero or non-unit quaternion (|‖q‖ − 1| > 0.1; a near-unit one
-is normalized), thrust outside 0..1, nothing to track, force setpoints, frames other than LOCAL_NED and
-BODY_NED. A rejected setpoint never reaches the physics and never refreshes the offboard timer.
+reason.
+
+SET_ATTITUDE_TARGET follows PX4's mavlink_receiver, which checks nothing but the type_mask: a setpoint is
+used (and refreshes the offboard timer) when it carries an attitude or roll and pitch rates. What PX4 then
+does with bad numbers is imitated and the setpoint is flagged (``ValidAttitude.anomalies``) so the autopilot
+counts and reports it: thrust above 1 or below 0 saturates at full or zero thrust (PX4's allocator clamps);
+a non-finite, or zero, quaternion and non-finite body rates give no attitude torque (PX4's attitude and rate
+controllers produce NaN and the allocator drops it) — the rates are held where they are — while the thrust
+still applies; a non-unit quaternion is normalized; a non-finite thrust keeps the last thrust (the one case
+where the mock is safer than PX4, whose motors would get NaN). Only "nothing to track" is rejected.
+
+SET_POSITION_TARGET_LOCAL_NED is rejected for NaN/inf in any used field, nothing to track, force setpoints,
+and frames other than LOCAL_NED and BODY_NED. A rejected setpoint never reaches the physics and never
+refreshes the offboard timer.
 """
 
 from __future__ import annotations
@@ -60,11 +71,18 @@ MAV_FRAME_BODY_NED = 8
 
 @dataclass(frozen=True)
 class ValidAttitude:
-    """An accepted attitude setpoint: thrust 0..1 and exactly one of a unit quaternion or body rates (rad/s)."""
+    """An accepted attitude setpoint: thrust 0..1 and at most one of a unit quaternion or body rates (rad/s).
+
+    Neither (``attitude_q`` and ``rate_body_rad_s`` None): no attitude torque, the body rates are held.
+    ``anomalies``: what was wrong with the setpoint as sent and how it was applied (empty when nothing).
+    ``uses_attitude``: the setpoint controls attitude (PX4's offboard_control_mode.attitude), not rates.
+    """
 
     thrust: float
     attitude_q: Quat | None
     rate_body_rad_s: Vec3 | None
+    anomalies: tuple[str, ...] = ()
+    uses_attitude: bool = True
 
 
 @dataclass(frozen=True)
@@ -75,30 +93,40 @@ class Rejected:
 
 
 def validate_attitude(sp: AttitudeTarget, thrust_if_ignored: float) -> ValidAttitude | Rejected:
-    """Check a SET_ATTITUDE_TARGET; with the thrust bit ignored, ``thrust_if_ignored`` is used."""
+    """Check a SET_ATTITUDE_TARGET as PX4 takes it; with the thrust bit ignored, ``thrust_if_ignored`` is used."""
     m = sp.type_mask
     use_att = not m & ATT_IGNORE_ATTITUDE
-    rate_bits = (ATT_IGNORE_ROLL_RATE, ATT_IGNORE_PITCH_RATE, ATT_IGNORE_YAW_RATE)
-    use_rates = not use_att and not all(m & b for b in rate_bits)
+    # PX4: body rates count only when roll and pitch rates are both given (yaw may be ignored).
+    use_rates = not use_att and not (m & ATT_IGNORE_ROLL_RATE) and not (m & ATT_IGNORE_PITCH_RATE)
     if not use_att and not use_rates:
         return Rejected("attitude target with nothing to track")
+    anomalies: list[str] = []
     thrust = thrust_if_ignored
     if not m & ATT_IGNORE_THRUST:
-        thrust = sp.thrust
-        if not math.isfinite(thrust) or not 0.0 <= thrust <= 1.0:
-            return Rejected("thrust not finite or outside 0..1")
+        if not math.isfinite(sp.thrust):
+            anomalies.append("thrust not finite: last thrust kept")
+        elif sp.thrust > 1.0:
+            anomalies.append("thrust above 1: full thrust")
+            thrust = 1.0
+        elif sp.thrust < 0.0:
+            anomalies.append("thrust below 0: zero thrust")
+            thrust = 0.0
+        else:
+            thrust = sp.thrust
     if use_att:
-        if not is_finite(sp.q):
-            return Rejected("quaternion not finite")
-        n = math.sqrt(sum(c * c for c in sp.q))
+        n = math.sqrt(sum(c * c for c in sp.q)) if is_finite(sp.q) else math.nan
+        if not math.isfinite(n) or n < 1e-6:
+            anomalies.append("quaternion not finite or zero: no attitude torque")
+            return ValidAttitude(thrust, None, None, tuple(anomalies), True)
         if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
-            return Rejected("quaternion not of unit norm")
-        return ValidAttitude(thrust, (sp.q[0] / n, sp.q[1] / n, sp.q[2] / n, sp.q[3] / n), None)
+            anomalies.append("quaternion not of unit norm: normalized")
+        return ValidAttitude(thrust, (sp.q[0] / n, sp.q[1] / n, sp.q[2] / n, sp.q[3] / n), None, tuple(anomalies))
     r = sp.body_rate_rad_s
-    rates = (0.0 if m & rate_bits[0] else r[0], 0.0 if m & rate_bits[1] else r[1], 0.0 if m & rate_bits[2] else r[2])
+    rates = (r[0], r[1], 0.0 if m & ATT_IGNORE_YAW_RATE else r[2])
     if not is_finite(rates):
-        return Rejected("body rate not finite")
-    return ValidAttitude(thrust, None, rates)
+        anomalies.append("body rate not finite: no attitude torque")
+        return ValidAttitude(thrust, None, None, tuple(anomalies), False)
+    return ValidAttitude(thrust, None, rates, tuple(anomalies), False)
 
 
 def _pick(values: Vec3, mask: int, bits: tuple[int, int, int]) -> OptVec3:

@@ -34,7 +34,25 @@ def test_that_it_boots_disarmed_in_hold_on_the_ground():
     f = make_flight()
     assert f.ap.mode is FlightMode.HOLD and not f.ap.armed
     assert f.ap.landed_state is LandedState.ON_GROUND
-    assert f.ap.base_mode == 1
+    assert f.ap.base_mode == 29  # PX4: CUSTOM_MODE | AUTO | GUIDED | STABILIZE in Hold
+
+
+def test_that_base_mode_follows_px4s_control_mode_flags_for_every_mode():
+    f = make_flight(air=True)
+    assert f.ap.base_mode == 157  # Hold, armed
+    for mode, flags in ((FlightMode.TAKEOFF, 29), (FlightMode.LAND, 29), (FlightMode.RTL, 29),
+                        (FlightMode.MISSION, 29), (FlightMode.MANUAL, 81), (FlightMode.POSCTL, 81),
+                        (FlightMode.ALTCTL, 81), (FlightMode.STABILIZED, 81), (FlightMode.ACRO, 65)):
+        f.ap.mode = mode
+        assert f.ap.base_mode == flags | 128, mode
+    f.ap.mode = FlightMode.OFFBOARD
+    assert f.ap.base_mode == 129  # no setpoint yet: no control flags
+    f.ap.offer_attitude_target(HOVER_ATT, 0)
+    assert f.ap.base_mode == 145  # attitude setpoints: STABILIZE
+    f.ap.offer_attitude_target(AttitudeTarget(128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5), 0)
+    assert f.ap.base_mode == 129  # body rates: no STABILIZE
+    f.ap.offer_position_target(velocity_target(0.0, 0.0, 0.0), 0)
+    assert f.ap.base_mode == 145
 
 
 def test_that_every_mode_decodes_with_pymavlinks_independent_oracle():
@@ -48,15 +66,35 @@ def test_that_every_mode_decodes_with_pymavlinks_independent_oracle():
 
 def test_that_takeoff_climbs_to_mis_takeoff_alt_then_holds():
     f = make_flight(MIS_TAKEOFF_ALT=3.0)
-    assert f.command(cmd(TAKEOFF)) is MavResult.TEMPORARILY_REJECTED  # disarmed
-    assert f.command(cmd(ARM, 1.0)) is MavResult.ACCEPTED
+    # PX4 accepts Takeoff while disarmed (mode Takeoff) and takes off once armed.
     assert f.command(cmd(TAKEOFF)) is MavResult.ACCEPTED
+    assert f.ap.mode is FlightMode.TAKEOFF and not f.ap.armed
+    f.run(0.5)
+    assert f.state.on_ground
+    assert f.command(cmd(ARM, 1.0)) is MavResult.ACCEPTED
     f.run_until(lambda f: f.ap.mode is FlightMode.HOLD, 10.0)
     f.run(5.0)
     gear = f.ap.config.vehicle.gear_height_m
     assert f.state.height_m == pytest.approx(3.0 + gear, abs=0.1)  # 3 m above home, the resting point
     assert f.ap.landed_state is LandedState.IN_AIR
-    assert any(getattr(e, "text", "") == "Takeoff detected" for e in f.events)
+    texts = [getattr(e, "text", "") for e in f.events]
+    assert "Takeoff detected" in texts and "Using default takeoff altitude: 3.0 m" in texts
+    assert any(t.startswith("Takeoff to 3.0 m above home") for t in texts)
+
+
+def test_that_a_takeoff_altitude_below_the_vehicle_is_clamped_and_ends_in_hold_then_disarms():
+    # MAVProxy's "takeoff 3": param7 = 3 is AMSL (PX4), far below the vehicle at 488 m.
+    f = make_flight(COM_DISARM_PRFLT=3.0)
+    assert f.command(cmd(ARM, 1.0)) is MavResult.ACCEPTED
+    assert f.command(cmd(TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 3.0)) is MavResult.ACCEPTED
+    f.run(0.1)
+    assert f.ap.mode is FlightMode.HOLD and f.ap.landed and f.state.on_ground
+    texts = [getattr(e, "text", "") for e in f.events]
+    assert "Already higher than takeoff altitude" in texts and "Takeoff detected" not in texts
+    assert any(t.startswith("Takeoff to 0.0 m above home") for t in texts)
+    t = f.run_until(lambda f: not f.ap.armed, 5.0)
+    assert t == pytest.approx(3.0 - 0.1, abs=0.02) and f.state.on_ground  # COM_DISARM_PRFLT after arming
+    assert f.touchdowns == 0
 
 
 def test_that_land_descends_at_mpc_land_speed_and_disarms_after_com_disarm_land():
@@ -88,22 +126,28 @@ def test_that_the_land_detector_waits_for_low_thrust_in_attitude_offboard():
 
 
 def test_that_offboard_is_refused_without_a_live_stream_and_accepted_with_one():
+    # PX4 SITL (measured): ACCEPTED, but the mode stays where it was and a STATUSTEXT says why.
     f = make_flight(air=True)
-    assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.TEMPORARILY_REJECTED
-    assert any("no offboard signal" in getattr(e, "text", "") for e in f.events)
+    assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.ACCEPTED
+    assert f.ap.mode is FlightMode.HOLD
+    assert "Switching to Offboard is currently not available: no offboard signal" in [
+        getattr(e, "text", "") for e in f.events]
     f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
     f.run(1.2)  # the setpoint is older than COM_OF_LOSS_T now
-    assert f.command(cmd(SET_MODE, 129, 6, 0)) is MavResult.TEMPORARILY_REJECTED
+    assert f.command(cmd(SET_MODE, 129, 6, 0)) is MavResult.ACCEPTED
+    assert f.ap.mode is FlightMode.HOLD
     f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
     assert f.command(cmd(SET_MODE, 129, 6, 0)) is MavResult.ACCEPTED
     assert f.ap.mode is FlightMode.OFFBOARD
 
 
 @pytest.mark.parametrize(("action", "expected"), [
-    (0, FlightMode.HOLD), (1, FlightMode.HOLD), (2, FlightMode.HOLD), (3, FlightMode.RTL),
-    (4, FlightMode.LAND), (5, FlightMode.HOLD),
+    # 0 Position, 1 Altitude, 2 Stabilized need RC: without it PX4's fallback chain ends in Return; so does
+    # an out-of-range value (the switch's default is Position).
+    (0, FlightMode.RTL), (1, FlightMode.RTL), (2, FlightMode.RTL), (3, FlightMode.RTL),
+    (4, FlightMode.LAND), (5, FlightMode.HOLD), (42, FlightMode.RTL),
 ])
-def test_that_offboard_loss_switches_to_com_obl_rc_act_within_com_of_loss_t_plus_a_tick(action, expected):
+def test_that_offboard_loss_switches_to_com_obl_rc_act_within_com_of_loss_t_plus_a_health_check(action, expected):
     f = make_flight(air=True, COM_OBL_RC_ACT=action, COM_OF_LOSS_T=0.5)
     f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
     assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.ACCEPTED
@@ -112,7 +156,8 @@ def test_that_offboard_loss_switches_to_com_obl_rc_act_within_com_of_loss_t_plus
     f.run_until(lambda f: f.ap.mode is not FlightMode.OFFBOARD, 1.0)
     assert f.ap.mode is expected
     switch = next(e for e in f.ap.mode_log if e.reason == "offboard lost")
-    assert last is not None and 0.5e6 < switch.time_us - last <= 0.5e6 + TICK_US
+    # Commander notices the loss at its next 10 Hz health check.
+    assert last is not None and 0.5e6 < switch.time_us - last <= 0.5e6 + 0.1e6 + TICK_US
 
 
 def test_that_offboard_loss_with_land_action_lands_and_disarms():
@@ -124,23 +169,61 @@ def test_that_offboard_loss_with_land_action_lands_and_disarms():
     assert f.state.on_ground and f.touchdowns == 1
 
 
-@pytest.mark.parametrize("bad", [
-    AttitudeTarget(7, (NAN, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5),
-    AttitudeTarget(7, (math.inf, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5),
-    AttitudeTarget(7, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5),
-    AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.5),
-    AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), -0.1),
-    AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), NAN),
-    AttitudeTarget(128, (1.0, 0.0, 0.0, 0.0), (NAN, 0.0, 0.0), 0.5),
+@pytest.mark.parametrize(("bad", "reason"), [
+    (AttitudeTarget(7, (NAN, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5), "quaternion not finite or zero"),
+    (AttitudeTarget(7, (math.inf, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5), "quaternion not finite or zero"),
+    (AttitudeTarget(7, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5), "quaternion not finite or zero"),
+    (AttitudeTarget(7, (2.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5), "quaternion not of unit norm"),
+    (AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.5), "thrust above 1"),
+    (AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), -0.1), "thrust below 0"),
+    (AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), NAN), "thrust not finite"),
+    (AttitudeTarget(128, (1.0, 0.0, 0.0, 0.0), (NAN, 0.0, 0.0), 0.5), "body rate not finite"),
 ])
-def test_that_a_bad_attitude_setpoint_is_rejected_counted_and_does_not_refresh_the_timer(bad):
+def test_that_a_bad_attitude_setpoint_is_applied_as_px4_does_counted_and_reported(bad, reason):
+    # PX4's mavlink_receiver checks no values: the setpoint keeps offboard alive and is applied (saturated
+    # thrust, no attitude torque for a NaN attitude). The mock counts it and says so.
+    f = make_flight(air=True, COM_OF_LOSS_T=0.5)
+    f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+
+    def each(f: Flight) -> None:
+        assert f.ap.offer_attitude_target(bad, f.time_us)
+
+    f.run(0.4, each=each)
+    assert f.ap.mode is FlightMode.OFFBOARD
+    assert f.ap.counters.bad_setpoints == 100 and f.ap.counters.rejected_setpoints == 0
+    assert next(iter(f.ap.counters.bad_reasons)).startswith(reason)
+    texts = [getattr(e, "text", "") for e in f.events if "bad setpoints" in getattr(e, "text", "")]
+    assert texts == ["Offboard: 1 bad setpoints applied as PX4 would (" + next(iter(f.ap.counters.bad_reasons))
+                     + ")"]
+    summary = f.ap.counters.summary()
+    assert summary["bad_setpoints_applied"] == 100
+
+
+def test_that_full_thrust_from_thrust_above_one_climbs_and_a_nan_attitude_keeps_the_rates():
+    f = make_flight(air=True)
+    over = AttitudeTarget(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1.5)
+    f.ap.offer_attitude_target(over, f.time_us)
+    f.command(cmd(SET_MODE, 1, 6, 0))
+    f.run(1.0, each=stream_attitude(over))
+    assert f.ap.mode is FlightMode.OFFBOARD and f.state.velocity_ned_m_s[2] < -3.0  # full thrust: climbing
+    nan_q = AttitudeTarget(7, (NAN, NAN, NAN, NAN), (0.0, 0.0, 0.0), 0.5)
+    att0 = euler_from_quat(f.state.attitude_q)
+    f.run(1.0, each=stream_attitude(nan_q))
+    att1 = euler_from_quat(f.state.attitude_q)
+    assert f.ap.mode is FlightMode.OFFBOARD
+    assert max(abs(a - b) for a, b in zip(att0, att1, strict=True)) < math.radians(2.0)
+
+
+def test_that_an_attitude_target_with_nothing_to_track_is_rejected_and_does_not_refresh_the_timer():
     f = make_flight(air=True, COM_OF_LOSS_T=0.5)
     f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
     f.command(cmd(SET_MODE, 1, 6, 0))
     last = f.ap.last_setpoint_us
+    nothing = AttitudeTarget(128 | 1, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)  # no attitude, no roll rate
 
     def each(f: Flight) -> None:
-        assert not f.ap.offer_attitude_target(bad, f.time_us)
+        assert not f.ap.offer_attitude_target(nothing, f.time_us)
 
     f.run_until(lambda f: f.ap.mode is not FlightMode.OFFBOARD, 1.0, each=each)
     assert f.ap.last_setpoint_us == last
@@ -184,10 +267,15 @@ def test_that_disarming_in_the_air_needs_the_force_code():
 
 
 def test_that_modes_needing_a_pilot_or_a_mission_are_refused_and_unknown_commands_unsupported():
+    # PX4 SITL: ACCEPTED, the mode stays Hold, and a STATUSTEXT says the mode is not available.
     f = make_flight()
     for main in (1, 2, 3, 5, 7):
-        assert f.command(cmd(SET_MODE, 1, main, 0)) is MavResult.TEMPORARILY_REJECTED
-    assert f.command(cmd(SET_MODE, 1, 4, 4)) is MavResult.TEMPORARILY_REJECTED
+        assert f.command(cmd(SET_MODE, 1, main, 0)) is MavResult.ACCEPTED
+        assert f.ap.mode is FlightMode.HOLD
+    assert f.command(cmd(SET_MODE, 1, 4, 4)) is MavResult.ACCEPTED
+    texts = [getattr(e, "text", "") for e in f.events]
+    assert "Switching to Position is currently not available: no manual control input" in texts
+    assert "Switching to Mission is currently not available: no valid mission available" in texts
     assert f.command(cmd(SET_MODE, 1, 9, 0)) is MavResult.UNSUPPORTED
     assert f.command(cmd(31000)) is MavResult.UNSUPPORTED
     assert f.ap.mode is FlightMode.HOLD
