@@ -10,7 +10,9 @@ right type is stored, out of range or not, and ``raw`` returns it as stored (the
 The mock's own modules read ``get``/``get_int``, which return the value constrained to the documented range
 (a non-finite float: the default), so a bad value cannot break the simulation; ``out_of_range`` lists the
 parameters where the two differ. Only what cannot be stored at all is refused with ``ParamError``: an
-unknown name, a non-number, a fractional value for an INT32 parameter.
+unknown name, a non-number, a fractional value for an INT32 parameter. Boot-time values (mock.yaml,
+``--param``) are checked strictly instead (``strict=True``: finite and in range), since a value out of range
+there is a typo in a file the user controls, better named at start than silently clamped.
 """
 
 from __future__ import annotations
@@ -105,13 +107,18 @@ def spec(name: str) -> ParamSpec:
         raise ParamError(f"unknown parameter {name!r}") from None
 
 
-def check_value(s: ParamSpec, value: float) -> float | int:
+def check_value(s: ParamSpec, value: float, strict: bool = False) -> float | int:
     """The value as stored (int for INT32), or ParamError when it cannot be stored at all.
 
-    No range check: PX4 stores out-of-range values too (see ``constrained`` for what the mock uses).
+    No range check unless ``strict``: PX4 stores out-of-range values too (see ``constrained`` for what the
+    mock uses). ``strict`` also refuses non-finite values and values outside the range.
     """
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ParamError(f"{s.name}: expected a number, got {value!r}")
+    if strict and not math.isfinite(value):
+        raise ParamError(f"{s.name}: must be finite, got {value}")
+    if strict and not s.minimum <= value <= s.maximum:
+        raise ParamError(f"{s.name}: {value} outside [{s.minimum:g}, {s.maximum:g}]")
     if s.type is ParamType.INT32:
         if not math.isfinite(value) or float(value) != float(int(value)):
             raise ParamError(f"{s.name}: INT32 parameter, got {value}")
@@ -135,7 +142,7 @@ class ParamStore:
             s.name: (int(s.default) if s.type is ParamType.INT32 else float(s.default)) for s in PARAM_TABLE
         }
         for name, value in (overrides or {}).items():
-            self.set(name, value)
+            self.set(name, value, strict=True)
 
     def __len__(self) -> int:
         return len(PARAM_TABLE)
@@ -180,8 +187,9 @@ class ParamStore:
             raise ParamError(f"parameter index {index} outside 0..{len(PARAM_TABLE) - 1}")
         return PARAM_TABLE[index]
 
-    def set(self, name: str, value: float) -> float | int:
-        """Store (any number of the right type, as PX4); return the stored value. Refusals leave the old value."""
-        stored = check_value(spec(name), value)
+    def set(self, name: str, value: float, strict: bool = False) -> float | int:
+        """Store (any number of the right type, as PX4; ``strict``: finite and in range only); return the
+        stored value. Refusals leave the old value."""
+        stored = check_value(spec(name), value, strict)
         self._values[name] = stored
         return stored

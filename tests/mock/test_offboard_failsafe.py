@@ -17,6 +17,7 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
+from sitl_mock.autopilot import HEALTH_CHECK_PERIOD_S
 from sitl_mock.autopilot import FlightMode as MockMode
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
@@ -56,7 +57,8 @@ async def failsafe() -> None:
         last = ap.last_setpoint_us
         assert last is not None
         assert switch.mode is MockMode.LAND
-        assert LOSS_T_S * 1e6 < switch.time_us - last <= LOSS_T_S * 1e6 + mock.tick_us
+        # Commander notices the loss at its next 10 Hz health check (autopilot.HEALTH_CHECK_PERIOD_S).
+        assert LOSS_T_S * 1e6 < switch.time_us - last <= (LOSS_T_S + HEALTH_CHECK_PERIOD_S) * 1e6 + mock.tick_us
         # The switch came from the loss timer after the client was gone, not from anything it did. (Measured
         # on the mock's clock: a wall-time bound from after destroy() flaked under load, since the last
         # setpoint can precede destroy() by a 50 ms streaming period plus destroy()'s own latency.)

@@ -38,14 +38,25 @@ def test_that_the_table_has_the_parameters_the_issue_names():
     assert all(len(n) <= 16 for n in names)
 
 
-@pytest.mark.parametrize(("name", "value"), [("COM_OBL_RC_ACT", 2.5), ("COM_OBL_RC_ACT", 8), ("MPC_THR_HOVER", 0.95),
-                                             ("MIS_TAKEOFF_ALT", math.nan), ("NOPE", 1.0)])
-def test_that_a_bad_parameter_set_is_refused_and_leaves_the_value(name, value):
+@pytest.mark.parametrize(("name", "value"), [("COM_OBL_RC_ACT", 2.5), ("NOPE", 1.0), ("COM_OBL_RC_ACT", math.nan)])
+def test_that_a_parameter_set_that_cannot_be_stored_is_refused_and_leaves_the_value(name, value):
     store = ParamStore()
     before = {s.name: store.raw(s.name) for s in store}
     with pytest.raises(ParamError):
         store.set(name, value)
     assert before == {s.name: store.raw(s.name) for s in store}
+
+
+@pytest.mark.parametrize(("name", "value", "used"), [("COM_OBL_RC_ACT", 42, 7), ("MPC_THR_HOVER", 0.95, 0.8),
+                                                     ("MIS_TAKEOFF_ALT", math.nan, 2.5)])
+def test_that_an_out_of_range_set_is_stored_as_px4_stores_it_and_used_constrained(name, value, used):
+    store = ParamStore()
+    store.set(name, value)
+    raw = store.raw(name)
+    assert raw == value or (math.isnan(raw) and math.isnan(value))
+    assert store.get(name) == used and store.out_of_range() == [name]
+    with pytest.raises(ParamError, match="outside"):  # at boot (mock.yaml, --param) the range is enforced
+        ParamStore({name: 1e6})
 
 
 def test_that_int_parameters_go_bytewise_on_the_wire_like_px4():
@@ -142,7 +153,7 @@ def test_that_set_message_interval_changes_stops_and_restores_a_stream():
 def test_that_the_heartbeat_carries_px4_identity_and_mode():
     f = make_flight(air=True)
     hb = heartbeat(f.ap).fields
-    assert (hb["type"], hb["autopilot"], hb["base_mode"]) == (2, 12, 129)
+    assert (hb["type"], hb["autopilot"], hb["base_mode"]) == (2, 12, 157)  # Hold armed: AUTO|GUIDED|STABILIZE
     assert hb["custom_mode"] == FlightMode.HOLD.custom_mode == (4 << 16) | (3 << 24)
 
 

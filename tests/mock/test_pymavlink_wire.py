@@ -51,8 +51,8 @@ async def modes() -> None:
             seen: list[str] = []
 
             async def expect(name: str, after: float) -> None:
-                # The heartbeat right after the change, long before the next 1 Hz one.
-                hb = await gcs.wait_for("HEARTBEAT", lambda m: oracle(m) == name, 0.5, after=after)
+                # The next 1 Hz heartbeat (PX4 sends none extra on a change): within 1 s of mock time.
+                hb = await gcs.wait_for("HEARTBEAT", lambda m: oracle(m) == name, 1.0 / SPEED + 0.5, after=after)
                 assert hb is not None
                 await eventually(tel.flight_mode, lambda m: FlightMode(m).name == ORACLE_TO_MAVSDK[name], 3.0,
                                  f"MAVSDK shows {ORACLE_TO_MAVSDK[name]}")
@@ -60,14 +60,17 @@ async def modes() -> None:
 
             ack = await gcs.command_long(400, 1.0)
             assert ack.result == 0 and (ack.target_system, ack.target_component) == (255, 190)
-            assert (await gcs.wait_for("HEARTBEAT", lambda m: m.base_mode & 128, 0.5)).base_mode & 1
+            armed_hb = await gcs.wait_for("HEARTBEAT", lambda m: m.base_mode & 128, 1.0 / SPEED + 0.5)
+            assert armed_hb.base_mode == 157  # PX4 in Hold: CUSTOM | AUTO | GUIDED | STABILIZE | ARMED
             t = time.monotonic()
             assert (await gcs.command_long(22)).result == 0
             await expect("TAKEOFF", t)
             await mock.wait_until(lambda: mock.autopilot.mode is MockMode.HOLD, 5.0, "takeoff complete")
             await expect("LOITER", t)
-            # Offboard: refused without a stream, accepted with one.
-            assert (await gcs.command_long(176, 1, 6, 0)).result == 1  # TEMPORARILY_REJECTED
+            # Offboard without a stream: ACCEPTED but the mode stays Hold (PX4 SITL); with one it switches.
+            assert (await gcs.command_long(176, 1, 6, 0)).result == 0
+            await gcs.wait_for("STATUSTEXT", lambda m: "Offboard is currently not available" in m.text, 1.0)
+            assert mock.autopilot.mode is MockMode.HOLD
             async def stream() -> None:
                 while True:  # a live setpoint stream at 20 Hz, like MAVSDK's
                     gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5))
@@ -84,7 +87,8 @@ async def modes() -> None:
                 with contextlib.suppress(asyncio.CancelledError):
                     await streamer
             t = time.monotonic()
-            assert (await gcs.command_long(176, 1, 3, 0)).result == 1  # POSCTL needs a pilot
+            assert (await gcs.command_long(176, 1, 3, 0)).result == 0  # POSCTL needs a pilot: ACCEPTED, no change
+            assert mock.autopilot.mode is MockMode.OFFBOARD
             assert (await gcs.command_long(20)).result == 0
             await expect("RTL", t)
             t = time.monotonic()
@@ -145,8 +149,9 @@ async def bad_input() -> None:
             assert ap.armed and mock.stats.not_for_us == 1
             stats = mock.codec.stats
             assert stats.bad_frames >= 50 and stats.unknown_ids >= 1  # junk may also look like unknown ids
-            assert ap.counters.rejected_setpoints == len(bad_setpoints)
-            assert ap.last_setpoint_us is None  # nothing reached the offboard path, let alone the physics
+            # The NaN position target is rejected; the attitude targets are applied as PX4 applies them (outside
+            # Offboard they reach nothing), each counted.
+            assert ap.counters.rejected_setpoints == 1 and ap.counters.bad_setpoints == 5
             # Still answering, still flying level in Hold, with finite state.
             assert (await gcs.command_long(400, 1.0)).result == 0
             st = mock.state
@@ -155,15 +160,16 @@ async def bad_input() -> None:
             sys_status = await gcs.wait_for("SYS_STATUS", lambda m: m.errors_comm >= 52, 2.0)
             assert sys_status is not None
 
-            # In offboard, a stream of NaN setpoints does not keep offboard alive.
+            # In offboard, a stream of NaN-position setpoints does not keep offboard alive.
             gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5))
             assert (await gcs.command_long(176, 1, 6, 0)).result == 0
             last = ap.last_setpoint_us
             t0 = time.monotonic()
             while ap.mode is MockMode.OFFBOARD and time.monotonic() - t0 < 2.0:
-                gcs.send(gcs.mav.set_attitude_target_encode(0, 1, 1, 7, [NAN, 0, 0, 0], 0, 0, 0, 0.5))
+                gcs.send(gcs.mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0b110111000111, 0, 0, 0, NAN,
+                                                                      0, 0, 0, 0, 0, 0, 0))
                 await asyncio.sleep(0.02)
-            assert ap.mode is MockMode.HOLD  # COM_OBL_RC_ACT 0 (Position) without RC: Hold
+            assert ap.mode is MockMode.RTL  # COM_OBL_RC_ACT 0 (Position) without RC: PX4 falls back to Return
             assert ap.last_setpoint_us == last
         finally:
             assert gcs.transport is not None
@@ -222,15 +228,16 @@ async def services() -> None:
             ack = await gcs.wait_for("COMMAND_ACK", lambda m: m.command == 192, after=t)
             assert ack.result == 0
             await mock.wait_until(lambda: abs(mock.state.position_ned_m[0] - 3.0) < 0.2, 5.0, "reposition")
-            # Parameters: the whole list, and a set with the wrong type refused (the old value comes back).
+            # Parameters: the whole list; a set with the wrong type gets PARAM_ERROR TYPE_MISMATCH (PX4 main) and
+            # the value stays; one of the right type is stored and echoed.
             t = time.monotonic()
             gcs.send(gcs.mav.param_request_list_encode(1, 1))
             await gcs.wait_for("PARAM_VALUE", lambda m: m.param_index == len(mock.params) - 1, after=t)
             assert len({m.param_id for m in gcs.of_type("PARAM_VALUE")}) == len(mock.params)
             t = time.monotonic()
             gcs.send(gcs.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", 0.5, 6))  # REAL32 sent as INT32
-            pv = await gcs.wait_for("PARAM_VALUE", lambda m: m.param_id == "MPC_LAND_SPEED", after=t)
-            assert pv.param_value == pytest.approx(0.7) and mock.params.get("MPC_LAND_SPEED") == pytest.approx(0.7)
+            err = await gcs.wait_for("PARAM_ERROR", lambda m: m.param_id == "MPC_LAND_SPEED", after=t)
+            assert err.error == 7 and mock.params.get("MPC_LAND_SPEED") == pytest.approx(0.7)
             t = time.monotonic()
             gcs.send(gcs.mav.param_set_encode(1, 1, b"MPC_LAND_SPEED", 0.5, 9))
             pv = await gcs.wait_for("PARAM_VALUE", lambda m: m.param_id == "MPC_LAND_SPEED", after=t)
