@@ -109,6 +109,7 @@ HEARTBEAT_WALL_PERIOD_S = 1.0  # longest wall-time gap between heartbeats (MAVSD
 # change up to 1 s late. True sends one more at once (a test that wants speed may set it).
 HEARTBEAT_ON_CHANGE = False
 MISSION_CURRENT_PERIOD_S = 1.0  # PX4's mission manager repeats MISSION_CURRENT at 1 Hz (and sends it on change)
+MISSION_REACHED_REPEATS = 10  # ... and the last MISSION_ITEM_REACHED with it this many more times
 MAV_CMD_MISSION_START = 300
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 UID = 0x4D4F434B  # "MOCK", AUTOPILOT_VERSION.uid
@@ -245,6 +246,8 @@ class MockRuntime:
         self.missions = MissionProtocol()
         self._ftp = FtpServer()
         self._next_mission_current_us = 0
+        self._last_reached: int | None = None
+        self._reached_repeats = 0
 
     # ----------------------------------------------------------------- lifecycle
     async def start(self) -> None:
@@ -403,6 +406,10 @@ class MockRuntime:
         if t_us >= self._next_mission_current_us:
             self._next_mission_current_us = t_us + round(MISSION_CURRENT_PERIOD_S * 1e6)
             self._broadcast(self._mission_current())
+            if self._last_reached is not None and self._reached_repeats < MISSION_REACHED_REPEATS:
+                # PX4 repeats the last MISSION_ITEM_REACHED with MISSION_CURRENT, 10 more times.
+                self._reached_repeats += 1
+                self._broadcast(OutMsg("MISSION_ITEM_REACHED", {"seq": self._last_reached}))
 
     def _heartbeat_needs_wall_guard(self) -> bool:
         """True when the boot-clock heartbeat stream is slower in wall time than HEARTBEAT_WALL_PERIOD_S
@@ -502,6 +509,7 @@ class MockRuntime:
                 self.missions.current_seq = ev.seq
                 self._broadcast(self._mission_current())
             elif isinstance(ev, MissionReached):
+                self._last_reached, self._reached_repeats = ev.seq, 0
                 self._broadcast(OutMsg("MISSION_ITEM_REACHED", {"seq": ev.seq}))
 
     def _send_statustext(self, severity: int, text: str, links: Sequence[UdpLink] | None = None) -> None:
@@ -692,6 +700,7 @@ class MockRuntime:
         if mp.changed:
             mp.changed = False
             if self.autopilot.mission != mp.mission:
+                self._last_reached = None  # PX4 forgets the last reached item with a new mission
                 self.autopilot.set_mission(mp.mission, mp.current_seq)
         for r in out:
             fields = dict(r.fields)

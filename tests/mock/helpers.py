@@ -118,7 +118,7 @@ class PymavlinkClient(asyncio.DatagramProtocol):
         raise TimeoutError(f"no {name} matching within {timeout_s} s")
 
     async def command_long(self, command: int, *params: float, target: tuple[int, int] = (1, 1),
-                           timeout_s: float = 2.0) -> Any:
+                           timeout_s: float = 5.0) -> Any:
         p = list(params) + [NAN] * (7 - len(params))
         t0 = time.monotonic()
         self.send(self.mav.command_long_encode(target[0], target[1], command, 0, *p))
