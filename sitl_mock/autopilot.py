@@ -65,7 +65,7 @@ FORCE_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming/
 TAKEOFF_ACCEPT_M = 0.3  # takeoff is complete within this height of its target
 RTL_LAND_RADIUS_M = 0.5  # return's horizontal leg is done this close to home
 # PX4's commander runs its health checks (which notice a lost offboard stream) every 100 ms; the failsafe acts
-# on the next commander cycle. Tests may set it to 0 (checked every tick).
+# on the next commander cycle. 0 checks every tick (``Autopilot.health_check_period_s`` overrides it).
 HEALTH_CHECK_PERIOD_S = 0.1
 # A STATUSTEXT about bad-but-applied offboard setpoints goes out at the first one and then at most this often.
 BAD_SETPOINT_REPORT_PERIOD_S = 5.0
@@ -308,6 +308,7 @@ class Autopilot:
         self._mode_after_disarm = FlightMode.HOLD
         self._takeoff_alt_z: float = math.nan  # requested takeoff altitude (NED z), NaN: MIS_TAKEOFF_ALT
         self._next_health_check_us = time_us
+        self.health_check_period_s = HEALTH_CHECK_PERIOD_S  # per instance, for a fidelity switch or a test
         self._offboard_lost = False
         self._bad_reported_us: int | None = None
         self._bad_reported_count = 0
@@ -821,7 +822,7 @@ class Autopilot:
     def _health_check_due(self, now_us: int) -> bool:
         if now_us < self._next_health_check_us:
             return False
-        period_us = round(HEALTH_CHECK_PERIOD_S * 1e6)
+        period_us = round(self.health_check_period_s * 1e6)
         self._next_health_check_us = now_us + period_us if period_us > 0 else now_us
         return True
 

@@ -357,7 +357,7 @@ def test_that_bad_setpoints_are_applied_like_px4_and_counted_in_the_report_and_s
 
 # ---------------------------------------------------------------- 8. offboard loss with COM_OBL_RC_ACT 0
 def test_that_offboard_loss_with_the_default_action_returns_lands_and_disarms():
-    f = make_flight(air=True, height_m=5.0)
+    f = make_flight(air=True, height_m=10.0)  # the default scenario's start, 10 m above the target
     hover = HOVER_TARGET
     f.ap.offer_attitude_target(hover, f.time_us)
     f.command(cmd(176, 1, 6, 0))
@@ -367,7 +367,9 @@ def test_that_offboard_loss_with_the_default_action_returns_lands_and_disarms():
     t = f.run_until(lambda f: not f.ap.armed, 40.0)
     total_s = (f.time_us - stop) / 1e6
     assert f.state.on_ground and f.touchdowns == 1
-    # PX4 SITL (issue table): Return, then disarmed 16.4 s after the loss; the mock from 5 m:
+    # PX4 SITL (issue table): Return, then disarmed 16.4 s after the loss. The mock from 10 m: 18.2 s (no climb:
+    # the cone rule keeps the current altitude at home; Land's speeds; land detector; COM_DISARM_LAND).
+    print(f"offboard loss (COM_OBL_RC_ACT 0) -> disarmed {total_s:.2f} s")
     assert total_s == pytest.approx(16.4, rel=0.2), (total_s, t)
 
 
@@ -399,6 +401,7 @@ async def loss_latency(tmp: Path) -> None:
     # PX4 SITL: 1.93 s from the loss and 0.85 s from its STATUSTEXT to the mode MAVSDK sees (COM_OF_LOSS_T 1 s
     # + commander's 10 Hz check + the wait for the 1 Hz heartbeat). With the stream cut just after a heartbeat
     # the mock is in the same phase:
+    print(f"offboard loss -> Land seen {loss_to_seen:.3f} s, STATUSTEXT -> seen {text_to_seen:.3f} s")
     assert loss_to_seen == pytest.approx(1.93, rel=0.2)
     assert text_to_seen == pytest.approx(0.85, rel=0.2)
 
@@ -421,6 +424,7 @@ async def arm_latency(tmp: Path) -> None:
             close(gcs)
     text = next(t for t, m in sent_by_mock(tlog, mock, "STATUSTEXT") if m.text.startswith("Armed"))
     seen = next(t for t, m in sent_by_mock(tlog, mock, "HEARTBEAT") if m.base_mode & 128)
+    print(f"armed STATUSTEXT -> armed heartbeat {(seen - text) / 1e6:.3f} s")
     assert (seen - text) / 1e6 == pytest.approx(1.0, rel=0.2)  # PX4 SITL: 1.0 s
 
 
