@@ -148,7 +148,8 @@ def test_that_offboard_is_refused_without_a_live_stream_and_accepted_with_one():
     (4, FlightMode.LAND), (5, FlightMode.HOLD), (42, FlightMode.RTL),
 ])
 def test_that_offboard_loss_switches_to_com_obl_rc_act_within_com_of_loss_t_plus_a_health_check(action, expected):
-    f = make_flight(air=True, COM_OBL_RC_ACT=action, COM_OF_LOSS_T=0.5)
+    f = make_flight(air=True, COM_OF_LOSS_T=0.5)
+    f.ap.params.set("COM_OBL_RC_ACT", action)  # as PARAM_SET stores it (42 is out of range: stored too)
     f.ap.offer_attitude_target(HOVER_ATT, f.time_us)
     assert f.command(cmd(SET_MODE, 1, 6, 0)) is MavResult.ACCEPTED
     f.run(1.0, each=stream_attitude(HOVER_ATT))
