@@ -1,30 +1,38 @@
-"""The mock autopilot's state machine: modes, arming, offboard and its loss failsafe, auto-disarm.
+"""The mock autopilot's state machine: modes, arming, offboard and its loss failsafe, missions, auto-disarm.
 
 Pure: it takes decoded requests and the vehicle's true state with a time stamp (µs of the mock's boot
 clock) and returns values — a MAV_RESULT for a command, accepted/rejected for a setpoint, a
-``VehicleCommand`` for the physics each tick — and queues ``StatusText`` and ``ModeChange`` events for the
-I/O shell to send. No sockets, no clocks.
+``VehicleCommand`` for the physics each tick — and queues ``StatusText``, ``ModeChange``, ``MissionCurrent``
+and ``MissionReached`` events for the I/O shell to send. No sockets, no clocks.
 
-PX4 behaviour imitated (from PX4's commander/navigator docs and sources, re-implemented):
-- boots disarmed in Hold (AUTO_LOITER); arming only on the ground, in Hold, Takeoff or Offboard, unless
-  forced with param2 = 21196; disarming only when landed, unless forced;
-- Takeoff climbs to MIS_TAKEOFF_ALT above home at MPC_TKO_SPEED, then switches to Hold; Land descends at
-  MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, at MPC_LAND_SPEED below MPC_LAND_ALT2 (linear between); Return
-  climbs to RTL_RETURN_ALT, flies home at MPC_XY_CRUISE and lands; DO_REPOSITION flies to the point in Hold;
-- Offboard is entered only while setpoints arrive (the last valid one younger than COM_OF_LOSS_T), else
-  TEMPORARILY_REJECTED; once the stream stops for COM_OF_LOSS_T the COM_OBL_RC_ACT action runs. Actions
-  that need a pilot's sticks (0 Position, 1 Altitude, 2 Manual) fall back to Hold: the mock has no RC;
+PX4 behaviour imitated (from PX4's commander/navigator/mavlink sources, re-implemented):
+- boots disarmed in Hold (AUTO_LOITER); arming only on the ground, in Hold, Takeoff, Mission (with a
+  mission) or Offboard (with a live stream), unless forced with param2 = 21196; disarming only when landed,
+  unless forced;
+- Takeoff is accepted armed or not (disarmed it waits for the arm); its altitude is param7 AMSL, NaN =
+  MIS_TAKEOFF_ALT above the vehicle, one below the vehicle is clamped to it ("Already higher than takeoff
+  altitude": done at once, Hold, a landed vehicle stays down and COM_DISARM_PRFLT disarms it); climbs at
+  MPC_TKO_SPEED, then Hold. Land descends at MPC_Z_V_AUTO_DN above MPC_LAND_ALT1, at MPC_LAND_SPEED below
+  MPC_LAND_ALT2 (linear between); Return climbs to PX4's cone-limited return altitude, flies home at
+  MPC_XY_CRUISE and lands; DO_REPOSITION flies to the point in Hold; Mission flies the uploaded items;
+- a mode whose requirement is missing (Offboard without a live stream, stick modes without RC, Mission
+  without a mission) is ACCEPTED and not entered, with "Switching to X is currently not available" (PX4
+  SITL measured);
+- the offboard stream is checked at commander's 10 Hz (``HEALTH_CHECK_PERIOD_S``); once it has stopped for
+  COM_OF_LOSS_T the COM_OBL_RC_ACT action runs at once: 3 Return, 4 Land, 5 Hold, 6/7 disarm, and 0/1/2
+  (and out-of-range values) Return — PX4's fallback chain without RC;
 - the three-stage land detector (``land_detector``) and auto-disarm COM_DISARM_LAND after landing
   (COM_DISARM_PRFLT after an arm without takeoff);
-- after any disarm the mode reverts to the last mode the user chose that does not prevent arming (Hold or
-  Offboard; Land, Return and Takeoff are never kept), as PX4's ``UserModeIntention::onDisarm`` does: a
-  vehicle that landed in Offboard stays in Offboard. The offboard-loss failsafe acts only while armed;
+- after any disarm the mode reverts to the last mode the user chose that does not prevent arming (Hold,
+  Mission or Offboard; Land, Return and Takeoff are never kept), as PX4's ``UserModeIntention::onDisarm``
+  does: a vehicle that landed in Offboard stays in Offboard. The offboard-loss failsafe acts only while armed;
 - location commands (takeoff, land, reposition) take a global frame only: other COMMAND_INT frames are
   DENIED, as are latitudes/longitudes out of range (PX4 main answers COMMAND_UNSUPPORTED_MAV_FRAME for the
   frames, a result pymavlink 2.4.50's common.xml does not have);
-- modes that need RC or a mission (Manual, Stabilized, Acro, Altitude, Position, Mission) are refused.
-Setpoints carrying NaN/inf, a zero or non-unit quaternion or thrust outside 0..1 are rejected (checks in
-``sitl_mock.setpoints``) and counted; they neither reach the physics nor refresh the offboard timer.
+- HEARTBEAT.base_mode from PX4's control-mode flags (``base_mode``).
+Attitude setpoints with bad numbers are applied as PX4 applies them (``sitl_mock.setpoints``: saturated
+thrust, no attitude torque for a NaN attitude), counted in ``counters.bad_setpoints`` and reported in a
+STATUSTEXT; only what PX4 also ignores is rejected (it neither reaches the physics nor refreshes the timer).
 """
 
 from __future__ import annotations
@@ -618,6 +626,7 @@ class Autopilot:
     def set_mission(self, items: tuple[MissionItem, ...], current_seq: int = 0) -> None:
         """A new mission (from the mission protocol); flying restarts at ``current_seq``."""
         self.mission = items
+        self._mis_speed_m_s = None
         self.set_mission_current(current_seq)
 
     def set_mission_current(self, seq: int) -> None:
@@ -666,9 +675,9 @@ class Autopilot:
             return None
         return self._ned_z_of(it.alt_m, 3 if it.frame in RELATIVE_FRAMES else 0)
 
-    def _advance(self, reached: bool = True) -> None:
-        if reached:
-            self._events.append(MissionReached(self.mission_seq))
+    def _advance(self) -> None:
+        """The current item is done: report it and go on to the next (or finish)."""
+        self._events.append(MissionReached(self.mission_seq))
         if self.mission_seq + 1 < len(self.mission):
             self.mission_seq += 1
             self._events.append(MissionCurrent(self.mission_seq))

@@ -7,7 +7,9 @@ conventions here, so the autopilot sees one form for COMMAND_LONG and COMMAND_IN
 NaN sent as an integer) or a COMMAND_LONG with INT32_MAX in params 5 and 6 is flagged in
 ``InCommand.wire_error`` for the shell to answer DENIED. It never raises on input: bad CRCs, truncated frames, junk
 bytes, unknown message ids and messages whose fields pymavlink cannot unpack are counted in
-``DecodeStats`` and dropped. Each datagram is parsed with a fresh parser state, so a truncated frame cannot
+``DecodeStats`` and dropped. Mission-protocol messages arrive as ``InMission`` (MISSION_ITEM(_INT) already
+turned into a ``mission.MissionItem``), FILE_TRANSFER_PROTOCOL as ``InFtp``; STATUSTEXT goes out in PX4's
+50-byte chunks (``statustext_frames``). Each datagram is parsed with a fresh parser state, so a truncated frame cannot
 swallow the start of the next datagram.
 
 ``UdpLink`` is an asyncio ``DatagramProtocol``: no ``mavutil``, no polling, no threads. A link either sends

@@ -6,7 +6,8 @@ Behaviour read from PX4's ``mavlink_mission.cpp`` (re-implemented, not copied):
   and the new mission replaces the old (current item 0). A count of 0 clears and is ACKed at once; more than
   ``MAX_ITEMS`` is NO_SPACE; an item out of sequence is asked for again; an item the mock cannot fly is
   refused with MISSION_ACK UNSUPPORTED (PX4: MAV_MISSION_UNSUPPORTED for an unknown NAV command) and ends the
-  transfer, the old mission kept. A second MISSION_COUNT from the same partner restarts the transfer.
+  transfer, the old mission kept; so does a positioned item in a non-global frame (UNSUPPORTED_FRAME) or
+  with a latitude/longitude off the globe (INVALID_PARAM5_X / INVALID_PARAM6_Y). A second MISSION_COUNT from the same partner restarts the transfer.
 - download: MISSION_REQUEST_LIST → MISSION_COUNT; MISSION_REQUEST_INT / MISSION_REQUEST (seq) →
   MISSION_ITEM_INT / MISSION_ITEM; the client's MISSION_ACK ends it. A sequence number out of range is
   answered with MISSION_ACK INVALID_SEQUENCE.
@@ -36,6 +37,8 @@ UNSUPPORTED_FRAME = 2
 UNSUPPORTED = 3
 NO_SPACE = 4
 INVALID_SEQUENCE = 13
+INVALID_PARAM5_X = 15
+INVALID_PARAM6_Y = 16
 
 # MAV_CMD values the mission flight knows.
 NAV_WAYPOINT = 16
@@ -150,6 +153,10 @@ class MissionProtocol:
         if item.frame not in GLOBAL_FRAMES | {MAV_FRAME_MISSION} and item.command in NAV_COMMANDS:
             self._upload = None
             return [self._ack(src, UNSUPPORTED_FRAME, up.mission_type)]
+        if item.frame in GLOBAL_FRAMES and (abs(item.lat_deg) > 90.0 or abs(item.lon_deg) > 180.0):
+            self._upload = None  # PX4: INVALID_PARAM5_X / PARAM6_Y for a position off the globe
+            return [self._ack(src, INVALID_PARAM5_X if abs(item.lat_deg) > 90.0 else INVALID_PARAM6_Y,
+                              up.mission_type)]
         up.items.append(item)
         if len(up.items) < up.count:
             return [self._request(up, len(up.items))]

@@ -512,9 +512,9 @@ class MockRuntime:
                 self._last_reached, self._reached_repeats = ev.seq, 0
                 self._broadcast(OutMsg("MISSION_ITEM_REACHED", {"seq": ev.seq}))
 
-    def _send_statustext(self, severity: int, text: str, links: Sequence[UdpLink] | None = None) -> None:
-        for frame in self.codec.statustext_frames(severity, text):
-            self._send_frame(frame, "STATUSTEXT", links)
+    def _send_statustext(self, severity: int, text: str) -> None:
+        for frame in self.codec.statustext_frames(severity, text):  # PX4's 50-byte chunks
+            self._send_frame(frame, "STATUSTEXT")
 
     def _mission_current(self) -> OutMsg:
         # PX4: total is UINT16_MAX without a mission; mission_state 1 = no mission, 2 not started, 3 active,

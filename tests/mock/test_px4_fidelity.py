@@ -196,6 +196,10 @@ def test_that_the_mission_protocol_uploads_downloads_and_refuses_like_px4():
     mp.on_count(gcs, 1, 0)
     assert mp.on_item(gcs, item(0, 31337), True)[0].fields["type"] == UNSUPPORTED
     assert len(mp.mission) == 2  # a failed upload keeps the old mission
+    mp.on_count(gcs, 1, 0)
+    off_globe = MissionItem(0, 6, 16, (0.0, 0.0, 0.0, NAN), 123.0, 8.5, 5.0)
+    assert mp.on_item(gcs, off_globe, True)[0].fields["type"] == 15  # INVALID_PARAM5_X
+    assert len(mp.mission) == 2
     assert mp.on_clear_all(gcs, 0)[0].fields["type"] == ACCEPTED and mp.mission == ()
 
 
