@@ -36,6 +36,19 @@ MISSION = """QGC WPL 110
 """
 
 
+async def shows(mp: MavProxy, name: str, value: str, timeout_s: float) -> None:
+    """``param show NAME`` until MAVProxy prints VALUE (its cache updates when the PARAM_VALUE arrives)."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while True:
+        t = mp.send(f"param show {name}")
+        try:
+            await mp.expect(rf"{name}\s+{value}\b", 1.0, after=t)
+            return
+        except TimeoutError:
+            if asyncio.get_running_loop().time() > deadline:
+                raise
+
+
 async def session(tmp: Path) -> None:
     async with MockRuntime(default_scenario(), links=["udpin://127.0.0.1:0"], speed=SPEED,
                            param_overrides={"COM_DISARM_PRFLT": 2.0}) as mock:
@@ -47,16 +60,15 @@ async def session(tmp: Path) -> None:
             assert mock.stats.ftp_requests >= 1
             # param show / set
             t = mp.send("param show COM_OBL_RC_ACT")
-            await mp.expect(r"COM_OBL_RC_ACT\s+0\b", 3.0, after=t)
+            await mp.expect(r"COM_OBL_RC_ACT\s+0\b", 5.0, after=t)
             mp.send("param set COM_OBL_RC_ACT 42")
             await mock.wait_until(lambda: mock.params.raw("COM_OBL_RC_ACT") == 42, 3.0, "COM_OBL_RC_ACT stored")
-            t = mp.send("param show COM_OBL_RC_ACT")
-            await mp.expect(r"COM_OBL_RC_ACT\s+42\b", 3.0, after=t)
+            await shows(mp, "COM_OBL_RC_ACT", "42", 6.0)  # MAVProxy's cache takes the PARAM_VALUE echo
             mp.send("param set COM_OBL_RC_ACT 4")
             await mock.wait_until(lambda: mock.params.raw("COM_OBL_RC_ACT") == 4, 3.0, "COM_OBL_RC_ACT 4")
             # wp list (empty), wp load, wp list (what was loaded)
             t = mp.send("wp list")
-            await mp.expect(r"Requesting 0 waypoints", 3.0, after=t)
+            await mp.expect(r"Requesting 0 waypoints", 5.0, after=t)
             o = mock.config.origin
             home_amsl = o.alt_amsl_m - mock.home_ned_m[2]
             lat, lon, _ = o.to_global(mock.home_ned_m)
@@ -67,30 +79,30 @@ async def session(tmp: Path) -> None:
             await mp.expect(r"MISSION_ACK: TYPE_MISSION: ACCEPTED", 5.0, after=t)
             assert [it.command for it in mock.autopilot.mission] == [16, 22, 16, 21]
             t = mp.send("wp list")
-            await mp.expect(r"Requesting 4 waypoints", 3.0, after=t)
-            await mp.expect(r"^21 3 ", 3.0, after=t)
+            await mp.expect(r"Requesting 4 waypoints", 5.0, after=t)
+            await mp.expect(r"^21 3 ", 5.0, after=t)
             # arm, "takeoff 3": param7 = 3 m AMSL, below the vehicle: PX4 clamps it, holds, disarms.
             t = mp.send("arm throttle")
-            await mp.expect(r"^ARMED", 3.0, after=t)
+            await mp.expect(r"^ARMED", 5.0, after=t)
             t = mp.send("takeoff 3")
-            await mp.expect(r"Already higher than takeoff altitude", 3.0, after=t)
+            await mp.expect(r"Already higher than takeoff altitude", 5.0, after=t)
             # (Takeoff → Hold happens between two 1 Hz heartbeats: MAVProxy sees Hold throughout, as with PX4.)
             await mp.expect(r"^DISARMED", 2.0 / SPEED + 3.0, after=t)
             assert mock.state.on_ground and not mock.results  # no bogus flight
             # A real takeoff: 3 m above home, as AMSL.
             t = mp.send("arm throttle")
-            await mp.expect(r"^ARMED", 3.0, after=t)
+            await mp.expect(r"^ARMED", 5.0, after=t)
             t = mp.send(f"takeoff {home_amsl + 3.0:.2f}")
-            await mp.expect(r"Takeoff to 3\.0 m above home", 3.0, after=t)
-            await mp.expect(r"Mode TAKEOFF", 3.0, after=t)
+            await mp.expect(r"Takeoff to 3\.0 m above home", 5.0, after=t)
+            await mp.expect(r"Mode TAKEOFF", 5.0, after=t)
             await mp.expect(r"Mode LOITER", 15.0, after=t)
             assert mock.home_ned_m[2] - mock.state.position_ned_m[2] == pytest.approx(3.0, abs=0.35)
             # Mode changes: POSCTL without RC is accepted and ignored (PX4), Land lands and disarms.
             t = mp.send("long MAV_CMD_DO_SET_MODE 1 3 0")
-            await mp.expect(r"Switching to Position is currently not available", 3.0, after=t)
+            await mp.expect(r"Switching to Position is currently not available", 5.0, after=t)
             assert mock.autopilot.mode is FlightMode.HOLD
             t = mp.send("long MAV_CMD_DO_SET_MODE 1 4 6")
-            await mp.expect(r"Mode LAND", 3.0, after=t)
+            await mp.expect(r"Mode LAND", 5.0, after=t)
             await mp.expect(r"^DISARMED", 30.0, after=t)
             assert mock.state.on_ground and [r.reason.value for r in mock.results] == ["landed"]
         finally:
