@@ -7,7 +7,8 @@ Behaviour read from PX4's ``mavlink_mission.cpp`` (re-implemented, not copied):
   ``MAX_ITEMS`` is NO_SPACE; an item out of sequence is asked for again; an item the mock cannot fly is
   refused with MISSION_ACK UNSUPPORTED (PX4: MAV_MISSION_UNSUPPORTED for an unknown NAV command) and ends the
   transfer, the old mission kept; so does a positioned item in a non-global frame (UNSUPPORTED_FRAME) or
-  with a latitude/longitude off the globe (INVALID_PARAM5_X / INVALID_PARAM6_Y). A second MISSION_COUNT from the same partner restarts the transfer.
+  with a latitude/longitude off the globe (INVALID_PARAM5_X / INVALID_PARAM6_Y). A second MISSION_COUNT
+  from the same partner restarts the transfer.
 - download: MISSION_REQUEST_LIST → MISSION_COUNT; MISSION_REQUEST_INT / MISSION_REQUEST (seq) →
   MISSION_ITEM_INT / MISSION_ITEM; the client's MISSION_ACK ends it. A sequence number out of range is
   answered with MISSION_ACK INVALID_SEQUENCE.

@@ -630,19 +630,25 @@ class MockRuntime:
         return self.autopilot.handle_command(req, self.time_us), []
 
     def _param_read(self, msg: InParamRequestRead, reply: Sequence[UdpLink]) -> None:
+        """PARAM_REQUEST_READ by index (>= 0) or name; PX4 main answers an unknown one with PARAM_ERROR
+        DOES_NOT_EXIST (older PX4 stayed silent and the client timed out)."""
+        if msg.target_system != SYSTEM_ID:
+            self.stats.not_for_us += 1
+            return
         try:
             s = self.params.by_index(msg.index) if msg.index >= 0 else spec(msg.name)
         except ParamError:
-            # PX4 stays silent about parameters it does not have; the client times out.
-            self.stats.param_refusals += 1
+            self._param_error(msg.src.sysid, msg.src.compid, msg.name if msg.index < 0 else "", msg.index, 1,
+                              reply)
             return
         self._broadcast(param_value(s, self.params.raw(s.name), len(self.params), self.params.index_of(s.name)),
                         reply)
 
-    def _param_error(self, msg: InParamSet, error: int, reply: Sequence[UdpLink]) -> None:
+    def _param_error(self, sysid: int, compid: int, name: str, index: int, error: int,
+                     reply: Sequence[UdpLink]) -> None:
         self.stats.param_refusals += 1
-        self._broadcast(OutMsg("PARAM_ERROR", {"target_system": msg.src.sysid, "target_component": msg.src.compid,
-                                               "param_id": msg.name, "param_index": -1, "error": error}), reply)
+        self._broadcast(OutMsg("PARAM_ERROR", {"target_system": sysid, "target_component": compid,
+                                               "param_id": name, "param_index": index, "error": error}), reply)
 
     def _param_set(self, msg: InParamSet, reply: Sequence[UdpLink]) -> None:
         """PARAM_SET as PX4's mavlink_parameters handles it: only for our system id; unknown name → PARAM_ERROR
@@ -654,13 +660,13 @@ class MockRuntime:
         try:
             s = spec(msg.name)
         except ParamError:
-            self._param_error(msg, 1, reply)  # MAV_PARAM_ERROR_DOES_NOT_EXIST
+            self._param_error(msg.src.sysid, msg.src.compid, msg.name, -1, 1, reply)  # DOES_NOT_EXIST
             return
         if msg.param_type not in (ParamType.INT32.value, ParamType.REAL32.value):
-            self._param_error(msg, 6, reply)  # MAV_PARAM_ERROR_TYPE_UNSUPPORTED
+            self._param_error(msg.src.sysid, msg.src.compid, msg.name, -1, 6, reply)  # TYPE_UNSUPPORTED
             return
         if msg.param_type != s.type.value:
-            self._param_error(msg, 7, reply)  # MAV_PARAM_ERROR_TYPE_MISMATCH
+            self._param_error(msg.src.sysid, msg.src.compid, msg.name, -1, 7, reply)  # TYPE_MISMATCH
             return
         try:
             self.params.set(s.name, decode_param_wire(msg.wire_value, msg.param_type))

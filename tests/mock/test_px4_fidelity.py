@@ -163,6 +163,9 @@ async def param_set() -> None:
             gcs.send(gcs.mav.param_set_encode(1, 1, b"MPC_XY_CRUISE", 1.0, 2))  # UINT8: unsupported type
             err = await gcs.wait_for("PARAM_ERROR", lambda m: m.param_id == "MPC_XY_CRUISE", 1.0)
             assert err.error == 6  # TYPE_UNSUPPORTED
+            gcs.send(gcs.mav.param_request_read_encode(1, 1, b"NOPE_NOPE", -1))
+            err = await gcs.wait_for("PARAM_ERROR", lambda m: m.param_id == "NOPE_NOPE", 1.0)
+            assert err.error == 1
             assert not st.of("STATUSTEXT") or all("Param" not in m.text for _, m in st.of("STATUSTEXT"))
         finally:
             close(gcs)
