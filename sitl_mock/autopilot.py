@@ -349,8 +349,11 @@ class Autopilot:
         if self.mode is FlightMode.TAKEOFF:
             return LandedState.TAKEOFF
         rtl_landing = self.mode is FlightMode.RTL and self._rtl_phase is _RtlPhase.LAND
-        if self.mode is FlightMode.LAND or rtl_landing:
+        item = self._current_item_command() if self.mode is FlightMode.MISSION else None
+        if self.mode is FlightMode.LAND or rtl_landing or item == NAV_LAND:
             return LandedState.LANDING
+        if item == NAV_TAKEOFF:
+            return LandedState.TAKEOFF
         return LandedState.IN_AIR
 
     @property
@@ -638,6 +641,11 @@ class Autopilot:
         self._events.append(MissionCurrent(seq))
         if self.mode is FlightMode.MISSION and self.armed:
             self._begin_item()
+
+    def _current_item_command(self) -> int | None:
+        if self._mission_finished or not 0 <= self.mission_seq < len(self.mission):
+            return None
+        return self.mission[self.mission_seq].command
 
     def _mission_flyable(self) -> bool:
         """PX4 needs a valid mission to enter or arm in Mission: here, one with a navigation item."""
