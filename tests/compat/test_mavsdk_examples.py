@@ -23,6 +23,7 @@ from mavsdk.plugins.mission import MissionItem, MissionPlan
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from sitl_mock.cli import default_scenario
+from sitl_mock.mavlink_io import InParamSet
 from sitl_mock.runtime import MockRuntime
 
 pytestmark = pytest.mark.integration
@@ -104,9 +105,10 @@ async def params() -> None:
         names = {p.name for p in all_params.int_params} | {p.name for p in all_params.float_params}
         assert names == {s.name for s in mock.params}
         # An out-of-range value: PX4 stores it and answers at once (no retries, no TIMEOUT).
-        t0 = time.monotonic()
+        sets: list[str] = []
+        mock.input_filter = lambda m: isinstance(m, InParamSet) and bool(sets.append(m.name))
         await param.set_param_int("COM_OBL_RC_ACT", 42)
-        assert time.monotonic() - t0 < 1.0  # one round trip, not MAVSDK's five retries
+        assert sets == ["COM_OBL_RC_ACT"]  # one PARAM_SET: answered the first time, not retried
         assert await param.get_param_int("COM_OBL_RC_ACT") == 42
         assert mock.params.raw("COM_OBL_RC_ACT") == 42 and mock.stats.params_out_of_range == 1
         await param.set_param_float("MPC_XY_CRUISE", 2.0)  # below PX4's documented minimum of 3: stored too

@@ -131,11 +131,19 @@ async def takeoff_below_vehicle(tmp: Path) -> None:
             assert (await gcs.command_long(400, 1.0)).result == 0
             assert (await gcs.command_long(22, 0, 0, 0, 0, 0, 0, 3.0)).result == 0  # MAVProxy's "takeoff 3"
             await gcs.wait_for("STATUSTEXT", lambda m: m.text == "Already higher than takeoff altitude", 2.0)
-            await mock.wait_until(lambda: not mock.autopilot.armed, 2.0 / SPEED + 2.0, "disarmed (PRFLT)")
+            await mock.wait_until(lambda: mock.autopilot.mode is FlightMode.HOLD, 2.0, "Hold")
+            assert mock.autopilot.landed and mock.state.on_ground
+            assert (await gcs.command_long(400, 0.0)).result == 0  # a landed vehicle may be disarmed
+            assert not mock.autopilot.armed
+            # And left alone, COM_DISARM_PRFLT disarms it.
+            assert (await gcs.command_long(400, 1.0)).result == 0
+            assert (await gcs.command_long(22, 0, 0, 0, 0, 0, 0, 3.0)).result == 0
+            await mock.wait_until(lambda: not mock.autopilot.armed, 2.0 / SPEED + 3.0, "disarmed (PRFLT)")
+            disarm = next(c for c in reversed(mock.autopilot.mode_log) if not c.armed)
+            arm = next(c for c in reversed(mock.autopilot.mode_log) if c.armed and c.reason == "arm command")
+            assert disarm.reason == "auto-disarm: no takeoff after arming"
+            assert (disarm.time_us - arm.time_us) / 1e6 == pytest.approx(2.0, abs=0.05)  # COM_DISARM_PRFLT
             assert mock.autopilot.mode is FlightMode.HOLD and mock.state.on_ground
-            t = mock.time_us
-            assert (await gcs.command_long(400, 0.0)).result == 0  # disarming a landed vehicle is allowed
-            assert mock.time_us - t < 1e6
         finally:
             close(gcs)
     assert json.loads(report.read_text()) == []  # no bogus flights
@@ -151,12 +159,10 @@ async def param_set() -> None:
         gcs, st = await connected(mock)
         try:
             raw = struct.unpack("<f", struct.pack("<i", 42))[0]
-            t = asyncio.get_running_loop().time()
             gcs.send(gcs.mav.param_set_encode(1, 1, b"COM_OBL_RC_ACT", raw, 6))
             pv = await gcs.wait_for("PARAM_VALUE", lambda m: m.param_id == "COM_OBL_RC_ACT", 1.0)
             assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 42
             assert mock.params.raw("COM_OBL_RC_ACT") == 42 and mock.params.get_int("COM_OBL_RC_ACT") == 7
-            assert asyncio.get_running_loop().time() - t < 1.0
             gcs.send(gcs.mav.param_set_encode(1, 1, b"NO_SUCH_PARAM", 1.0, 9))
             err = await gcs.wait_for("PARAM_ERROR", lambda m: m.param_id == "NO_SUCH_PARAM", 1.0)
             assert err.error == 1  # DOES_NOT_EXIST
