@@ -58,6 +58,7 @@ async def session(tmp: Path) -> None:
             await mp.expect(r"online system 1", 10.0)
             await mp.expect(r"Received \d+ parameters", 6.0)  # PX4-like FTP NAK: no 5 s FTP timeout first
             assert mock.stats.ftp_requests >= 1
+            assert not [line for _, line in mp.lines if "FTP" in line and "timed out" in line]
             # param show / set
             t = mp.send("param show COM_OBL_RC_ACT")
             await mp.expect(r"COM_OBL_RC_ACT\s+0\b", 5.0, after=t)
