@@ -318,6 +318,8 @@ class Autopilot:
         self._next_health_check_us = time_us
         self.health_check_period_s = HEALTH_CHECK_PERIOD_S  # per instance, for a fidelity switch or a test
         self._offboard_lost = False
+        self.failsafe_active = False  # PX4's vehicle_status.failsafe: set by a failsafe action, cleared by
+        # the user's next mode change or a disarm
         self._bad_reported_us: int | None = None
         self._bad_reported_count = 0
         self._rtl_z = initial.position_ned_m[2]
@@ -380,8 +382,11 @@ class Autopilot:
 
     @property
     def system_status(self) -> int:
-        """MAV_STATE: ACTIVE (4) when armed, STANDBY (3) otherwise."""
-        return 4 if self.armed else 3
+        """MAV_STATE as PX4's heartbeat: CRITICAL (5) when armed with a failsafe action running, ACTIVE (4)
+        when armed, STANDBY (3) otherwise."""
+        if self.armed:
+            return 5 if self.failsafe_active else 4
+        return 3
 
     @property
     def mission_finished(self) -> bool:
@@ -457,6 +462,7 @@ class Autopilot:
 
     def _request_mode(self, mode: FlightMode) -> MavResult:
         if mode is self.mode:
+            self.failsafe_active = False  # the user chose it: a takeover, as PX4 counts a mode selection
             return MavResult.ACCEPTED
         # Modes whose requirement is missing: PX4 SITL (measured) ACKs ACCEPTED and stays in the mode it is in,
         # saying so; the mock does the same rather than TEMPORARILY_REJECTED.
@@ -851,6 +857,7 @@ class Autopilot:
         # PX4 switches on the value as stored, so an out-of-range one takes the switch's default: Position.
         action = self.params.get_raw_int("COM_OBL_RC_ACT")
         self.last_failsafe_us = self._now_us
+        self.failsafe_active = True
         if action in (6, 7):
             self._say(Severity.CRITICAL, "Failsafe activated: no offboard signal, "
                       + ("flight termination" if action == 6 else "disarming"))
@@ -1005,6 +1012,8 @@ class Autopilot:
 
     def _set_mode(self, mode: FlightMode, reason: str, user: bool = False) -> None:
         """Switch modes; ``user``: the user chose it (a command, not a failsafe or a landing)."""
+        if user:
+            self.failsafe_active = False
         if user and mode in (FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.MISSION):
             self._mode_after_disarm = mode
         if mode is self.mode:
@@ -1023,6 +1032,7 @@ class Autopilot:
             self._say(Severity.INFO, f"Armed by {reason}")
         else:
             self._say(Severity.INFO, f"Disarmed by {reason}")
+            self.failsafe_active = False
         self._log(ModeChange(self._now_us, self.mode, armed, reason))
         if armed and self.mode is FlightMode.TAKEOFF:
             self._plan_takeoff()

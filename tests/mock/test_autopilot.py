@@ -156,6 +156,9 @@ def test_that_offboard_loss_switches_to_com_obl_rc_act_within_com_of_loss_t_plus
     last = f.ap.last_setpoint_us
     f.run_until(lambda f: f.ap.mode is not FlightMode.OFFBOARD, 1.0)
     assert f.ap.mode is expected
+    assert f.ap.system_status == 5  # PX4: MAV_STATE_CRITICAL while a failsafe action runs
+    f.command(cmd(SET_MODE, 1, 4, 3))  # the user takes over (Hold)
+    assert f.ap.system_status == 4
     switch = next(e for e in f.ap.mode_log if e.reason == "offboard lost")
     # Commander notices the loss at its next 10 Hz health check.
     assert last is not None and 0.5e6 < switch.time_us - last <= 0.5e6 + 0.1e6 + TICK_US
