@@ -22,7 +22,7 @@ Positions: MISSION_ITEM_INT x/y are degE7 in global frames; the float MISSION_IT
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 MAX_ITEMS = 500  # PX4's dataman holds far more; a landing mission needs a handful
 
@@ -226,7 +226,3 @@ def as_item(seq: int, frame: int, command: int, params: tuple[float, float, floa
     scale = 1e-7 if is_int and frame in GLOBAL_FRAMES else 1.0
     return MissionItem(seq, frame, command, params, x * scale, y * scale, z, autocontinue, mission_type)
 
-
-def with_seq(item: MissionItem, seq: int) -> MissionItem:
-    """A copy renumbered (tests build lists this way)."""
-    return replace(item, seq=seq)
