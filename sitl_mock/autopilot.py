@@ -33,7 +33,9 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 
-from sitl_mock import poscontrol
+from sitl_mock import auto_profiles, poscontrol
+from sitl_mock.auto_profiles import Axis1D
+from sitl_mock.fidelity import Fidelity
 from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.geometry import Vec3, euler_from_quat, is_finite, quat_from_euler
 from sitl_mock.land_detector import LandDetector, LandDetectorInput, LandDetectorParams, LandStage
@@ -184,6 +186,7 @@ class AutopilotConfig:
     vehicle: VehicleParams
     origin: GeoOrigin
     home_ned_m: Vec3
+    fidelity: Fidelity = Fidelity.IDEAL  # PX4: PX4's takeoff and landing profiles (sitl_mock/auto_profiles)
 
 
 @dataclass
@@ -200,6 +203,14 @@ class Counters:
 
 
 _CLIMB_DEMAND_M = 0.3  # a setpoint this far above, or climbing this fast (m/s), lifts a landed vehicle
+
+
+def distance_sensor_m(vp: VehicleParams, v: VehicleState) -> float:
+    """What SIH's downward distance sensor reads: the height of the vehicle's resting point above the
+    ground along the body z axis (0 when standing on the gear), metres."""
+    _, x, y, _ = v.attitude_q
+    cos_tilt = max(0.1, 1.0 - 2.0 * (x * x + y * y))
+    return max(0.0, v.height_m - vp.gear_height_m) / cos_tilt
 
 
 def _demands_climb(v: VehicleState, target: PosTarget) -> bool:
@@ -248,6 +259,13 @@ class Autopilot:
         self._climb_rate_control = True
         # PX4's UserModeIntention: the last user-chosen mode that allows arming, restored on disarm.
         self._mode_after_disarm = FlightMode.HOLD
+        # Fidelity.PX4 profiles: arming time (spool-up), takeoff ramp, vertical trajectory, land descent rate.
+        self._armed_us: int | None = time_us if armed else None
+        self._tko_progress = 0.0
+        self._ztraj: Axis1D | None = None
+        self._vz_sp: Axis1D | None = None
+        self._profile_mode = self.mode
+        self._tick_s = 0.004
         self._log(ModeChange(time_us, self.mode, armed, "boot"))
 
     # ----------------------------------------------------------------- status for telemetry
@@ -504,6 +522,7 @@ class Autopilot:
         """Advance to ``now_us`` with the vehicle's true state; return the command for the physics."""
         self._vehicle = vehicle
         self._now_us = now_us
+        self._tick_s = dt_s
         self._detector.params = self._land_params()
         was = self._detector.stage
         stage = self._detector.update(LandDetectorInput(
@@ -564,6 +583,9 @@ class Autopilot:
 
     def _control(self, v: VehicleState, dt_s: float) -> VehicleCommand:
         _, _, yaw = euler_from_quat(v.attitude_q)
+        px4 = self.config.fidelity is Fidelity.PX4
+        if px4:
+            self._reset_profiles_on_mode_change()
         if not self.armed:
             self._pc = PosControlState()
             self._climb_rate_control = True
@@ -581,6 +603,8 @@ class Autopilot:
                 return VehicleCommand(thrust=sp.thrust, rate_body_rad_s=sp.rate_body_rad_s)
             assert isinstance(sp, PosTarget)
             return self._run_pos(v, sp, dt_s, allow_idle=True)
+        if self.mode is FlightMode.TAKEOFF and px4:
+            return self._takeoff_px4(v, dt_s)
         if self.mode is FlightMode.TAKEOFF:
             tko = self.params.get("MPC_TKO_SPEED")
             target = PosTarget(position_ned_m=self._takeoff_target, yaw_rad=self._hold_yaw,
@@ -602,9 +626,18 @@ class Autopilot:
             return VehicleCommand(thrust=0.0, attitude_q=quat_from_euler(0.0, 0.0, yaw))
         speed = self._hold_speed_m_s or self.params.get("MPC_XY_CRUISE")
         target = PosTarget(position_ned_m=self._hold_target, yaw_rad=self._hold_yaw, max_speed_xy_m_s=speed)
+        if px4 and self._ztraj is not None:  # after a takeoff the climb's smooth trajectory carries on
+            self._ztraj = auto_profiles.track_position(self._ztraj, self._hold_target[2], self._jerk_limits(),
+                                                       dt_s)
+            t = self._ztraj
+            target = PosTarget(position_ned_m=(self._hold_target[0], self._hold_target[1], t.position),
+                               velocity_ned_m_s=(None, None, t.velocity), acceleration_ned_m_s2=(0.0, 0.0, 0.0),
+                               yaw_rad=self._hold_yaw, max_speed_xy_m_s=speed)
         return self._run_pos(v, target, dt_s, allow_idle=False)
 
     def _land_target(self, v: VehicleState, xy: tuple[float, float]) -> PosTarget:
+        if self.config.fidelity is Fidelity.PX4:
+            return self._land_target_px4(v, xy)
         h = self.config.home_ned_m[2] - v.position_ned_m[2]
         alt1, alt2 = self.params.get("MPC_LAND_ALT1"), self.params.get("MPC_LAND_ALT2")
         fast, slow = self.params.get("MPC_Z_V_AUTO_DN"), self.params.get("MPC_LAND_SPEED")
@@ -637,15 +670,86 @@ class Autopilot:
                              max_speed_xy_m_s=cruise)
         return self._land_target(v, (home[0], home[1]))
 
+    # ----------------------------------------------------------------- PX4 profiles (Fidelity.PX4)
+    def _reset_profiles_on_mode_change(self) -> None:
+        if self.mode is self._profile_mode:
+            return
+        keep_traj = self._profile_mode is FlightMode.TAKEOFF and self.mode is FlightMode.HOLD
+        self._profile_mode = self.mode
+        self._tko_progress = 0.0
+        self._vz_sp = None
+        if not keep_traj:
+            self._ztraj = None
+
+    def _jerk_limits(self) -> auto_profiles.JerkLimits:
+        g = self.params.get
+        return auto_profiles.JerkLimits(g("MPC_TKO_SPEED"), g("MPC_Z_VEL_MAX_DN"), g("MPC_ACC_UP_MAX"),
+                                        g("MPC_ACC_DOWN_MAX"), g("MPC_JERK_AUTO"))
+
+    def _takeoff_px4(self, v: VehicleState, dt_s: float) -> VehicleCommand:
+        """PX4's takeoff: idle through the spool-up after arming, then the thrust ramp, then the jerk-limited
+        climb to the takeoff altitude (sitl_mock/auto_profiles.py)."""
+        g = self.params.get
+        tp = auto_profiles.TakeoffParams(g("COM_SPOOLUP_TIME"), g("MPC_TKO_RAMP_T"), g("MPC_TKO_SPEED"),
+                                         g("MPC_Z_VEL_P_ACC"), self.config.vehicle.gravity_m_s2)
+        armed_s = (self._now_us - (self._armed_us if self._armed_us is not None else self._now_us)) / 1e6
+        yaw = self._hold_yaw if self._hold_yaw is not None else euler_from_quat(v.attitude_q)[2]
+        if v.on_ground and armed_s < tp.spoolup_s:
+            self._pc = PosControlState((0.0, 0.0, 0.0), yaw)
+            self._climb_rate_control = True
+            self._last_vsp_down = None
+            return VehicleCommand(thrust=0.0, attitude_q=quat_from_euler(0.0, 0.0, yaw))
+        self._tko_progress = auto_profiles.advance_ramp(tp, self._tko_progress, dt_s)
+        up = auto_profiles.takeoff_up_limit(tp, self._tko_progress)
+        tgt = self._takeoff_target
+        if self._ztraj is None:
+            self._ztraj = Axis1D(v.position_ned_m[2])
+        self._ztraj = auto_profiles.track_position(self._ztraj, tgt[2], self._jerk_limits(), dt_s,
+                                                   speed_up_m_s=max(0.0, up))
+        t = self._ztraj
+        if v.on_ground:  # no integrator windup before liftoff (PX4 resets it until the ramp lifts the vehicle)
+            self._pc = PosControlState((0.0, 0.0, 0.0), yaw)
+        if abs(v.position_ned_m[2] - tgt[2]) < TAKEOFF_ACCEPT_M and not v.on_ground:
+            self._hold_target = tgt
+            self._hold_speed_m_s = None
+            self._set_mode(FlightMode.HOLD, "takeoff complete", user=True)
+            self._profile_mode = FlightMode.TAKEOFF  # so the Hold that follows keeps the trajectory
+        target = PosTarget(position_ned_m=(tgt[0], tgt[1], t.position), velocity_ned_m_s=(None, None, t.velocity),
+                           yaw_rad=self._hold_yaw, max_speed_up_m_s=up)
+        return self._run_pos(v, target, dt_s, allow_idle=False)
+
+    def _land_target_px4(self, v: VehicleState, xy: tuple[float, float]) -> PosTarget:
+        """PX4's landing descent: MPC_LAND_SPEED, MPC_LAND_CRWL below MPC_LAND_ALT3 on the distance sensor
+        (SIH's reads the height of the vehicle's resting point above the ground), changed jerk-limited."""
+        g = self.params.get
+        lp = auto_profiles.LandParams(g("MPC_LAND_ALT1"), g("MPC_LAND_ALT2"), g("MPC_LAND_ALT3"),
+                                      g("MPC_Z_VEL_MAX_DN"), g("MPC_LAND_SPEED"), g("MPC_LAND_CRWL"))
+        h = self.config.home_ned_m[2] - v.position_ned_m[2]
+        speed = auto_profiles.land_speed(lp, h, distance_sensor_m(self.config.vehicle, v))
+        if self._vz_sp is None:
+            self._vz_sp = Axis1D(0.0, v.velocity_ned_m_s[2])
+        self._vz_sp = auto_profiles.track_velocity(self._vz_sp, speed, self._jerk_limits(), self._tick_s)
+        s = self._vz_sp
+        return PosTarget(position_ned_m=(xy[0], xy[1], None), velocity_ned_m_s=(None, None, s.velocity),
+                         acceleration_ned_m_s2=(0.0, 0.0, s.acceleration), yaw_rad=self._hold_yaw,
+                         max_speed_down_m_s=max(speed, s.velocity, lp.fast_m_s))
+
     def _run_pos(self, v: VehicleState, target: PosTarget, dt_s: float, allow_idle: bool) -> VehicleCommand:
         stage = self._detector.stage
         climb = _demands_climb(v, target)
-        idle = allow_idle and not climb and stage in (LandStage.MAYBE_LANDED, LandStage.LANDED)
+        idle_stages = (LandStage.MAYBE_LANDED, LandStage.LANDED)
+        if self.config.fidelity is Fidelity.PX4:
+            # PX4 (mc_pos_control) cuts the thrust already at ground contact ("flying but ground contact").
+            idle_stages = (LandStage.GROUND_CONTACT, *idle_stages)
+        idle = allow_idle and not climb and stage in idle_stages
         freeze = allow_idle and not climb and stage is LandStage.GROUND_CONTACT
         out = poscontrol.update(self._gains(), self._pc, v, target, dt_s, idle=idle, freeze_xy=freeze)
         self._pc = out.state
         self._climb_rate_control = True
         self._last_vsp_down = out.velocity_sp_ned_m_s[2]
+        if idle and self.config.fidelity is Fidelity.PX4 and target.velocity_ned_m_s[2] is not None:
+            # PX4's land detector sees the flight task's descent setpoint, not the idle override after it.
+            self._last_vsp_down = target.velocity_ned_m_s[2]
         return out.command
 
     # ----------------------------------------------------------------- helpers
@@ -668,6 +772,7 @@ class Autopilot:
             z_vel_max_m_s=g("LNDMC_Z_VEL_MAX"), xy_vel_max_m_s=g("LNDMC_XY_VEL_MAX"),
             rot_max_rad_s=math.radians(g("LNDMC_ROT_MAX")), trigger_time_s=g("LNDMC_TRIG_TIME"),
             thr_min=g("MPC_THR_MIN"), thr_hover=g("MPC_THR_HOVER"), man_thr_min=g("MPC_MANTHR_MIN"),
+            low_thrust_share=0.6 if self.config.fidelity is Fidelity.PX4 else 0.3,
         )
 
     def _set_mode(self, mode: FlightMode, reason: str, user: bool = False) -> None:
@@ -684,6 +789,7 @@ class Autopilot:
         if armed == self.armed:
             return
         self.armed = armed
+        self._armed_us = self._now_us if armed else None
         if armed:
             self._taken_off = False
             self._landed_since_us = None

@@ -2,7 +2,7 @@
 
     sitl-mock [--scenario FILE] [--spawn ground|air] [--speed X] [--mavlink URL ...]
               [--report OUT.json] [--tlog FILE] [--config FILE] [--param NAME=VALUE ...] [-v]
-              [--camera-udp HOST:PORT [--camera FILE]]
+              [--fidelity px4|ideal] [--camera-udp HOST:PORT [--camera FILE]]
 
 Like PX4 SITL it sends to 127.0.0.1:14540 (offboard API: ``udpin://0.0.0.0:14540`` in MAVSDK) and
 127.0.0.1:14550 (a ground station) unless ``--mavlink`` URLs replace them; ``udpin://127.0.0.1:0`` binds a
@@ -24,10 +24,11 @@ import sys
 from pathlib import Path
 
 from sitl_mock.config import ConfigError
-from sitl_mock.mock_config import load_mock_config
+from sitl_mock.fidelity import Fidelity
+from sitl_mock.mock_config import MockConfig, load_mock_config, load_mock_scenario, mock_scenario
 from sitl_mock.px4_params import ParamError, ParamStore
 from sitl_mock.runtime import MockRuntime
-from sitl_mock.scenario import Scenario, load_scenario, parse_scenario
+from sitl_mock.scenario import Scenario
 
 # The built-in scenario: the start of a landing from 10 m over the target, no obstacles.
 DEFAULT_SCENARIO = {
@@ -37,9 +38,9 @@ DEFAULT_SCENARIO = {
 }
 
 
-def default_scenario() -> Scenario:
-    """The scenario flown without ``--scenario``."""
-    return parse_scenario(DEFAULT_SCENARIO, "(built-in scenario)")
+def default_scenario(config: MockConfig | None = None) -> Scenario:
+    """The scenario flown without ``--scenario``, with the mock's (PX4 SIH's) vehicle."""
+    return mock_scenario(DEFAULT_SCENARIO, "(built-in scenario)", config)
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -77,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                     help="override a PX4 parameter at boot (repeatable)")
     ap.add_argument("-v", "--verbose", action="store_true", help="log status texts and flight results")
+    ap.add_argument("--fidelity", choices=[f.value for f in Fidelity], default=None,
+                    help="px4: like PX4 SITL/SIH (estimator error, takeoff/land profiles, PX4's streams); "
+                         "ideal: exact telemetry and instant responses (default: mock.yaml's, px4)")
     ap.add_argument("--camera-udp", type=_host_port, metavar="HOST:PORT",
                     help="stream rendered camera frames (docs/camera.md datagrams) to this UDP address")
     ap.add_argument("--camera", metavar="FILE",
@@ -117,15 +121,16 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        scenario = load_scenario(args.scenario) if args.scenario else default_scenario()
         config = load_mock_config(args.config)
+        scenario = load_mock_scenario(args.scenario, config) if args.scenario else default_scenario(config)
         for opt, path in (("--report", args.report), ("--tlog", args.tlog)):
             if path is not None and not path.resolve().parent.is_dir():
                 raise ValueError(f"{opt} {path}: directory {path.resolve().parent} does not exist")
         overrides = dict(args.param)
         ParamStore({**config.px4_params, **overrides})  # refuse bad --param before opening sockets
         runtime = MockRuntime(scenario, config, spawn=args.spawn, speed=args.speed, links=args.mavlink,
-                              report_path=args.report, tlog_path=args.tlog, param_overrides=overrides)
+                              report_path=args.report, tlog_path=args.tlog, param_overrides=overrides,
+                              fidelity=args.fidelity)
         streamer = None
         if args.camera_udp is not None:
             from sitl_mock.camera_stream import streamer_for_scenario  # loads numpy/OpenCV only when asked

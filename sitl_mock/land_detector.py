@@ -45,6 +45,9 @@ class LandDetectorParams:
     thr_min: float  # MPC_THR_MIN
     thr_hover: float  # MPC_THR_HOVER
     man_thr_min: float  # MPC_MANTHR_MIN
+    # Share of the way from MPC_THR_MIN to hover below which thrust counts as low for ground contact: PX4
+    # uses 0.3, or 0.6 while its hover-thrust estimator is valid (always, in flight, on SIH; Fidelity.PX4).
+    low_thrust_share: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -128,7 +131,7 @@ class LandDetector:
         widen = _WIDEN if self._maybe.state else 1.0
         vertical_movement = abs(vz) > p.z_vel_max_m_s * widen
         horizontal_movement = math.hypot(vx, vy) > p.xy_vel_max_m_s
-        low_thrust = sample.thrust <= p.thr_min + (p.thr_hover - p.thr_min) * 0.3
+        low_thrust = sample.thrust <= p.thr_min + (p.thr_hover - p.thr_min) * p.low_thrust_share
         contact = low_thrust and not vertical_movement and not horizontal_movement
         if sample.climb_rate_control and not (self._maybe.state or self._landed.state):
             vsp = sample.velocity_sp_down_m_s

@@ -177,7 +177,9 @@ def update(
         vsp[1] *= vxy_max / n_xy
     up = gains.z_vel_max_up_m_s if target.max_speed_up_m_s is None else target.max_speed_up_m_s
     down = gains.z_vel_max_dn_m_s if target.max_speed_down_m_s is None else target.max_speed_down_m_s
-    vsp[2] = _clamp(vsp[2], -up, down)
+    # The climb limit wins over the descent limit: a negative climb limit (PX4's takeoff ramp) demands a
+    # descent, i.e. less than hover thrust.
+    vsp[2] = max(min(vsp[2], down), -up)
     if freeze_xy:
         vsp[0], vsp[1] = v[0], v[1]
 

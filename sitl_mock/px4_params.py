@@ -83,6 +83,14 @@ PARAM_TABLE: tuple[ParamSpec, ...] = tuple(sorted((
     _f("NAV_ACC_RAD", 2.0, 0.05, 200.0, "m", "acceptance radius of a waypoint (return's legs)"),
     _f("RTL_DESCEND_ALT", 30.0, 2.0, 100.0, "m", "return: descend to this height above home before landing"),
     _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "m", "return: climb to at least this height above home"),
+    # Takeoff and landing profiles (sitl_mock/auto_profiles.py; used at fidelity px4).
+    _f("COM_SPOOLUP_TIME", 1.0, 0.0, 30.0, "s", "after arming, motors spool up this long before takeoff"),
+    _f("MPC_ACC_DOWN_MAX", 3.0, 2.0, 15.0, "m/s^2", "maximum downward acceleration in auto modes"),
+    _f("MPC_ACC_UP_MAX", 4.0, 2.0, 15.0, "m/s^2", "maximum upward acceleration in auto modes"),
+    _f("MPC_JERK_AUTO", 4.0, 1.0, 80.0, "m/s^3", "jerk limit of the auto-mode trajectories"),
+    _f("MPC_LAND_ALT3", 1.0, 0.0, 122.0, "m", "below this range-sensor distance descend at MPC_LAND_CRWL"),
+    _f("MPC_LAND_CRWL", 0.3, 0.1, 10.0, "m/s", "landing crawl speed near the ground (needs a distance sensor)"),
+    _f("MPC_TKO_RAMP_T", 3.0, 0.0, 5.0, "s", "takeoff ramp: climb-rate limit rises over this time"),
 ), key=lambda s: s.name))
 
 _SPEC_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in PARAM_TABLE}

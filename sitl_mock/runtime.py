@@ -45,6 +45,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import TracebackType
 
+from sitl_mock import estimator_model
 from sitl_mock.autopilot import (
     Autopilot,
     AutopilotConfig,
@@ -52,7 +53,10 @@ from sitl_mock.autopilot import (
     MavResult,
     ModeChange,
     StatusText,
+    distance_sensor_m,
 )
+from sitl_mock.estimator_model import EstimatorError, EstimatorParams
+from sitl_mock.fidelity import Fidelity
 from sitl_mock.mavlink_io import (
     COMPONENT_ID,
     SYSTEM_ID,
@@ -90,7 +94,7 @@ from sitl_mock.telemetry import (
     param_value,
 )
 from sitl_mock.tlog import TlogWriter
-from sitl_mock.vehicle import StepEvent, VehicleState, initial_state, step
+from sitl_mock.vehicle import StepEvent, VehicleCommand, VehicleState, initial_state, step
 
 log = logging.getLogger(__name__)
 
@@ -109,6 +113,7 @@ MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 _ADDRESSED = (InCommand, InAttitudeTarget, InPositionTarget, InParamRequestList, InParamRequestRead, InParamSet)
 
 TickObserver = Callable[[VehicleState, int], None]
+FrameObserver = Callable[[bytes, str], None]
 InputFilter = Callable[[Inbound], bool]
 
 
@@ -173,8 +178,11 @@ class MockRuntime:
     ``speed``: boot-clock rate over wall-clock rate. ``links``: udpin/udpout URLs (default: mock.yaml's,
     PX4 SITL's 14540/14550). ``report_path``: JSON array of LandingResult, rewritten after each result.
     ``tlog_path``: .tlog of all traffic. ``param_overrides``: PX4 parameters at boot (on top of mock.yaml).
-    ``seed``: IMU noise seed (default: the scenario's noise seed, else 0). ``crash_on_collision``: stop the
-    motors when LandingMonitor reports a collision.
+    ``seed``: IMU and estimator noise seed (default: the scenario's noise seed, else 0).
+    ``crash_on_collision``: stop the motors when LandingMonitor reports a collision. ``fidelity``: "px4"
+    (PX4 SITL's estimator error, profiles and streams) or "ideal" (the truth, instantaneous); default:
+    mock.yaml's. The vehicle flown is ``scenario.vehicle``: parse scenarios with
+    ``mock_config.mock_scenario``/``load_mock_scenario`` to get mock.yaml's (PX4 SIH's) vehicle.
     """
 
     def __init__(
@@ -190,9 +198,11 @@ class MockRuntime:
         param_overrides: dict[str, float] | None = None,
         seed: int | None = None,
         crash_on_collision: bool = True,
+        fidelity: Fidelity | str | None = None,
     ) -> None:
         self.scenario = scenario
         self.config = config if config is not None else load_mock_config()
+        self.fidelity = Fidelity.parse(fidelity) if fidelity is not None else self.config.fidelity
         self.clock = SimClock(speed)
         self._link_specs = [parse_link_url(u) for u in (links if links is not None else self.config.links)]
         self._report_path = report_path
@@ -202,23 +212,30 @@ class MockRuntime:
         self.stats = RuntimeStats()
         self.codec = Codec()
         self.params = ParamStore({**self.config.px4_params, **(param_overrides or {})})
-        self.schedule = TelemetrySchedule(self.config.telemetry_rates_hz)
+        self.schedule = TelemetrySchedule(self.config.rates_for(self.fidelity))
         self.state = spawn_state(scenario, spawn)
         p = self.state.position_ned_m
         # Home = where the camera rests on the ground below the spawn (PX4 takes home, and its EKF origin,
         # at the vehicle's position on the ground): a landed vehicle then reads z = 0, relative_alt = 0.
         self.home_ned_m = (p[0], p[1], -scenario.vehicle.gear_height_m)
         self.autopilot = Autopilot(
-            AutopilotConfig(scenario.vehicle, self.config.origin, self.home_ned_m),
+            AutopilotConfig(scenario.vehicle, self.config.origin, self.home_ned_m, fidelity=self.fidelity),
             self.params, self.state, armed=(spawn == "air"),
         )
         noise_seed = seed if seed is not None else (scenario.noise.seed if scenario.noise else 0)
         self._imu = ImuModel(scenario.vehicle, random.Random(noise_seed))
+        # The position estimate's error (zero at Fidelity.IDEAL) and the GPS receiver's noise, own streams.
+        self.estimator_params = EstimatorParams() if self.fidelity is Fidelity.PX4 else EstimatorParams.ideal()
+        self.estimate = EstimatorError()
+        self._est_rng = random.Random(1_000_003 * noise_seed + 17)
+        self._gps_rng = random.Random(1_000_033 * noise_seed + 29)
+        self._last_cmd: VehicleCommand | None = None
         self._battery = BatteryModel(scenario.vehicle.hover_thrust)
         self.time_us = 0
         self.results: list[LandingResult] = []
         self._monitor: LandingMonitor | None = self._new_monitor() if not self.state.on_ground else None
         self._observers: list[TickObserver] = []
+        self._frame_observers: list[FrameObserver] = []
         self.input_filter: InputFilter | None = None
         self._links: list[UdpLink] = []
         self._tlog: TlogWriter | None = None
@@ -316,6 +333,24 @@ class MockRuntime:
 
         return remove
 
+    def add_frame_observer(self, fn: FrameObserver) -> Callable[[], None]:
+        """Call ``fn(frame, name)`` with every MAVLink frame the mock sends; returns the remover."""
+        self._frame_observers.append(fn)
+
+        def remove() -> None:
+            if fn in self._frame_observers:
+                self._frame_observers.remove(fn)
+
+        return remove
+
+    def advance(self, seconds: float) -> None:
+        """Run ``seconds`` of mock time at once, tick by tick, without the wall clock (lockstep): for tools
+        and tests that measure the mock's behaviour deterministically. Not while the mock is started."""
+        if self._task is not None:
+            raise RuntimeError("advance() is for a mock that is not started")
+        for _ in range(round(seconds * 1e6 / self.tick_us)):
+            self._tick(self.time_us + self.tick_us)
+
     async def wait_until(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Wait (wall time) until ``predicate()``; TimeoutError naming ``what`` otherwise."""
         deadline = time.monotonic() + timeout_s
@@ -367,6 +402,9 @@ class MockRuntime:
         wind = self.scenario.wind.at(self.state.time_s)
         was_on_ground = self.state.on_ground
         self.state, event = step(self.scenario.vehicle, self.state, cmd, dt, wind)
+        self._last_cmd = cmd
+        self.estimate = estimator_model.step(self.estimator_params, self.estimate, dt, not self.state.on_ground,
+                                             self._est_rng)
         self.stats.ticks += 1
         self._imu.observe(self.state)
         self._battery.update(cmd.thrust, self.autopilot.armed, dt)
@@ -430,7 +468,10 @@ class MockRuntime:
             log.error("cannot write the report %s: %s", self._report_path, exc)
 
     # ----------------------------------------------------------------- sending
-    def _snapshot(self, with_imu: bool) -> Snapshot:
+    def _snapshot(self, with_imu: bool, with_gps: bool = False) -> Snapshot:
+        st = self.state
+        gps = (estimator_model.gps_sample(self.estimator_params, st.position_ned_m, st.velocity_ned_m_s,
+                                          self._gps_rng) if with_gps else None)
         return Snapshot(
             time_us=self.time_us,
             unix_time_us=self._unix0_us + self.time_us,
@@ -441,11 +482,17 @@ class MockRuntime:
             imu=self._imu.sample(self.state, self.config.origin.alt_amsl_m) if with_imu else None,
             battery=self._battery,
             errors_comm=self.codec.stats.total_bad,
+            estimate=self.estimate,
+            gps=gps,
+            command=self._last_cmd,
+            distance_m=distance_sensor_m(self.scenario.vehicle, st),
+            accel_ned_m_s2=self._imu.accel_ned_m_s2,
+            fidelity=self.fidelity,
         )
 
     def _build(self, name: str) -> OutMsg:
-        # The IMU sample (and its noise draw) is made only for the message that carries it.
-        return build(name, self._snapshot(with_imu=name == "HIGHRES_IMU"))
+        # The IMU and GPS samples (and their noise draws) are made only for the messages that carry them.
+        return build(name, self._snapshot(with_imu=name == "HIGHRES_IMU", with_gps=name == "GPS_RAW_INT"))
 
     def _send_frame(self, frame: bytes, name: str, links: Sequence[UdpLink] | None = None,
                     addr: Address | None = None) -> None:
@@ -455,6 +502,8 @@ class MockRuntime:
         self.stats.bytes_sent += len(frame)
         if self._tlog is not None:
             self._tlog.write(self._unix0_us + self.time_us, frame)
+        for fn in self._frame_observers:
+            fn(frame, name)
         for link in links if links is not None else self._links:
             if addr is not None:
                 link.send_to(frame, addr)

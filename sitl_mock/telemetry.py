@@ -10,7 +10,15 @@ Frames and units follow MAVLink: local NED m and m/s, body FRD rad/s, degE7, mm,
 are the mock's boot clock (``time_boot_ms`` and boot-µs ``time_usec``, as PX4 sends). The local frame
 (LOCAL_POSITION_NED, ODOMETRY, HOME_POSITION x/y/z) has its origin at home — the camera's resting point on
 the ground below the spawn — as PX4's EKF origin is where the vehicle booted, so a landed vehicle reads
-z = 0 and relative_alt = 0. Global positions are the true ones (scenario frame through ``GeoOrigin``).
+z = 0 and relative_alt = 0 before its first flight.
+
+Position telemetry (LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ODOMETRY's position and velocity, VFR_HUD,
+ALTITUDE) carries the estimator model's error (``Snapshot.estimate``, ``sitl_mock.estimator_model``; zero
+at ``Fidelity.IDEAL``); GPS_RAW_INT is the simulated receiver (``Snapshot.gps``). Attitude, rates and
+HIL_STATE_QUATERNION (SIH's ground truth, sent only on request) are true. Two time stamps mirror the
+reference PX4 build (main 02e73e3b6f with SIH) at ``Fidelity.PX4``: HIL_STATE_QUATERNION.time_usec is 0
+(PX4's stream never fills it) and GPS_RAW_INT.time_usec is 0 (SIH's GPS has no UTC time, and PX4 then
+sends its UTC time, 0); at ``Fidelity.IDEAL`` both carry the boot time.
 """
 
 from __future__ import annotations
@@ -23,30 +31,74 @@ from dataclasses import dataclass
 from typing import Any
 
 from sitl_mock.autopilot import Autopilot
+from sitl_mock.estimator_model import EstimatorError, GpsFix, estimated
+from sitl_mock.fidelity import Fidelity
 from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.geometry import Vec3, euler_from_quat, rotate_inverse
 from sitl_mock.px4_params import ParamSpec, ParamType
-from sitl_mock.vehicle import VehicleParams, VehicleState
+from sitl_mock.vehicle import VehicleCommand, VehicleParams, VehicleState
 
 # MAVLink message ids (common.xml) of what the mock can stream or send on request.
 MSG_IDS: dict[str, int] = {
     "HEARTBEAT": 0,
     "SYS_STATUS": 1,
     "SYSTEM_TIME": 2,
+    "PING": 4,
+    "GPS_RAW_INT": 24,
+    "SCALED_PRESSURE": 29,
     "ATTITUDE": 30,
     "ATTITUDE_QUATERNION": 31,
     "LOCAL_POSITION_NED": 32,
     "GLOBAL_POSITION_INT": 33,
+    "GPS_GLOBAL_ORIGIN": 49,
+    "VFR_HUD": 74,
+    "ATTITUDE_TARGET": 83,
     "HIGHRES_IMU": 105,
+    "TIMESYNC": 111,
+    "HIL_STATE_QUATERNION": 115,
+    "DISTANCE_SENSOR": 132,
+    "ALTITUDE": 141,
     "BATTERY_STATUS": 147,
     "AUTOPILOT_VERSION": 148,
+    "ESTIMATOR_STATUS": 230,
+    "VIBRATION": 241,
     "HOME_POSITION": 242,
     "EXTENDED_SYS_STATE": 245,
     "ODOMETRY": 331,
 }
 MSG_NAMES: dict[int, str] = {v: k for k, v in MSG_IDS.items()}
 
-# Streams on by default and their rates (Hz, boot clock); configs/mock.yaml overrides them.
+# PX4's default streams on the offboard-API link (mavlink_main.cpp, MAVLINK_MODE_ONBOARD, which PX4 SITL
+# starts on the 14540 link), those of them SIH publishes and pymavlink 2.4.50's common dialect has (Hz).
+# GPS_RAW_INT is "unlimited" there, i.e. every GPS sample: SIH's GPS runs at 8 Hz. Used at Fidelity.PX4;
+# configs/mock.yaml holds the same table.
+PX4_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "TIMESYNC": 10.0,
+    "HIGHRES_IMU": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ATTITUDE": 100.0,
+    "ALTITUDE": 10.0,
+    "DISTANCE_SENSOR": 10.0,
+    "ODOMETRY": 30.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "ATTITUDE_TARGET": 10.0,
+    "BATTERY_STATUS": 0.5,
+    "ESTIMATOR_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "GPS_GLOBAL_ORIGIN": 1.0,
+    "GPS_RAW_INT": 8.0,
+    "HOME_POSITION": 0.5,
+    "PING": 1.0,
+    "SCALED_PRESSURE": 1.0,
+    "SYS_STATUS": 5.0,
+    "SYSTEM_TIME": 1.0,
+    "VFR_HUD": 10.0,
+    "VIBRATION": 0.5,
+}
+
+# The mock's original stream set (Fidelity.IDEAL); configs/mock.yaml overrides both tables.
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 2.0,
@@ -77,6 +129,16 @@ CAPABILITIES = 1 | 2 | 4 | 8 | 16 | 64 | 128 | 2048 | 8192
 _MAG_FIELD_NED_GAUSS: Vec3 = (0.21, 0.015, 0.43)  # roughly Zurich, where PX4 SITL's default home is
 _SEA_LEVEL_PA = 101325.0
 _ACCEL_NOISE_M_S2 = 0.05  # jMAVSim's accelerometer noise
+_GPS_SATELLITES = 10  # SIM_GPS_USED
+_GPS_HDOP, _GPS_VDOP, _GPS_EPH_M, _GPS_EPV_M, _GPS_SPEED_VAR = 0.7, 1.1, 0.9, 1.78, 0.4  # sensor_gps_sim's
+# ESTIMATOR_STATUS flags of a healthy EKF2 with GPS: attitude, horizontal and vertical velocity, relative
+# and absolute horizontal position, absolute vertical position, predicted horizontal position (rel, abs).
+_EKF_FLAGS = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+
+
+def pressure_pa(alt_amsl_m: float) -> float:
+    """Static pressure (Pa) of the standard atmosphere at an altitude above mean sea level."""
+    return _SEA_LEVEL_PA * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
 
 
 class TelemetrySchedule:
@@ -173,9 +235,13 @@ class ImuModel:
                      for i in range(3))
         mag = rotate_inverse(state.attitude_q, _MAG_FIELD_NED_GAUSS)
         alt = origin_alt_amsl_m - state.position_ned_m[2]
-        pressure_pa = _SEA_LEVEL_PA * (1.0 - 2.25577e-5 * alt) ** 5.25588
         return ImuSample((accel[0], accel[1], accel[2]), (gyro[0], gyro[1], gyro[2]), mag,
-                         pressure_pa / 100.0, alt, 25.0)
+                         pressure_pa(alt) / 100.0, alt, 25.0)
+
+    @property
+    def accel_ned_m_s2(self) -> Vec3:
+        """The latest true acceleration (NED m/s², finite difference of the velocity)."""
+        return self._accel_ned
 
 
 class BatteryModel:
@@ -220,6 +286,12 @@ class Snapshot:
     imu: ImuSample | None  # drawn only for HIGHRES_IMU (each draw consumes noise)
     battery: BatteryModel
     errors_comm: int
+    estimate: EstimatorError = EstimatorError()  # the position estimate's error (zero: telemetry = truth)
+    gps: GpsFix | None = None  # drawn only for GPS_RAW_INT
+    command: VehicleCommand | None = None  # what the autopilot commanded at the last tick (ATTITUDE_TARGET)
+    distance_m: float | None = None  # the downward distance sensor's reading (m), None without one
+    accel_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)  # true acceleration (HIL_STATE_QUATERNION)
+    fidelity: Fidelity = Fidelity.IDEAL
 
 
 @dataclass(frozen=True)
@@ -272,7 +344,8 @@ def build(name: str, s: Snapshot) -> OutMsg:
     ms = s.time_us // 1000
     q = st.attitude_q
     w = st.rate_body_rad_s
-    p, v = st.position_ned_m, st.velocity_ned_m_s
+    p_true = st.position_ned_m
+    p, v = estimated(st.position_ned_m, st.velocity_ned_m_s, s.estimate)  # what the estimator reports
     h = s.home_ned_m
     local = (p[0] - h[0], p[1] - h[1], p[2] - h[2])  # position in the home-origin local frame
     if name == "HEARTBEAT":
@@ -347,12 +420,102 @@ def build(name: str, s: Snapshot) -> OutMsg:
         })
     if name == "SYSTEM_TIME":
         return OutMsg(name, {"time_unix_usec": s.unix_time_us, "time_boot_ms": ms})
+    return _build_px4_streams(name, s, p_true, p, v, local)
+
+
+def _build_px4_streams(name: str, s: Snapshot, p_true: Vec3, p: Vec3, v: Vec3, local: Vec3) -> OutMsg:
+    """The streams PX4 sends on its offboard-API link beyond the mock's original set."""
+    st, ap = s.state, s.autopilot
+    ms = s.time_us // 1000
+    q = st.attitude_q
+    px4 = s.fidelity is Fidelity.PX4
+    if name == "TIMESYNC":  # PX4 sends timesync requests on the onboard link (tc1 = 0, ts1 = its clock)
+        return OutMsg(name, {"tc1": 0, "ts1": s.time_us * 1000})
+    if name == "PING":  # a request to everyone (target 0/0), as PX4's PING stream
+        return OutMsg(name, {"time_usec": s.time_us, "seq": (s.time_us // 1_000_000) % 2**32,
+                             "target_system": 0, "target_component": 0})
+    if name == "GPS_RAW_INT":
+        fix = s.gps if s.gps is not None else GpsFix(p_true, st.velocity_ned_m_s)
+        lat, lon, alt = s.origin.to_global(fix.position_ned_m)
+        gv = fix.velocity_ned_m_s
+        speed = math.hypot(gv[0], gv[1])
+        cog = math.degrees(math.atan2(gv[1], gv[0])) % 360.0
+        return OutMsg(name, {
+            "time_usec": 0 if px4 else s.time_us, "fix_type": 3, "lat": round(lat * 1e7), "lon": round(lon * 1e7),
+            "alt": round(alt * 1000.0), "eph": round(_GPS_HDOP * 100), "epv": round(_GPS_VDOP * 100),
+            "vel": min(65534, round(speed * 100.0)), "cog": round(cog * 100.0) % 36000,
+            "satellites_visible": _GPS_SATELLITES, "alt_ellipsoid": round(alt * 1000.0),
+            "h_acc": round(_GPS_EPH_M * 1000), "v_acc": round(_GPS_EPV_M * 1000),
+            "vel_acc": round(_GPS_SPEED_VAR * 1000), "hdg_acc": 0, "yaw": 0,
+        })
+    if name == "VFR_HUD":
+        thrust = s.command.thrust if (s.command is not None and ap.armed) else 0.0
+        return OutMsg(name, {
+            "airspeed": math.nan,  # PX4 sends NaN without an airspeed sensor
+            "groundspeed": math.hypot(v[0], v[1]), "heading": round(math.degrees(euler_from_quat(q)[2]) % 360.0),
+            "throttle": round(100.0 * thrust), "alt": s.origin.alt_amsl_m - p[2], "climb": -v[2],
+        })
+    if name == "ALTITUDE":
+        amsl = s.origin.alt_amsl_m - p[2]
+        dist = s.distance_m
+        return OutMsg(name, {
+            "time_usec": s.time_us, "altitude_monotonic": s.origin.alt_amsl_m - p_true[2], "altitude_amsl": amsl,
+            "altitude_local": -local[2], "altitude_relative": -local[2],
+            "altitude_terrain": (-local[2] - dist) if dist is not None else math.nan,
+            "bottom_clearance": dist if dist is not None else math.nan,
+        })
+    if name == "DISTANCE_SENSOR":
+        dist = s.distance_m if s.distance_m is not None else 0.0
+        return OutMsg(name, {
+            "time_boot_ms": ms, "min_distance": 0, "max_distance": 10000, "current_distance": round(dist * 100.0),
+            "type": 0, "id": 0, "orientation": 25, "covariance": 0,  # laser, pointing down (PITCH_270)
+            "horizontal_fov": 0.0, "vertical_fov": 0.0, "quaternion": [0.0, 0.0, 0.0, 0.0], "signal_quality": 0,
+        })
+    if name == "ATTITUDE_TARGET":
+        c = s.command
+        q_sp = c.attitude_q if (c is not None and c.attitude_q is not None) else q
+        r_sp = c.rate_body_rad_s if (c is not None and c.rate_body_rad_s is not None) else (0.0, 0.0, 0.0)
+        return OutMsg(name, {"time_boot_ms": ms, "type_mask": 0, "q": list(q_sp), "body_roll_rate": r_sp[0],
+                             "body_pitch_rate": r_sp[1], "body_yaw_rate": r_sp[2],
+                             "thrust": c.thrust if c is not None else 0.0})
+    if name == "ESTIMATOR_STATUS":
+        e = s.estimate.position_ned_m
+        return OutMsg(name, {
+            "time_usec": s.time_us, "flags": _EKF_FLAGS, "vel_ratio": 0.05, "pos_horiz_ratio": 0.05,
+            "pos_vert_ratio": 0.05, "mag_ratio": 0.05, "hagl_ratio": 0.0, "tas_ratio": 0.0,
+            "pos_horiz_accuracy": max(0.1, math.hypot(e[0], e[1])), "pos_vert_accuracy": max(0.1, abs(e[2])),
+        })
+    if name == "VIBRATION":
+        armed = ap.armed
+        return OutMsg(name, {"time_usec": s.time_us, "vibration_x": 0.0005 if armed else 0.0,
+                             "vibration_y": 0.002 if armed else 0.0002, "vibration_z": 0.05 if armed else 0.01,
+                             "clipping_0": 0, "clipping_1": 0, "clipping_2": 0})
+    if name == "GPS_GLOBAL_ORIGIN":
+        lat, lon, alt = s.origin.to_global(s.home_ned_m)
+        return OutMsg(name, {"latitude": round(lat * 1e7), "longitude": round(lon * 1e7),
+                             "altitude": round(alt * 1000.0), "time_usec": 0})
+    if name == "SCALED_PRESSURE":
+        return OutMsg(name, {"time_boot_ms": ms, "press_abs": pressure_pa(s.origin.alt_amsl_m - p_true[2]) / 100.0,
+                             "press_diff": 0.0, "temperature": 2500, "temperature_press_diff": 0})
+    if name == "HIL_STATE_QUATERNION":  # SIH's ground truth, true state
+        lat, lon, alt = s.origin.to_global(p_true)
+        tv, a, w = st.velocity_ned_m_s, s.accel_ned_m_s2, st.rate_body_rad_s
+        return OutMsg(name, {
+            "time_usec": 0 if px4 else s.time_us, "attitude_quaternion": list(q),
+            "rollspeed": w[0], "pitchspeed": w[1], "yawspeed": w[2],
+            "lat": round(lat * 1e7), "lon": round(lon * 1e7), "alt": round(alt * 1000.0),
+            "vx": round(tv[0] * 100.0), "vy": round(tv[1] * 100.0), "vz": round(tv[2] * 100.0),
+            "ind_airspeed": 0, "true_airspeed": 0,
+            # PX4 copies the local position's acceleration (m/s², NED) into these milli-g fields.
+            "xacc": round(a[0]), "yacc": round(a[1]), "zacc": round(a[2]),
+        })
     raise KeyError(f"no builder for {name}")
 
 
 __all__ = [
     "DEFAULT_RATES_HZ",
     "MSG_IDS",
+    "PX4_RATES_HZ",
     "BatteryModel",
     "ImuModel",
     "ImuSample",
