@@ -30,7 +30,7 @@ Setpoints carrying NaN/inf, a zero or non-unit quaternion or thrust outside 0..1
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum, IntEnum
 
 from sitl_mock import auto_profiles, poscontrol
@@ -704,8 +704,16 @@ class Autopilot:
         tgt = self._takeoff_target
         if self._ztraj is None:
             self._ztraj = Axis1D(v.position_ned_m[2])
-        self._ztraj = auto_profiles.track_position(self._ztraj, tgt[2], self._jerk_limits(), dt_s,
-                                                   speed_up_m_s=max(0.0, up))
+        lim = self._jerk_limits()
+        if self.config.home_ned_m[2] - v.position_ned_m[2] < g("MPC_LAND_ALT1"):
+            # PX4 (FlightTaskAuto) emulates the motor ramp near the ground: the climb's acceleration is
+            # limited to MPC_TKO_SPEED / MPC_TKO_RAMP_T, and the trajectory is pinned to the vehicle's height.
+            acc = min(lim.accel_up_m_s2, tp.speed_m_s / max(tp.ramp_s, 1e-3))
+            lim = replace(lim, accel_up_m_s2=acc, accel_down_m_s2=acc)
+            pinned = replace(self._ztraj, position=v.position_ned_m[2])
+        else:
+            pinned = self._ztraj
+        self._ztraj = auto_profiles.track_position(pinned, tgt[2], lim, dt_s, speed_up_m_s=max(0.0, up))
         t = self._ztraj
         if v.on_ground:  # no integrator windup before liftoff (PX4 resets it until the ramp lifts the vehicle)
             self._pc = PosControlState((0.0, 0.0, 0.0), yaw)

@@ -45,7 +45,7 @@ class EstimatorParams:
     xy_vel_sigma_m_s: float = 0.10  # stationary σ of each horizontal velocity error
     z_vel_sigma_m_s: float = 0.05  # stationary σ of the vertical velocity error
     z_drift_sigma_m: float = 0.35  # σ of the height offset a flight settles to (drawn at each liftoff)
-    z_drift_tau_s: float = 8.0  # time constant with which the offset builds up while flying
+    z_drift_tau_s: float = 20.0  # time constant with which the offset builds up while flying
     gps_xy_sigma_m: float = 0.2  # SIH sensor_gps_sim's white position noise
     gps_z_sigma_m: float = 0.5
     gps_vel_sigma_m_s: float = 0.07

@@ -56,6 +56,7 @@ MSG_IDS: dict[str, int] = {
     "HIGHRES_IMU": 105,
     "TIMESYNC": 111,
     "HIL_STATE_QUATERNION": 115,
+    "SERVO_OUTPUT_RAW": 36,
     "DISTANCE_SENSOR": 132,
     "ALTITUDE": 141,
     "BATTERY_STATUS": 147,
@@ -92,6 +93,7 @@ PX4_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
     "PING": 1.0,
     "SCALED_PRESSURE": 1.0,
+    "SERVO_OUTPUT_RAW": 10.0,
     "SYS_STATUS": 5.0,
     "SYSTEM_TIME": 1.0,
     "VFR_HUD": 10.0,
@@ -497,6 +499,11 @@ def _build_px4_streams(name: str, s: Snapshot, p_true: Vec3, p: Vec3, v: Vec3, l
     if name == "SCALED_PRESSURE":
         return OutMsg(name, {"time_boot_ms": ms, "press_abs": pressure_pa(s.origin.alt_amsl_m - p_true[2]) / 100.0,
                              "press_diff": 0.0, "temperature": 2500, "temperature_press_diff": 0})
+    if name == "SERVO_OUTPUT_RAW":  # the four motors' PWM (PWM_MAIN_MIN/MAX 1000/2000, 900 disarmed)
+        thrust = s.command.thrust if (s.command is not None and ap.armed) else None
+        pwm = 900 if thrust is None else round(1000 + 1000 * max(0.0, min(1.0, thrust)))
+        return OutMsg(name, {"time_usec": s.time_us & 0xFFFFFFFF, "port": 0,
+                             **{f"servo{i}_raw": (pwm if i <= 4 else 0) for i in range(1, 17)}})
     if name == "HIL_STATE_QUATERNION":  # SIH's ground truth, true state
         lat, lon, alt = s.origin.to_global(p_true)
         tv, a, w = st.velocity_ned_m_s, s.accel_ned_m_s2, st.rate_body_rad_s

@@ -20,7 +20,7 @@ Rows:
 - land_speed_high_m_s: median descent speed of a Land from 5 m while 1.5–4 m up; land_speed_crawl_m_s: the
   same 0.25–0.5 m up (PX4: MPC_LAND_CRWL below MPC_LAND_ALT3 on the distance sensor).
 - takeoff_start_s, takeoff_95_s, takeoff_overshoot_m: takeoff to 5 m (MIS_TAKEOFF_ALT) from arming: when
-  the climb starts (0.1 m up), when 95 % of the height is reached, the overshoot.
+  the climb starts (0.1 m up), when 95 % of the height is reached, the overshoot (HIL_STATE_QUATERNION).
 - stream_types: distinct message types in 10 s on the link with a plain ground station; and the rates of
   ATTITUDE, ATTITUDE_QUATERNION, HIGHRES_IMU, LOCAL_POSITION_NED, GLOBAL_POSITION_INT (Hz of mock time).
 """
@@ -164,12 +164,16 @@ def _takeoff(h: Harness, alt_m: float) -> tuple[float, float]:
 
 
 def takeoff_profile(fidelity: Fidelity, seed: int) -> dict[str, float]:
-    """Takeoff to 5 m from the ground: start delay, 95 % time and overshoot (LOCAL_POSITION_NED)."""
+    """Takeoff to 5 m from the ground: start delay, 95 % time and overshoot, on HIL_STATE_QUATERNION (the
+    true state, asked for at 50 Hz like a camera side-car does): PX4's controller flies its estimate, so
+    its estimate shows the profile; the mock's flies the truth."""
     h = Harness.make(fidelity, seed)
+    h.rt.schedule.set_interval(115, 20000.0)
     h.run(1.0)
     t_arm, alt = _takeoff(h, 5.0)
     h.run(15.0)
-    pts = [(t - t_arm, -m.z) for t, m in h.local(t_arm)]
+    pts = [(t - t_arm, m.alt / 1000.0) for t, m in h.received
+           if m.get_type() == "HIL_STATE_QUATERNION" and t >= t_arm]
     z0 = statistics.median(z for t, z in pts if t < 0.2)
     start = next(t for t, z in pts if z - z0 > 0.1)
     t95 = next(t for t, z in pts if z - z0 >= 0.95 * alt)
