@@ -745,7 +745,7 @@ class Autopilot:
     def _run_pos(self, v: VehicleState, target: PosTarget, dt_s: float, allow_idle: bool) -> VehicleCommand:
         stage = self._detector.stage
         climb = _demands_climb(v, target)
-        idle_stages = (LandStage.MAYBE_LANDED, LandStage.LANDED)
+        idle_stages: tuple[LandStage, ...] = (LandStage.MAYBE_LANDED, LandStage.LANDED)
         if self.config.fidelity is Fidelity.PX4:
             # PX4 (mc_pos_control) cuts the thrust already at ground contact ("flying but ground contact").
             idle_stages = (LandStage.GROUND_CONTACT, *idle_stages)

@@ -85,6 +85,9 @@ class EstimatorError:
     flying: bool = False
 
 
+ZERO_ERROR = EstimatorError()  # no error: the telemetry is the truth
+
+
 def step(params: EstimatorParams, err: EstimatorError, dt_s: float, flying: bool,
          rng: random.Random) -> EstimatorError:
     """Advance the error by ``dt_s`` (exact OU discretization for the velocity error; the position error
@@ -137,4 +140,4 @@ def gps_sample(params: EstimatorParams, position_ned_m: Vec3, velocity_ned_m_s: 
                   (v[0] + n(0.0, sv), v[1] + n(0.0, sv), v[2] + n(0.0, sv)))
 
 
-__all__ = ["EstimatorError", "EstimatorParams", "GpsFix", "estimated", "gps_sample", "step"]
+__all__ = ["ZERO_ERROR", "EstimatorError", "EstimatorParams", "GpsFix", "estimated", "gps_sample", "step"]

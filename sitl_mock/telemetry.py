@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sitl_mock.autopilot import Autopilot
-from sitl_mock.estimator_model import EstimatorError, GpsFix, estimated
+from sitl_mock.estimator_model import ZERO_ERROR, EstimatorError, GpsFix, estimated
 from sitl_mock.fidelity import Fidelity
 from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.geometry import Vec3, euler_from_quat, rotate_inverse
@@ -140,7 +140,7 @@ _EKF_FLAGS = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
 
 def pressure_pa(alt_amsl_m: float) -> float:
     """Static pressure (Pa) of the standard atmosphere at an altitude above mean sea level."""
-    return _SEA_LEVEL_PA * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
+    return float(_SEA_LEVEL_PA * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588)
 
 
 class TelemetrySchedule:
@@ -288,7 +288,7 @@ class Snapshot:
     imu: ImuSample | None  # drawn only for HIGHRES_IMU (each draw consumes noise)
     battery: BatteryModel
     errors_comm: int
-    estimate: EstimatorError = EstimatorError()  # the position estimate's error (zero: telemetry = truth)
+    estimate: EstimatorError = ZERO_ERROR  # the position estimate's error (zero: telemetry = truth)
     gps: GpsFix | None = None  # drawn only for GPS_RAW_INT
     command: VehicleCommand | None = None  # what the autopilot commanded at the last tick (ATTITUDE_TARGET)
     distance_m: float | None = None  # the downward distance sensor's reading (m), None without one
@@ -467,9 +467,9 @@ def _build_px4_streams(name: str, s: Snapshot, p_true: Vec3, p: Vec3, v: Vec3, l
             "bottom_clearance": dist if dist is not None else math.nan,
         })
     if name == "DISTANCE_SENSOR":
-        dist = s.distance_m if s.distance_m is not None else 0.0
+        reading = s.distance_m if s.distance_m is not None else 0.0
         return OutMsg(name, {
-            "time_boot_ms": ms, "min_distance": 0, "max_distance": 10000, "current_distance": round(dist * 100.0),
+            "time_boot_ms": ms, "min_distance": 0, "max_distance": 10000, "current_distance": round(reading * 100.0),
             "type": 0, "id": 0, "orientation": 25, "covariance": 0,  # laser, pointing down (PITCH_270)
             "horizontal_fov": 0.0, "vertical_fov": 0.0, "quaternion": [0.0, 0.0, 0.0, 0.0], "signal_quality": 0,
         })
@@ -500,8 +500,9 @@ def _build_px4_streams(name: str, s: Snapshot, p_true: Vec3, p: Vec3, v: Vec3, l
         return OutMsg(name, {"time_boot_ms": ms, "press_abs": pressure_pa(s.origin.alt_amsl_m - p_true[2]) / 100.0,
                              "press_diff": 0.0, "temperature": 2500, "temperature_press_diff": 0})
     if name == "SERVO_OUTPUT_RAW":  # the four motors' PWM (PWM_MAIN_MIN/MAX 1000/2000, 900 disarmed)
-        thrust = s.command.thrust if (s.command is not None and ap.armed) else None
-        pwm = 900 if thrust is None else round(1000 + 1000 * max(0.0, min(1.0, thrust)))
+        pwm = 900
+        if s.command is not None and ap.armed:
+            pwm = round(1000 + 1000 * max(0.0, min(1.0, s.command.thrust)))
         return OutMsg(name, {"time_usec": s.time_us & 0xFFFFFFFF, "port": 0,
                              **{f"servo{i}_raw": (pwm if i <= 4 else 0) for i in range(1, 17)}})
     if name == "HIL_STATE_QUATERNION":  # SIH's ground truth, true state

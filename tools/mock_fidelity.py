@@ -41,14 +41,14 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock.autopilot import CommandRequest  # noqa: E402
-from sitl_mock.cli import DEFAULT_SCENARIO  # noqa: E402
-from sitl_mock.fidelity import Fidelity  # noqa: E402
-from sitl_mock.mock_config import mock_scenario  # noqa: E402
-from sitl_mock.runtime import MockRuntime  # noqa: E402
-from sitl_mock.setpoints import AttitudeTarget  # noqa: E402
+from sitl_mock.autopilot import CommandRequest
+from sitl_mock.cli import DEFAULT_SCENARIO
+from sitl_mock.fidelity import Fidelity
+from sitl_mock.mock_config import mock_scenario
+from sitl_mock.runtime import MockRuntime
+from sitl_mock.setpoints import AttitudeTarget
 
 NAN = math.nan
 # PX4 SITL (SIH), main 02e73e3b6f: (low, high) of what was measured.
@@ -151,7 +151,7 @@ def hover_climb(fidelity: Fidelity, seed: int) -> float:
     t0 = h.t
     h.run(5.0, feed)
     z = h.local(t0 - 0.05)
-    return -(z[-1][1].z - z[0][1].z)
+    return -float(z[-1][1].z - z[0][1].z)
 
 
 def _takeoff(h: Harness, alt_m: float) -> tuple[float, float]:

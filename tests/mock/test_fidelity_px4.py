@@ -162,7 +162,7 @@ def test_that_the_fidelity_switch_is_validated_everywhere():
     assert parse_mock_config(raw, "(test)").fidelity is Fidelity.PX4
     with pytest.raises(ConfigError, match="fidelity"):
         parse_mock_config({**raw, "fidelity": "sih"}, "(test)")
-    with pytest.raises(ConfigError, match="vehicle.drag"):
+    with pytest.raises(ConfigError, match=r"vehicle\.drag"):
         parse_mock_config({**raw, "vehicle": {"drag": 1.0}}, "(test)")
     with pytest.raises(ConfigError, match="hover_thrust"):
         parse_mock_config({**raw, "vehicle": {"hover_thrust": 1.5}}, "(test)")

@@ -87,9 +87,11 @@ async def flight() -> None:
         await action.takeoff()
         await eventually(tel.flight_mode, lambda m: FlightMode(m) is FlightMode.TAKEOFF, 2.0, "TAKEOFF mode")
         await eventually(tel.flight_mode, lambda m: FlightMode(m) is FlightMode.HOLD, 10.0, "HOLD after takeoff")
-        pv = await eventually(tel.position_velocity_ned, lambda pv: abs(pv.position.down_m + 3.0) < 0.15, 5.0,
-                              "hover at MIS_TAKEOFF_ALT")
-        assert abs(pv.velocity.down_m_s) < 0.3
+        # PX4's jerk-limited climb is still braking when Hold takes over; the position is the estimate's
+        # (fidelity px4: a few decimetres of wander), so "at MIS_TAKEOFF_ALT" is within 0.4 m.
+        await eventually(tel.position_velocity_ned,
+                         lambda pv: abs(pv.position.down_m + 3.0) < 0.4 and abs(pv.velocity.down_m_s) < 0.3, 10.0,
+                         "hover at MIS_TAKEOFF_ALT")
         await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.IN_AIR, 1.0, "IN_AIR")
         quat = await tel.attitude_quaternion()
         assert math.isclose(math.sqrt(quat.w**2 + quat.x**2 + quat.y**2 + quat.z**2), 1.0, abs_tol=1e-4)
@@ -107,7 +109,7 @@ async def flight() -> None:
         # Offboard velocity: 1 m/s east, holding height.
         await offboard.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0))
         await eventually(tel.position_velocity_ned,
-                         lambda pv: abs(pv.velocity.east_m_s - 1.0) < 0.1 and abs(pv.velocity.north_m_s) < 0.1,
+                         lambda pv: abs(pv.velocity.east_m_s - 1.0) < 0.3 and abs(pv.velocity.north_m_s) < 0.3,
                          8.0, "1 m/s east")
         assert mock.autopilot.mode is MockMode.OFFBOARD
         await offboard.stop()
@@ -116,7 +118,7 @@ async def flight() -> None:
         # Land and see the auto-disarm.
         await action.land()
         await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.LANDING, 2.0, "LANDING")
-        await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.ON_GROUND, 15.0, "ON_GROUND")
+        await eventually(tel.landed_state, lambda s: LandedState(s) is LandedState.ON_GROUND, 25.0, "ON_GROUND")
         await eventually(tel.armed, lambda a: not a, 5.0, "auto-disarm")
         assert mock.state.on_ground
         assert mock.stats.clock_slips == 0

@@ -184,7 +184,8 @@ def test_that_mock_yaml_loads_and_bad_keys_are_named():
     cfg = load_mock_config()
     assert cfg.physics_rate_hz == 250.0 and cfg.telemetry_rates_hz["ATTITUDE"] >= 100.0
     data = {"origin": {"lat_deg": 0.0, "lon_deg": 0.0, "alt_amsl_m": 0.0}, "physics_rate_hz": 250.0,
-            "telemetry_rates_hz": {}, "px4_params": {"COM_OBL_RC_ACT": 11}, "links": []}
+            "fidelity": "px4", "vehicle": {}, "telemetry_rates_hz": {}, "ideal_telemetry_rates_hz": {},
+            "px4_params": {"COM_OBL_RC_ACT": 11}, "links": []}
     with pytest.raises(ConfigError, match=r"x\.yaml: px4_params: COM_OBL_RC_ACT"):
         parse_mock_config(data, "x.yaml")
     with pytest.raises(ConfigError, match=r"x\.yaml: extra: unknown key"):

@@ -192,12 +192,12 @@ async def services() -> None:
                 await gcs.wait_for("PING", lambda m: m.seq == 8, timeout_s=0.3)
             assert mock.stats.dropped_by_filter == 1
             mock.input_filter = None
-            # Default rates arrive over the wire (counted per second of mock time).
+            # Default rates (PX4's onboard link) arrive over the wire (counted per second of mock time).
             n0 = {k: len(gcs.of_type(k)) for k in ("ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED")}
             t0 = mock.time_us
             await asyncio.sleep(0.5)
             sim_s = (mock.time_us - t0) / 1e6
-            for name, hz in (("ATTITUDE_QUATERNION", 100.0), ("HIGHRES_IMU", 100.0), ("LOCAL_POSITION_NED", 50.0)):
+            for name, hz in (("ATTITUDE_QUATERNION", 50.0), ("HIGHRES_IMU", 50.0), ("LOCAL_POSITION_NED", 30.0)):
                 assert (len(gcs.of_type(name)) - n0[name]) / sim_s == pytest.approx(hz, rel=0.1), name
             # SET_MESSAGE_INTERVAL: ATTITUDE from 100 Hz to 10 Hz (of mock time).
             assert (await gcs.command_long(511, 30, 100_000)).result == 0

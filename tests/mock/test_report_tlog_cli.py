@@ -48,7 +48,8 @@ async def land_and_record(tmp_path: Path) -> None:
     r = results[0]
     assert r["scenario"] == "report-test" and r["landed"] is True and r["collided"] is False
     assert r["touchdown_error_m"] == pytest.approx(0.5, abs=0.02)  # landed where it was, 0.5 m off target
-    assert r["touchdown_vertical_speed_m_s"] == pytest.approx(0.7, abs=0.05)  # MPC_LAND_SPEED
+    # PX4 crawls at MPC_LAND_CRWL below MPC_LAND_ALT3 on SIH's distance sensor (fidelity px4).
+    assert r["touchdown_vertical_speed_m_s"] == pytest.approx(0.3, abs=0.05)
     assert r["min_clearance_m"] is None and r["reason"] == "landed"
 
     log = mavutil.mavlink_connection(str(tlog))

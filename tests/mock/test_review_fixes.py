@@ -247,8 +247,10 @@ def test_that_local_position_setpoints_are_in_the_home_relative_frame():
 
 async def land_on_ground_and_read_local(tmp_path: Path) -> tuple[dict[str, Any], Any]:
     report = tmp_path / "r.json"
+    # Fidelity ideal: this is about the local frame's origin; at px4 the estimate's height drift after a
+    # flight is added (tests/mock/test_fidelity_px4.py, rest_z_after_flight_m).
     async with MockRuntime(scenario((0.4, -0.3, -2.0)), links=["udpin://127.0.0.1:0"], speed=8.0, spawn="air",
-                           report_path=report, param_overrides={"COM_DISARM_LAND": 0.5}) as mock:
+                           report_path=report, param_overrides={"COM_DISARM_LAND": 0.5}, fidelity="ideal") as mock:
         gcs = await open_client(mock.port)
         try:
             assert (await gcs.command_long(LAND)).result == 0
