@@ -39,8 +39,9 @@ def run_tool(name: str, *args: str) -> str:
 
 async def fly(tlog: Path) -> None:
     async def command(gcs: PymavlinkClient, *args: float) -> Any:
-        gcs.received.clear()  # the client keeps everything; scanning thousands of frames would stall it
-        return await gcs.command_long(*args)
+        gcs.received.clear()  # the client keeps everything; this flight needs none of it
+        gcs.by_type.clear()
+        return await gcs.command_long(*args, timeout_s=5.0)
 
     async with MockRuntime(default_scenario(), links=["udpin://127.0.0.1:0"], speed=5.0, spawn="ground",
                            tlog_path=tlog, param_overrides={"MIS_TAKEOFF_ALT": 5.0}) as mock:

@@ -82,6 +82,9 @@ class PymavlinkClient(asyncio.DatagramProtocol):
     def __init__(self, sysid: int = 255, compid: int = 190) -> None:
         self.mav = mavlink2.MAVLink(None, sysid, compid)
         self.received: list[Any] = []
+        # The same messages by type: PX4's stream set is ~400 messages/s, and scanning all of them on every
+        # poll of wait_for would stall the event loop the mock runs in.
+        self.by_type: dict[str, list[tuple[float, Any]]] = {}
         self.transport: asyncio.DatagramTransport | None = None
         self.addr: tuple[str, int] | None = None
 
@@ -93,7 +96,9 @@ class PymavlinkClient(asyncio.DatagramProtocol):
         parser.robust_parsing = True
         for m in parser.parse_buffer(data) or []:
             if not isinstance(m, mavlink2.MAVLink_bad_data):
-                self.received.append((time.monotonic(), m))
+                item = (time.monotonic(), m)
+                self.received.append(item)
+                self.by_type.setdefault(m.get_type(), []).append(item)
 
     def send(self, msg: Any) -> None:
         assert self.transport is not None and self.addr is not None
@@ -105,14 +110,14 @@ class PymavlinkClient(asyncio.DatagramProtocol):
         self.transport.sendto(data, self.addr)
 
     def of_type(self, name: str) -> list[Any]:
-        return [m for _, m in self.received if m.get_type() == name]
+        return [m for _, m in self.by_type.get(name, [])]
 
     async def wait_for(self, name: str, predicate: Callable[[Any], bool] = lambda m: True,
                        timeout_s: float = 3.0, after: float = 0.0) -> Any:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            for t, m in self.received:
-                if t >= after and m.get_type() == name and predicate(m):
+            for t, m in self.by_type.get(name, []):
+                if t >= after and predicate(m):
                     return m
             await asyncio.sleep(0.01)
         raise TimeoutError(f"no {name} matching within {timeout_s} s")

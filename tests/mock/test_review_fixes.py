@@ -255,9 +255,10 @@ async def land_on_ground_and_read_local(tmp_path: Path) -> tuple[dict[str, Any],
         try:
             assert (await gcs.command_long(LAND)).result == 0
             await mock.wait_until(lambda: not mock.autopilot.armed, 10.0, "landed and disarmed")
-            t = time.monotonic()
-            lp = await gcs.wait_for("LOCAL_POSITION_NED", after=t)
-            gp = await gcs.wait_for("GLOBAL_POSITION_INT", after=t)
+            # Sent after the disarm by the mock's clock (under load the client's socket queue lags behind).
+            ms = mock.time_us // 1000
+            lp = await gcs.wait_for("LOCAL_POSITION_NED", lambda m: m.time_boot_ms >= ms, 5.0)
+            gp = await gcs.wait_for("GLOBAL_POSITION_INT", lambda m: m.time_boot_ms >= ms, 5.0)
         finally:
             assert gcs.transport is not None
             gcs.transport.close()
