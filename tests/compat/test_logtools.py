@@ -13,7 +13,6 @@ import re
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -38,28 +37,31 @@ def run_tool(name: str, *args: str) -> str:
 
 
 async def fly(tlog: Path) -> None:
-    async def command(gcs: PymavlinkClient, *args: float) -> Any:
-        gcs.received.clear()  # the client keeps everything; this flight needs none of it
+    def command(gcs: PymavlinkClient, command_id: int, *params: float) -> None:
+        # Sent like a ground station; the effect is checked on the mock itself (at this speed the client's
+        # socket may drop frames under load, an ACK among them; the .tlog is what the mock sent).
+        gcs.received.clear()
         gcs.by_type.clear()
-        return await gcs.command_long(*args, timeout_s=5.0)
+        p = list(params) + [math.nan] * (7 - len(params))
+        gcs.send(gcs.mav.command_long_encode(1, 1, command_id, 0, *p))
 
-    async with MockRuntime(default_scenario(), links=["udpin://127.0.0.1:0"], speed=5.0, spawn="ground",
+    async with MockRuntime(default_scenario(), links=["udpin://127.0.0.1:0"], speed=4.0, spawn="ground",
                            tlog_path=tlog, param_overrides={"MIS_TAKEOFF_ALT": 5.0}) as mock:
         gcs = await open_client(mock.port)
         try:
             await mock.wait_until(lambda: mock.time_us > 2_000_000, 5.0, "boot")
-            assert (await command(gcs, 400, 1.0)).result == 0
-            assert (await command(gcs, 22)).result == 0
+            command(gcs, 400, 1.0)
+            await mock.wait_until(lambda: mock.autopilot.armed, 5.0, "armed")
+            command(gcs, 22)
             await mock.wait_until(lambda: mock.autopilot.mode.name == "HOLD" and mock.state.height_m > 4.0,
                                   20.0, "takeoff done")
             lat, lon, _ = mock.config.origin.to_global((mock.state.position_ned_m[0] + 60.0,
                                                         mock.state.position_ned_m[1], 0.0))
-            amsl = mock.config.origin.alt_amsl_m + 5.0
-            assert (await command(gcs, 192, 5.0, 0.0, 0.0, math.nan, lat, lon, amsl)).result == 0
+            command(gcs, 192, 5.0, 0.0, 0.0, math.nan, lat, lon, mock.config.origin.alt_amsl_m + 5.0)
             await mock.wait_until(lambda: mock.state.position_ned_m[0] > 58.0
-                                  and math.hypot(*mock.state.velocity_ned_m_s[:2]) < 0.3, 20.0, "arrived")
-            assert (await command(gcs, 21)).result == 0
-            await mock.wait_until(lambda: not mock.autopilot.armed, 20.0, "landed and disarmed")
+                                  and math.hypot(*mock.state.velocity_ned_m_s[:2]) < 0.3, 30.0, "arrived")
+            command(gcs, 21)
+            await mock.wait_until(lambda: not mock.autopilot.armed, 30.0, "landed and disarmed")
             await asyncio.sleep(0.2)
         finally:
             assert gcs.transport is not None
