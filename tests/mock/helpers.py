@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +25,7 @@ from sitl_mock.vehicle import VehicleState, initial_state, step
 NAN = math.nan
 ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
 TICK_US = 4000
+RCVBUF_BYTES = 4 << 20
 
 
 def cmd(command: int, *params: float, frame: int | None = None) -> CommandRequest:
@@ -132,7 +135,12 @@ class PymavlinkClient(asyncio.DatagramProtocol):
 
 async def open_client(port: int) -> PymavlinkClient:
     loop = asyncio.get_running_loop()
-    _, proto = await loop.create_datagram_endpoint(PymavlinkClient, local_addr=("127.0.0.1", 0))
+    transport, proto = await loop.create_datagram_endpoint(PymavlinkClient, local_addr=("127.0.0.1", 0))
+    # A large receive buffer: the mock shares this event loop and, catching up after a stall on a loaded
+    # machine, sends hundreds of datagrams before the client reads one; the default buffer would drop some.
+    sock = transport.get_extra_info("socket")
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
     proto.addr = ("127.0.0.1", port)
     return proto
 
