@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sitl_mock.vehicle import VehicleParams, VehicleState
+
 
 @dataclass(frozen=True, slots=True)
 class Axis1D:
@@ -118,6 +120,14 @@ def advance_ramp(p: TakeoffParams, ramp_progress: float, dt_s: float) -> float:
     return min(1.0, ramp_progress + dt_s / p.ramp_s)
 
 
+def distance_sensor_m(vp: VehicleParams, v: VehicleState) -> float:
+    """What SIH's downward distance sensor reads: the height of the vehicle's resting point above the
+    ground along the body z axis (0 when standing on the gear), metres."""
+    _, x, y, _ = v.attitude_q
+    cos_tilt = max(0.1, 1.0 - 2.0 * (x * x + y * y))
+    return max(0.0, v.height_m - vp.gear_height_m) / cos_tilt
+
+
 @dataclass(frozen=True)
 class LandParams:
     """MPC_LAND_ALT1/2/3 (m), MPC_Z_VEL_MAX_DN, MPC_LAND_SPEED, MPC_LAND_CRWL (m/s)."""
@@ -150,6 +160,7 @@ __all__ = [
     "LandParams",
     "TakeoffParams",
     "advance_ramp",
+    "distance_sensor_m",
     "land_speed",
     "max_speed_from_distance",
     "takeoff_up_limit",

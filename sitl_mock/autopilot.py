@@ -205,14 +205,6 @@ class Counters:
 _CLIMB_DEMAND_M = 0.3  # a setpoint this far above, or climbing this fast (m/s), lifts a landed vehicle
 
 
-def distance_sensor_m(vp: VehicleParams, v: VehicleState) -> float:
-    """What SIH's downward distance sensor reads: the height of the vehicle's resting point above the
-    ground along the body z axis (0 when standing on the gear), metres."""
-    _, x, y, _ = v.attitude_q
-    cos_tilt = max(0.1, 1.0 - 2.0 * (x * x + y * y))
-    return max(0.0, v.height_m - vp.gear_height_m) / cos_tilt
-
-
 def _demands_climb(v: VehicleState, target: PosTarget) -> bool:
     """True when the target asks a vehicle on the ground to go up (PX4's takeoff trigger)."""
     z = target.position_ned_m[2]
@@ -733,7 +725,7 @@ class Autopilot:
         lp = auto_profiles.LandParams(g("MPC_LAND_ALT1"), g("MPC_LAND_ALT2"), g("MPC_LAND_ALT3"),
                                       g("MPC_Z_VEL_MAX_DN"), g("MPC_LAND_SPEED"), g("MPC_LAND_CRWL"))
         h = self.config.home_ned_m[2] - v.position_ned_m[2]
-        speed = auto_profiles.land_speed(lp, h, distance_sensor_m(self.config.vehicle, v))
+        speed = auto_profiles.land_speed(lp, h, auto_profiles.distance_sensor_m(self.config.vehicle, v))
         if self._vz_sp is None:
             self._vz_sp = Axis1D(0.0, v.velocity_ned_m_s[2])
         self._vz_sp = auto_profiles.track_velocity(self._vz_sp, speed, self._jerk_limits(), self._tick_s)

@@ -46,6 +46,7 @@ from pathlib import Path
 from types import TracebackType
 
 from sitl_mock import estimator_model
+from sitl_mock.auto_profiles import distance_sensor_m
 from sitl_mock.autopilot import (
     Autopilot,
     AutopilotConfig,
@@ -53,7 +54,6 @@ from sitl_mock.autopilot import (
     MavResult,
     ModeChange,
     StatusText,
-    distance_sensor_m,
 )
 from sitl_mock.estimator_model import EstimatorError, EstimatorParams
 from sitl_mock.fidelity import Fidelity

@@ -136,6 +136,7 @@ _GPS_HDOP, _GPS_VDOP, _GPS_EPH_M, _GPS_EPV_M, _GPS_SPEED_VAR = 0.7, 1.1, 0.9, 1.
 # ESTIMATOR_STATUS flags of a healthy EKF2 with GPS: attitude, horizontal and vertical velocity, relative
 # and absolute horizontal position, absolute vertical position, predicted horizontal position (rel, abs).
 _EKF_FLAGS = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512
+_EKF_POS_HORIZ_ACC_M, _EKF_POS_VERT_ACC_M = 0.5, 0.8
 
 
 def pressure_pa(alt_amsl_m: float) -> float:
@@ -480,12 +481,11 @@ def _build_px4_streams(name: str, s: Snapshot, p_true: Vec3, p: Vec3, v: Vec3, l
         return OutMsg(name, {"time_boot_ms": ms, "type_mask": 0, "q": list(q_sp), "body_roll_rate": r_sp[0],
                              "body_pitch_rate": r_sp[1], "body_yaw_rate": r_sp[2],
                              "thrust": c.thrust if c is not None else 0.0})
-    if name == "ESTIMATOR_STATUS":
-        e = s.estimate.position_ned_m
+    if name == "ESTIMATOR_STATUS":  # a healthy EKF2: plausible constants (the model has no covariance)
         return OutMsg(name, {
             "time_usec": s.time_us, "flags": _EKF_FLAGS, "vel_ratio": 0.05, "pos_horiz_ratio": 0.05,
             "pos_vert_ratio": 0.05, "mag_ratio": 0.05, "hagl_ratio": 0.0, "tas_ratio": 0.0,
-            "pos_horiz_accuracy": max(0.1, math.hypot(e[0], e[1])), "pos_vert_accuracy": max(0.1, abs(e[2])),
+            "pos_horiz_accuracy": _EKF_POS_HORIZ_ACC_M, "pos_vert_accuracy": _EKF_POS_VERT_ACC_M,
         })
     if name == "VIBRATION":
         armed = ap.armed
