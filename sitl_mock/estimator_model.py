@@ -43,7 +43,7 @@ class EstimatorParams:
     vel_tau_s: float = 1.0  # correlation time of the velocity error
     pos_tau_s: float = 4.0  # leak of the position error back towards the truth (GPS keeps it bounded)
     xy_vel_sigma_m_s: float = 0.10  # stationary σ of each horizontal velocity error
-    z_vel_sigma_m_s: float = 0.05  # stationary σ of the vertical velocity error
+    z_vel_sigma_m_s: float = 0.057  # stationary σ of the vertical velocity error
     z_drift_sigma_m: float = 0.35  # σ of the height offset a flight settles to (drawn at each liftoff)
     z_drift_tau_s: float = 20.0  # time constant with which the offset builds up while flying
     gps_xy_sigma_m: float = 0.2  # SIH sensor_gps_sim's white position noise

@@ -12,7 +12,7 @@ fails). tests/mock/test_fidelity_px4.py asserts the same rows.
 
 Rows:
 - hover_climb_5s_m: level attitude offboard at thrust 0.5 (= MPC_THR_HOVER) for 5 s from a hover: climb
-  (LOCAL_POSITION_NED). PX4's true hover thrust is below 0.5, so it climbs.
+  (HIL_STATE_QUATERNION). PX4's true hover thrust is below 0.5, so it climbs.
 - hold_xy_wander_m / hold_z_wander_m: peak-to-peak of LOCAL_POSITION_NED over a 5 s Hold (xy: the length of
   the horizontal bounding box's diagonal), median over windows after a takeoff.
 - rest_z_after_flight_m: |LOCAL_POSITION_NED.z| of the vehicle at rest after takeoff, Hold and landing,
@@ -138,8 +138,10 @@ class Harness:
 
 
 def hover_climb(fidelity: Fidelity, seed: int) -> float:
-    """Climb in 5 s of level attitude offboard at thrust 0.5 from a hover at 10 m."""
+    """Climb in 5 s of level attitude offboard at thrust 0.5 from a hover at 10 m, on HIL_STATE_QUATERNION
+    (a physics row: the true hover thrust and drag; the estimate's wander would add ±0.1 m)."""
     h = Harness.make(fidelity, seed, spawn="air", params={"COM_OF_LOSS_T": 5.0})
+    h.rt.schedule.set_interval(115, 20000.0)
     h.run(2.0)
 
     def feed(x: Harness) -> None:
@@ -150,8 +152,8 @@ def hover_climb(fidelity: Fidelity, seed: int) -> float:
     assert h.command(176, 1.0, 6.0, 0.0) == 0, "offboard refused"
     t0 = h.t
     h.run(5.0, feed)
-    z = h.local(t0 - 0.05)
-    return -float(z[-1][1].z - z[0][1].z)
+    alt = [m.alt / 1000.0 for t, m in h.received if m.get_type() == "HIL_STATE_QUATERNION" and t >= t0 - 0.03]
+    return float(alt[-1] - alt[0])
 
 
 def _takeoff(h: Harness, alt_m: float) -> tuple[float, float]:
