@@ -14,3 +14,5 @@ gear_height_m: 0.15               # camera height above the ground when landed
 radius_m: 0.25                    # clearance sphere for obstacle collisions
 gyro_noise_rad_s: 0.003           # white noise per sample, 1 sigma
 gyro_bias_rad_s: [0.002, -0.0015, 0.001]
+accel_noise_m_s2: 0.05            # accelerometer white noise per sample, 1 sigma (jMAVSim's)
+accel_bias_m_s2: [0.03, -0.02, 0.04]  # constant accelerometer bias, body FRD

@@ -127,6 +127,8 @@ class _VehicleParamsFile:
     radius_m: float
     gyro_noise_rad_s: float
     gyro_bias_rad_s: tuple[float, float, float]
+    accel_noise_m_s2: float
+    accel_bias_m_s2: tuple[float, float, float]
 
 
 def vehicle_params_from(data: dict[str, Any], source: str, prefix: str = "") -> VehicleParams:

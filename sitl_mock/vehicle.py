@@ -52,6 +52,8 @@ class VehicleParams:
     radius_m: float  # radius of the sphere that must stay clear of obstacles
     gyro_noise_rad_s: float  # white noise σ per gyro sample
     gyro_bias_rad_s: Vec3  # constant gyro bias, body FRD
+    accel_noise_m_s2: float  # accelerometer white noise σ per sample
+    accel_bias_m_s2: Vec3  # constant accelerometer bias, body FRD
 
     @property
     def max_thrust_n(self) -> float:
@@ -76,7 +78,7 @@ class VehicleParams:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0.0 < self.hover_thrust < 1.0:
             raise ValueError(f"hover_thrust must be in (0, 1), got {self.hover_thrust}")
-        for name in ("drag_n_s_m", "gyro_noise_rad_s", "yaw_weight"):
+        for name in ("drag_n_s_m", "gyro_noise_rad_s", "accel_noise_m_s2", "yaw_weight"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 

@@ -1,0 +1,269 @@
+"""In-flight hover-thrust estimation from the IMU and the commanded thrust (pure; no clock, no I/O).
+
+Why: the law's acceleration becomes a normalized thrust through the hover thrust (offboard/setpoint.py:
+thrust = |f| · θ / g). A wrong θ scales every command by θ_believed/θ_true — a constant vertical error the
+flow damping only scales (README, "Law and gains"). PX4 learns θ in flight (mc_hover_thrust_estimator);
+this is the same kind of estimator for the client, which has no position estimate: it measures the vertical
+acceleration with the accelerometer only.
+
+Model (NED, z down). The accelerometer measures the specific force f (FRD, m/s², gravity not included:
+level and at rest it reads (0, 0, −g)); rotated into NED, a = R f + g e3 is the acceleration. The rotors'
+vertical specific force is −g · T_z / θ, where T_z = T · (R e3)_z is the upward component of the commanded
+normalized thrust T (T_z = T level, T cos(tilt) tilted, negative upside down) and θ the hover thrust, so
+
+    a_z = g − g · T_z / θ          (a_z > 0: accelerating downwards)
+
+A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-order hover thrust EKF:
+- predict: P += q² · dt (q = ``process_noise_1_sqrt_s``, a random walk of θ);
+- measure: innovation ν = a_z,meas − (g − g T_z/θ), H = ∂a_z/∂θ = g T_z / θ², S = H P H + R;
+- gate: the sample is fused only when ν² < gate² · S (``gate_sd`` standard deviations);
+- recovery: innovations persistently of one sign (their low-passed signed test ratio beyond
+  ``recovery_ratio``) mean θ has moved (a payload, a sagging battery) or the filter is wrong, and P is
+  bumped so that it can follow again. PX4 bumps only on rejected samples; here on every such sample, so
+  that a step too small to be gated out (0.5 → 0.6) is followed in seconds, not in tens of seconds;
+- adaptive noise: R follows the residual's variance about its own low-passed mean plus H P H, with time
+  constant ``noise_time_constant_s``, kept within [``accel_var_min``, ``accel_var_max``] (m²/s⁴);
+- bounds: θ stays within [``min_estimate``, ``max_estimate``];
+- valid: P below ``valid_variance`` (and, to become valid, the last test ratio passing) for
+  ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.
+
+What it does not learn from, and how it knows (each sample is then skipped: predicted, not fused):
+- ``in_air=False``: on the ground the contact force holds the vehicle (a_z = 0 whatever T) — the caller
+  passes the autopilot's land detector (MAVSDK's ``landed_state``/``in_air``; the lockstep simulator the
+  vehicle's ground contact). No IMU test can tell resting on the gear from hovering, hence the flag.
+- T_z outside [``min_thrust_z``, ``max_thrust_z``]: thrust cut or near idle (motors at their minimum, where
+  the thrust curve is least linear, or a vehicle tipping over), or saturated at the top (PX4 no longer
+  delivers what was asked). The caller may also pass ``in_air=False`` while its setpoint is saturated.
+- |a_z| above ``max_accel_z_m_s2`` or |f| above ``max_specific_force_m_s2``: an impact (touchdown, a
+  collision) or a bad sample, not flight.
+- any non-finite input, a time that does not advance, or a gap longer than ``max_dt_s`` (only the clock
+  is taken then): NaN and inf never reach the state. Each skip is counted by reason in ``skipped``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from offboard.vec import Vec3
+
+Quat = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class HoverConfig:
+    """Tuning of the hover-thrust EKF. Thrusts normalized 0..1 like PX4's; SI otherwise.
+
+    Defaults follow PX4's (HTE_HT_ERR_INIT 0.1, HTE_ACC_GATE 3, accel noise 5 m²/s⁴ at start, 1..400,
+    noise learning 2 s, bounds 0.1..0.9) except where the client's use differs: the process noise is a true
+    random walk per √s (PX4 scales its HTE_HT_NOISE by dt²) and validity needs 0.5 s, not 2 s, of a small
+    variance, because a landing from 2 m lasts a few seconds and the law needs θ from its start.
+    """
+
+    gravity_m_s2: float = 9.80665
+    initial_std: float = 0.1  # 1σ of the seed (normalized thrust)
+    process_noise_1_sqrt_s: float = 0.0005  # random-walk σ of θ per √s
+    gate_sd: float = 3.0  # innovation gate, standard deviations
+    accel_var_init_m2_s4: float = 5.0  # R at the start and after reset
+    accel_var_min_m2_s4: float = 1.0
+    accel_var_max_m2_s4: float = 400.0
+    noise_time_constant_s: float = 2.0  # adaptation of R
+    residual_time_constant_s: float = 1.0  # low pass of the residual (its bias) and of the signed test ratio
+    recovery_ratio: float = 0.2  # |low-passed signed test ratio| above which P is bumped
+    recovery_bump: float = 1000.0  # P += recovery_bump · q² · dt per rejected sample while recovering
+    min_estimate: float = 0.1
+    max_estimate: float = 0.9
+    valid_variance: float = 1e-4  # P below this (σ = 0.01) counts towards valid
+    valid_hold_s: float = 0.5
+    min_thrust_z: float = 0.1  # learn only while the vertical thrust is within these
+    max_thrust_z: float = 0.9
+    max_accel_z_m_s2: float = 6.0  # |a_z| above this is an impact or a bad sample
+    max_specific_force_m_s2: float = 40.0
+    max_dt_s: float = 0.5  # a longer gap between samples restarts the clock only
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first value out of range."""
+        positive = ("gravity_m_s2", "initial_std", "gate_sd", "accel_var_init_m2_s4", "accel_var_min_m2_s4",
+                    "noise_time_constant_s", "residual_time_constant_s", "recovery_ratio", "valid_variance",
+                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s")
+        for name in positive:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v}")
+        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+        if not self.accel_var_min_m2_s4 <= self.accel_var_init_m2_s4 <= self.accel_var_max_m2_s4:
+            raise ValueError("need accel_var_min_m2_s4 <= accel_var_init_m2_s4 <= accel_var_max_m2_s4")
+        if not 0.0 < self.min_estimate < self.max_estimate < 1.0:
+            raise ValueError(f"need 0 < min_estimate < max_estimate < 1, got {self.min_estimate}, "
+                             f"{self.max_estimate}")
+        if not 0.0 < self.min_thrust_z < self.max_thrust_z <= 1.0:
+            raise ValueError(f"need 0 < min_thrust_z < max_thrust_z <= 1, got {self.min_thrust_z}, "
+                             f"{self.max_thrust_z}")
+
+
+def vertical_thrust(thrust: float, q_wxyz: Quat) -> float:
+    """T_z = T · (R e3)_z: the upward share of a normalized thrust along −z_body at attitude q (FRD→NED).
+
+    Level: T; tilted by φ: T cos φ; upside down: negative. NaN in, NaN out.
+    """
+    w, x, y, z = q_wxyz
+    n2 = w * w + x * x + y * y + z * z
+    if not n2 > 0.0:
+        return math.nan
+    return thrust * (1.0 - 2.0 * (x * x + y * y) / n2)
+
+
+def specific_force_ned(accel_body_frd_m_s2: Vec3, q_wxyz: Quat) -> Vec3:
+    """R(q) f: an accelerometer's specific force (body FRD, m/s²) in NED. The quaternion is normalized here."""
+    w, x, y, z = q_wxyz
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0.0:
+        return (math.nan, math.nan, math.nan)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    v = accel_body_frd_m_s2
+    # v' = v + 2w (u × v) + 2 u × (u × v), u = (x, y, z)
+    cx = y * v[2] - z * v[1]
+    cy = z * v[0] - x * v[2]
+    cz = x * v[1] - y * v[0]
+    return (
+        v[0] + 2.0 * (w * cx + y * cz - z * cy),
+        v[1] + 2.0 * (w * cy + z * cx - x * cz),
+        v[2] + 2.0 * (w * cz + x * cy - y * cx),
+    )
+
+
+@dataclass
+class HoverThrustEstimator:
+    """The EKF and its bookkeeping. Feed ``update`` every IMU sample in time order (100–250 Hz).
+
+    ``estimate`` (normalized thrust) is always finite and within the bounds; use it when ``valid``, the
+    seed (MPC_THR_HOVER) otherwise. ``variance`` is P (normalized thrust²). ``innovation`` (m/s²),
+    ``test_ratio`` (ν²/(gate² S), < 1 passes) and ``accel_var_m2_s4`` (R) are the last sample's.
+    ``fused``, ``rejected`` (gated out) and ``skipped`` (by reason) count samples since the last reset.
+    """
+
+    seed: float
+    config: HoverConfig = field(default_factory=HoverConfig)
+    estimate: float = field(init=False)
+    variance: float = field(init=False)
+    valid: bool = field(init=False)
+    innovation: float = field(init=False)
+    test_ratio: float = field(init=False)
+    accel_var_m2_s4: float = field(init=False)
+    fused: int = field(init=False)
+    rejected: int = field(init=False)
+    skipped: dict[str, int] = field(init=False)
+    _last_time_s: float | None = field(init=False)
+    _residual_lpf: float = field(init=False)
+    _signed_ratio_lpf: float = field(init=False)
+    _valid_since_s: float | None = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.config.validate()
+        self.reset(self.seed)
+
+    def reset(self, seed: float) -> None:
+        """Start again from ``seed`` (clamped to the bounds) with the initial uncertainty; invalid."""
+        if not (math.isfinite(seed) and 0.0 < seed < 1.0):
+            raise ValueError(f"hover thrust seed must be a finite number in (0, 1), got {seed}")
+        c = self.config
+        self.seed = seed
+        self.estimate = min(c.max_estimate, max(c.min_estimate, seed))
+        self.variance = c.initial_std**2
+        self.valid = False
+        self.innovation = 0.0
+        self.test_ratio = 0.0
+        self.accel_var_m2_s4 = c.accel_var_init_m2_s4
+        self.fused = 0
+        self.rejected = 0
+        self.skipped = {}
+        self._last_time_s = None
+        self._residual_lpf = 0.0
+        self._signed_ratio_lpf = 0.0
+        self._valid_since_s = None
+
+    def _skip(self, reason: str) -> None:
+        self.skipped[reason] = self.skipped.get(reason, 0) + 1
+
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True) -> None:
+        """One IMU sample: ``time_s`` (s, any monotonic clock), ``thrust_z`` (the commanded normalized thrust's
+        upward component, see vertical_thrust) and the accelerometer's specific force rotated into NED (m/s²,
+        see specific_force_ned). ``in_air``: the land detector's verdict (False: do not learn, invalid).
+        """
+        c = self.config
+        if not math.isfinite(time_s):
+            self._skip("time")
+            return
+        dt = None if self._last_time_s is None else time_s - self._last_time_s
+        if dt is not None and dt <= 0.0:
+            self._skip("time")  # not advancing: keep the clock where it was
+            return
+        self._last_time_s = time_s
+        if dt is None or dt > c.max_dt_s:
+            self._skip("gap")
+            return
+        # Predict: θ is a random walk.
+        self.variance = min(1.0, self.variance + c.process_noise_1_sqrt_s**2 * dt)
+        if not in_air:
+            self._skip("on_ground")
+            self.valid = False
+            self._valid_since_s = None
+            return
+        f = specific_force_ned_m_s2
+        if not (math.isfinite(thrust_z) and all(math.isfinite(v) for v in f)):
+            self._skip("non_finite")
+            return
+        if not c.min_thrust_z <= thrust_z <= c.max_thrust_z:
+            self._skip("thrust_range")
+            return
+        a_z = f[2] + c.gravity_m_s2
+        if abs(a_z) > c.max_accel_z_m_s2 or math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2) > c.max_specific_force_m_s2:
+            self._skip("implausible")
+            return
+        self._fuse(time_s, dt, thrust_z, a_z)
+
+    def _fuse(self, time_s: float, dt: float, thrust_z: float, a_z: float) -> None:
+        c = self.config
+        g, theta, p = c.gravity_m_s2, self.estimate, self.variance
+        h = g * thrust_z / (theta * theta)
+        r = self.accel_var_m2_s4
+        s = max(h * p * h + r, r)
+        nu = a_z - (g - g * thrust_z / theta)
+        ratio = nu * nu / (c.gate_sd * c.gate_sd * s)
+        residual = nu
+        if ratio < 1.0:
+            k = p * h / s
+            self.estimate = min(c.max_estimate, max(c.min_estimate, theta + k * nu))
+            self.variance = min(1.0, max(1e-10, (1.0 - k * h) * p))
+            residual = a_z - (g - g * thrust_z / self.estimate)  # after the update θ has moved
+            self.fused += 1
+        else:
+            self.rejected += 1
+        if abs(self._signed_ratio_lpf) > c.recovery_ratio:
+            # Innovations persistently of one sign: θ has changed (or the filter is off); let it follow again.
+            self.variance = min(1.0, self.variance + c.recovery_bump * c.process_noise_1_sqrt_s**2 * dt)
+        a_lpf = dt / (c.residual_time_constant_s + dt)
+        self._residual_lpf += a_lpf * (residual - self._residual_lpf)
+        signed = math.copysign(min(1.0, ratio), nu)
+        self._signed_ratio_lpf += a_lpf * (signed - self._signed_ratio_lpf)
+        # Adaptive R (the residual about its own mean, plus what P explains).
+        a_noise = dt / (c.noise_time_constant_s + dt)
+        dev = residual - self._residual_lpf
+        p = self.variance
+        h = g * thrust_z / (self.estimate * self.estimate)
+        r_new = (1.0 - a_noise) * self.accel_var_m2_s4 + a_noise * (dev * dev + h * p * h)
+        self.accel_var_m2_s4 = min(c.accel_var_max_m2_s4, max(c.accel_var_min_m2_s4, r_new))
+        self.innovation = nu
+        self.test_ratio = ratio
+        # Validity: a small P held for valid_hold_s; to become valid the sample must also pass the gate.
+        small = self.variance < c.valid_variance and (self.valid or ratio < 1.0)
+        if not small:
+            self._valid_since_s = None
+            self.valid = False
+            return
+        if self._valid_since_s is None:
+            self._valid_since_s = time_s
+        self.valid = time_s - self._valid_since_s >= c.valid_hold_s
