@@ -25,7 +25,8 @@ def test_level_hover_reads_minus_g_plus_the_bias_with_the_configured_noise():
     samples = [accel_body_frd_m_s2(vp, state, rng) for _ in range(4000)]
     for i, expected in enumerate((0.0, 0.0, -G)):
         axis = [s[i] for s in samples]
-        assert statistics.fmean(axis) == pytest.approx(expected + vp.accel_bias_m_s2[i], abs=4 * vp.accel_noise_m_s2 / 63)
+        mean_tolerance = 4 * vp.accel_noise_m_s2 / 63  # 4 σ of a 4000-sample mean
+        assert statistics.fmean(axis) == pytest.approx(expected + vp.accel_bias_m_s2[i], abs=mean_tolerance)
         assert statistics.stdev(axis) == pytest.approx(vp.accel_noise_m_s2, rel=0.05)
 
 

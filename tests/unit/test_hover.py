@@ -99,7 +99,7 @@ def test_outliers_are_gated_out_and_counted():
     t = _synthetic(est, 0.6, 5.0, rng)
     before = est.estimate
     fused, rejected = est.fused, est.rejected
-    for i in range(10):  # isolated 5 m/s² spikes (plausible, far outside the gate)
+    for _ in range(10):  # isolated 5 m/s² spikes (plausible, far outside the gate)
         t += 0.01
         est.update(t, 0.6, (0.0, 0.0, 5.0 - G))
         t += 0.01
