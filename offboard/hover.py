@@ -23,6 +23,10 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
   that a step too small to be gated out (0.5 → 0.6) is followed in seconds, not in tens of seconds;
 - adaptive noise: R follows the residual's variance about its own low-passed mean plus H P H, with time
   constant ``noise_time_constant_s``, kept within [``accel_var_min``, ``accel_var_max``] (m²/s⁴);
+- desensitization while moving vertically (PX4's HTE_VZ_THR, without a velocity): R is scaled by
+  1 + (v_z/``speed_ref_m_s``)², v_z dead-reckoned from the measured a_z with a leak (``speed_leak_s``, so an
+  accelerometer bias b cannot run away: it settles at b·leak). Vertical drag is not in the model — a fast
+  descent reads as less thrust needed — and this keeps the estimate from following it as readily;
 - bounds: θ stays within [``min_estimate``, ``max_estimate``];
 - valid: P below ``valid_variance`` (and, to become valid, the last test ratio passing) for
   ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.
@@ -55,14 +59,16 @@ class HoverConfig:
     """Tuning of the hover-thrust EKF. Thrusts normalized 0..1 like PX4's; SI otherwise.
 
     Defaults follow PX4's (HTE_HT_ERR_INIT 0.1, HTE_ACC_GATE 3, accel noise 5 m²/s⁴ at start, 1..400,
-    noise learning 2 s, bounds 0.1..0.9) except where the client's use differs: the process noise is a true
-    random walk per √s (PX4 scales its HTE_HT_NOISE by dt²) and validity needs 0.5 s, not 2 s, of a small
-    variance, because a landing from 2 m lasts a few seconds and the law needs θ from its start.
+    noise learning 2 s, bounds 0.1..0.9, valid below a variance of 1e-3) except where the client's use
+    differs: the process noise is a true random walk per √s (PX4 scales its HTE_HT_NOISE by dt²), larger, so
+    that the estimate follows in a fraction of a second (the lockstep robustness rows were measured with
+    0.0005 to 0.05; 0.02 landed best), and validity needs 0.5 s, not 2 s, because a landing from 2 m lasts a
+    few seconds and the law needs θ from its start. Tuned with a 250 Hz IMU; at 100 Hz it is a little slower.
     """
 
     gravity_m_s2: float = 9.80665
     initial_std: float = 0.1  # 1σ of the seed (normalized thrust)
-    process_noise_1_sqrt_s: float = 0.0005  # random-walk σ of θ per √s
+    process_noise_1_sqrt_s: float = 0.02  # random-walk σ of θ per √s
     gate_sd: float = 3.0  # innovation gate, standard deviations
     accel_var_init_m2_s4: float = 5.0  # R at the start and after reset
     accel_var_min_m2_s4: float = 1.0
@@ -73,24 +79,28 @@ class HoverConfig:
     recovery_bump: float = 1000.0  # P += recovery_bump · q² · dt per rejected sample while recovering
     min_estimate: float = 0.1
     max_estimate: float = 0.9
-    valid_variance: float = 1e-4  # P below this (σ = 0.01) counts towards valid
+    valid_variance: float = 1e-3  # P below this (σ = 0.03, PX4's) counts towards valid
     valid_hold_s: float = 0.5
     min_thrust_z: float = 0.1  # learn only while the vertical thrust is within these
     max_thrust_z: float = 0.9
     max_accel_z_m_s2: float = 6.0  # |a_z| above this is an impact or a bad sample
     max_specific_force_m_s2: float = 40.0
     max_dt_s: float = 0.5  # a longer gap between samples restarts the clock only
+    # Desensitization while moving vertically (drag, prop wash), like PX4's HTE_VZ_THR: R is scaled by
+    # 1 + (v_z / speed_ref)², v_z dead-reckoned from the measured a_z (leaky, so that bias cannot run away).
+    speed_ref_m_s: float = 0.3  # 0: off
+    speed_leak_s: float = 10.0
 
     def validate(self) -> None:
         """Raise ValueError naming the first value out of range."""
         positive = ("gravity_m_s2", "initial_std", "gate_sd", "accel_var_init_m2_s4", "accel_var_min_m2_s4",
                     "noise_time_constant_s", "residual_time_constant_s", "recovery_ratio", "valid_variance",
-                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s")
+                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s", "speed_leak_s")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
-        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s"):
+        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s", "speed_ref_m_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -160,6 +170,7 @@ class HoverThrustEstimator:
     _residual_lpf: float = field(init=False)
     _signed_ratio_lpf: float = field(init=False)
     _valid_since_s: float | None = field(init=False)
+    vertical_speed_m_s: float = field(init=False)  # dead-reckoned v_z (NED, down positive) since the start
 
     def __post_init__(self) -> None:
         self.config.validate()
@@ -184,6 +195,7 @@ class HoverThrustEstimator:
         self._residual_lpf = 0.0
         self._signed_ratio_lpf = 0.0
         self._valid_since_s = None
+        self.vertical_speed_m_s = 0.0
 
     def _skip(self, reason: str) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
@@ -211,25 +223,34 @@ class HoverThrustEstimator:
             self._skip("on_ground")
             self.valid = False
             self._valid_since_s = None
+            self.vertical_speed_m_s = 0.0
             return
         f = specific_force_ned_m_s2
         if not (math.isfinite(thrust_z) and all(math.isfinite(v) for v in f)):
             self._skip("non_finite")
             return
-        if not c.min_thrust_z <= thrust_z <= c.max_thrust_z:
-            self._skip("thrust_range")
-            return
         a_z = f[2] + c.gravity_m_s2
         if abs(a_z) > c.max_accel_z_m_s2 or math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2) > c.max_specific_force_m_s2:
             self._skip("implausible")
             return
+        if not c.min_thrust_z <= thrust_z <= c.max_thrust_z:
+            self._dead_reckon(a_z, dt)
+            self._skip("thrust_range")
+            return
         self._fuse(time_s, dt, thrust_z, a_z)
+
+    def _dead_reckon(self, a_z: float, dt: float) -> None:
+        """The vertical speed, only to judge how much drag may bias a_z (leaks back to 0)."""
+        c = self.config
+        self.vertical_speed_m_s += (a_z - self.vertical_speed_m_s / c.speed_leak_s) * dt
 
     def _fuse(self, time_s: float, dt: float, thrust_z: float, a_z: float) -> None:
         c = self.config
         g, theta, p = c.gravity_m_s2, self.estimate, self.variance
         h = g * thrust_z / (theta * theta)
         r = self.accel_var_m2_s4
+        if c.speed_ref_m_s > 0.0:
+            r *= 1.0 + (self.vertical_speed_m_s / c.speed_ref_m_s) ** 2
         s = max(h * p * h + r, r)
         nu = a_z - (g - g * thrust_z / theta)
         ratio = nu * nu / (c.gate_sd * c.gate_sd * s)
@@ -240,8 +261,10 @@ class HoverThrustEstimator:
             self.variance = min(1.0, max(1e-10, (1.0 - k * h) * p))
             residual = a_z - (g - g * thrust_z / self.estimate)  # after the update θ has moved
             self.fused += 1
+            self._dead_reckon(a_z, dt)
         else:
             self.rejected += 1
+            self._dead_reckon(g - g * thrust_z / theta, dt)  # an outlier must not widen the next gate
         if abs(self._signed_ratio_lpf) > c.recovery_ratio:
             # Innovations persistently of one sign: θ has changed (or the filter is off); let it follow again.
             self.variance = min(1.0, self.variance + c.recovery_bump * c.process_noise_1_sqrt_s**2 * dt)

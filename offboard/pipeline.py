@@ -55,9 +55,9 @@ class HoverEstimator(Protocol):
     @property
     def estimate(self) -> float: ...
 
-    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3) -> None:
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True) -> None:
         """One IMU sample: the vertical part of the commanded normalized thrust (positive up) and the
-        measured specific force rotated to NED (m/s², −g on z when at rest)."""
+        measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn."""
         ...
 
 
@@ -105,6 +105,11 @@ class TouchdownDetector:
     def reset(self) -> None:
         """Forget a contact in progress."""
         self._since_s = None
+
+    @property
+    def suspected(self) -> bool:
+        """The contact evidence holds now (not yet for ``contact_time_s``)."""
+        return self._since_s is not None
 
     def update(self, m: Measurements, out: LawOutput, accel_down_m_s2: float | None) -> bool:
         """True once contact has held for ``contact_time_s``."""
@@ -203,10 +208,11 @@ class Pipeline:
         self._accel_time_s = time_s
         sp = self.last_setpoint
         if self.hover is not None and sp is not None and self.phase is Phase.FLY:
-            # Vertical part of the commanded thrust vector: thrust along −body z, whose NED z component is
-            # R[2, 2] of the commanded attitude (positive up once negated).
-            rz = float(matrix(sp.q_wxyz)[2, 2])
-            self.hover.update(time_s, sp.thrust * rz, f_ned)
+            # Vertical part of the thrust vector: the commanded thrust acts along the body's −z at the attitude
+            # the vehicle has (this sample's), whose NED z component is R[2, 2] (positive up once negated).
+            # While the touchdown detector sees ground contact, the ground, not the thrust, holds the vehicle.
+            rz = float(r[2, 2])
+            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=not self.touchdown.suspected)
 
     # -- the two halves ---------------------------------------------------------------------------------------
 

@@ -3,7 +3,8 @@
   python tools/robustness.py [--measurements ideal|camera] [--law NAME ...] [--condition TEXT ...] [--workers N]
 
 Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each condition (a wrong hover-thrust
-belief included; ``--condition`` keeps those whose label contains the text) with each preset (``--law``;
+belief included, without and with the client's in-flight hover-thrust estimation from the simulated IMU at
+IMU_RATE_HZ; ``--condition`` keeps those whose label contains the text) with each preset (``--law``;
 default product and paper) and the ideal measurements' default noise or, with ``--measurements camera``, the
 rendered camera and the vision estimator, and prints landed count, worst touchdown error, worst vertical and
 total touchdown speed, and collisions (``-v``: and each flight that did not land).
@@ -19,7 +20,7 @@ import argparse
 import itertools
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any
+from typing import Any, NamedTuple
 
 from offboard.config import load_law
 from offboard.sim.lockstep import SimConfig, fly
@@ -27,14 +28,32 @@ from offboard.sim.sweep import source_factory
 from sitl_mock.result import LandingResult
 from sitl_mock.scenario import parse_scenario
 
-# (label, scenario additions, the hover thrust the controller believes or None for the true one)
-CONDITIONS: list[tuple[str, dict[str, Any], float | None]] = [
-    ("nominal", {}, None),
-    ("wind 3 m/s + 1 m/s gusts", {"wind": {"velocity_ned_m_s": [3.0, 0.0, 0.0], "gust_amplitude_m_s": 1.0}}, None),
-    ("SIH drag 1 N/(m/s)", {"vehicle_params": {"drag_n_s_m": 1.0}}, None),
-    ("attitude loop 2x slower", {"vehicle_params": {"attitude_time_constant_s": 0.3}}, None),
-    ("hover 0.6, believed 0.5", {"vehicle_params": {"hover_thrust": 0.6}}, 0.5),
-    ("hover 0.45, believed 0.5", {"vehicle_params": {"hover_thrust": 0.45}}, 0.5),
+IMU_RATE_HZ = 250.0  # the accelerometer samples the hover-thrust estimator learns from (PX4 SITL's IMU rate)
+
+
+class Condition(NamedTuple):
+    """A row: label, scenario additions, the hover thrust the controller believes (None: the true one), and
+    whether the client estimates the hover thrust in flight (seeded with the believed one)."""
+
+    label: str
+    extra: dict[str, Any]
+    believed: float | None = None
+    estimate_hover: bool = False
+
+
+CONDITIONS: list[Condition] = [
+    Condition("nominal", {}),
+    Condition("wind 3 m/s + 1 m/s gusts", {"wind": {"velocity_ned_m_s": [3.0, 0.0, 0.0], "gust_amplitude_m_s": 1.0}}),
+    Condition("SIH drag 1 N/(m/s)", {"vehicle_params": {"drag_n_s_m": 1.0}}),
+    Condition("attitude loop 2x slower", {"vehicle_params": {"attitude_time_constant_s": 0.3}}),
+    Condition("hover 0.6, believed 0.5", {"vehicle_params": {"hover_thrust": 0.6}}, 0.5),
+    Condition("hover 0.45, believed 0.5", {"vehicle_params": {"hover_thrust": 0.45}}, 0.5),
+    Condition("hover 0.4, believed 0.5", {"vehicle_params": {"hover_thrust": 0.4}}, 0.5),
+    Condition("nominal, estimated", {}, None, True),
+    Condition("hover 0.6, believed 0.5, estimated", {"vehicle_params": {"hover_thrust": 0.6}}, 0.5, True),
+    Condition("hover 0.4, believed 0.5, estimated", {"vehicle_params": {"hover_thrust": 0.4}}, 0.5, True),
+    Condition("drag 1 + hover 0.6/0.5, estimated", {"vehicle_params": {"drag_n_s_m": 1.0, "hover_thrust": 0.6}},
+              0.5, True),
 ]
 
 
@@ -44,13 +63,14 @@ STARTS = list(itertools.product((-12.0, -5.0, 0.0, 6.0, 12.0), (2.0, 6.0, 12.0, 
 def _fly(job: tuple[str, str, int, int]) -> LandingResult:
     """One flight: (measurements, law name, condition index, start index) → its result (a pool task)."""
     measurements, law_name, k, start = job
-    _, extra, believed = CONDITIONS[k]
+    cond = CONDITIONS[k]
     x, h = STARTS[start]
     doc: dict[str, Any] = {"name": "r", "vehicle": {"position_ned_m": [x, 0.3 * x, -h]},
                            "target": {"position_ned_m": [0.0, 0.0, 0.0]}, "time_limit_s": 180.0}
-    doc.update(extra)
+    doc.update(cond.extra)
     make, rate_hz = source_factory(measurements)
-    cfg = SimConfig(record_every_s=None, assumed_hover_thrust=believed, measurement_rate_hz=rate_hz)
+    cfg = SimConfig(record_every_s=None, assumed_hover_thrust=cond.believed, measurement_rate_hz=rate_hz,
+                    imu_rate_hz=IMU_RATE_HZ if cond.estimate_hover else None, estimate_hover=cond.estimate_hover)
     return fly(parse_scenario(doc, "<robustness>"), load_law(law_name), make, cfg).result
 
 
@@ -65,8 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     laws = args.law or ["product", "paper"]
     conditions = [k for k, c in enumerate(CONDITIONS)
-                  if not args.condition or any(t in c[0] for t in args.condition)]
-    print(f"{'condition':<26} {'law':<8} {'landed':>7} {'err_max_m':>9} {'vz_max':>7} {'v_max':>6} {'collided':>8}")
+                  if not args.condition or any(t in c.label for t in args.condition)]
+    print(f"{'condition':<36} {'law':<8} {'landed':>7} {'err_max_m':>9} {'vz_max':>7} {'v_max':>6} {'collided':>8}")
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         for k in conditions:
             for law_name in laws:
@@ -75,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                 landed = [r for r in results if r.landed]
                 worst = [max((getattr(r, f) or 0.0) for r in landed) if landed else float("nan")
                          for f in ("touchdown_error_m", "touchdown_vertical_speed_m_s", "touchdown_speed_m_s")]
-                print(f"{CONDITIONS[k][0]:<26} {law_name:<8} {len(landed):>3}/{len(results):<3} "
+                print(f"{CONDITIONS[k].label:<36} {law_name:<8} {len(landed):>3}/{len(results):<3} "
                       f"{worst[0]:9.3f} {worst[1]:7.3f} {worst[2]:6.3f} {sum(r.collided for r in results):>8}",
                       flush=True)
                 if args.verbose:

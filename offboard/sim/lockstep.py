@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 from offboard.config import LawConfig, with_gain_overrides
+from offboard.hover import HoverConfig, HoverThrustEstimator
 from offboard.law import LawMode
 from offboard.measurements import Measurements
 from offboard.pipeline import Pipeline, PipelineConfig
@@ -24,7 +25,7 @@ from offboard.vec import Vec3
 from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
-from sitl_mock.sensors import gyro_body_rad_s
+from sitl_mock.sensors import accel_body_frd_m_s2, gyro_body_rad_s
 from sitl_mock.vehicle import VehicleCommand, VehicleState, initial_state, step
 
 
@@ -49,6 +50,11 @@ class SimConfig:
     record_every_s: float | None = 0.1  # trajectory sample period, None to record nothing
     # The hover thrust the controller believes (PX4's MPC_THR_HOVER); None: the vehicle's true one.
     assumed_hover_thrust: float | None = None
+    # IMU samples (the accelerometer model, sitl_mock/sensors.py) fed to the pipeline; None: no IMU.
+    imu_rate_hz: float | None = None
+    # Learn the hover thrust in flight from the IMU (offboard/hover.py), seeded with the believed one.
+    estimate_hover: bool = False
+    hover_config: HoverConfig = field(default_factory=HoverConfig)
 
 
 @dataclass(frozen=True)
@@ -81,15 +87,20 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     hover = params.hover_thrust if cfg.assumed_hover_thrust is None else cfg.assumed_hover_thrust
     source = make_source(scenario)
     start = scenario.start
+    if cfg.estimate_hover and cfg.imu_rate_hz is None:
+        raise ValueError("SimConfig.estimate_hover needs imu_rate_hz (the estimator learns from the IMU)")
+    hover_estimator = HoverThrustEstimator(hover, cfg.hover_config) if cfg.estimate_hover else None
     try:
         # The same control path as the live client: law → touchdown detector → setpoint (offboard/pipeline.py).
         # A camera source brings its estimator and attitude history, so that they are the pipeline's too.
         pipeline = Pipeline(PipelineConfig(law, hover, start.yaw_deg, params.gravity_m_s2),
-                            estimator=getattr(source, "estimator", None), history=getattr(source, "history", None))
+                            estimator=getattr(source, "estimator", None), hover=hover_estimator,
+                            history=getattr(source, "history", None))
     except ValueError as exc:
         raise ConfigError(f"{scenario.source}: vehicle_params.hover_thrust: {hover} does not fit the law "
                           f"{law.name!r}'s thrust limits: {exc}") from None
     rng = random.Random(scenario.noise.seed + 1)
+    imu_rng = random.Random(scenario.noise.seed + 2)  # its own stream: the gyro's draws stay as they were
     state = initial_state(params, start.position_ned_m, start.velocity_ned_m_s, math.radians(start.yaw_deg))
     dist0 = math.dist(start.position_ned_m, scenario.target_ned_m)
     monitor = LandingMonitor(scenario.name, scenario.target_ned_m, scenario.obstacles, params.radius_m,
@@ -99,6 +110,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     # Steps between control runs / measurements / samples, rounded to whole physics steps.
     ctrl_every = max(1, round(cfg.physics_rate_hz / cfg.control_rate_hz))
     meas_every = max(1, round(cfg.physics_rate_hz / cfg.measurement_rate_hz))
+    imu_every = None if cfg.imu_rate_hz is None else max(1, round(cfg.physics_rate_hz / cfg.imu_rate_hz))
     rec_every = None if cfg.record_every_s is None else max(1, round(cfg.record_every_s * cfg.physics_rate_hz))
     trajectory: list[TrajectorySample] = []
     latest: Measurements | None = None
@@ -106,6 +118,11 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     mode = LawMode.BLIND.value
     result: LandingResult | None = None
     for i in range(n_steps):
+        wind = scenario.wind.at(state.time_s)
+        if imu_every is not None and i % imu_every == 0:
+            # The accelerometer at this instant (the thrust and drag of the step that led here), before the
+            # control tick: the estimator pairs it with the setpoint that was acting.
+            pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
         if i % meas_every == 0:
             latest = source.measure(state, gyro_body_rad_s(params, state, rng))
         if i % ctrl_every == 0 and latest is not None:
@@ -120,7 +137,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         if rec_every is not None and i % rec_every == 0:
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
                                                command.thrust, mode))
-        state, event = step(params, state, command, dt, scenario.wind.at(state.time_s))
+        state, event = step(params, state, command, dt, wind)
         result = monitor.observe(state, event)
         if result is not None:
             break

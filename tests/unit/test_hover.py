@@ -17,13 +17,14 @@ G = 9.80665
 
 
 def _synthetic(est: HoverThrustEstimator, true_hover: float, seconds: float, rng: random.Random,
-               noise_m_s2: float = 0.3, rate_hz: float = 100.0, t0: float = 0.0) -> float:
-    """Feed a vehicle whose commanded vertical thrust wanders around hover; returns the end time."""
+               noise_m_s2: float = 0.3, rate_hz: float = 100.0, t0: float = 0.0, wander: float = 0.1) -> float:
+    """Feed a vehicle whose commanded vertical thrust wanders around hover (by ``wander``, relative, at 0.3 Hz);
+    returns the end time."""
     n = round(seconds * rate_hz)
     t = t0
     for i in range(n):
         t = t0 + i / rate_hz
-        thrust_z = true_hover * (1.0 + 0.1 * math.sin(2.0 * math.pi * 0.3 * t) + 0.03 * rng.gauss(0.0, 1.0))
+        thrust_z = true_hover * (1.0 + wander * math.sin(2.0 * math.pi * 0.3 * t) + 0.03 * rng.gauss(0.0, 1.0))
         a_z = G - G * thrust_z / true_hover + rng.gauss(0.0, noise_m_s2)
         est.update(t, thrust_z, (rng.gauss(0.0, noise_m_s2), rng.gauss(0.0, noise_m_s2), a_z - G))
     return t
@@ -96,7 +97,7 @@ def test_it_learns_at_100_hz_too():
 def test_outliers_are_gated_out_and_counted():
     rng = random.Random(3)
     est = HoverThrustEstimator(0.5)
-    t = _synthetic(est, 0.6, 5.0, rng)
+    t = _synthetic(est, 0.6, 5.0, rng, wander=0.0)  # a steady hover (moving vertically widens the gate)
     before = est.estimate
     fused, rejected = est.fused, est.rejected
     for _ in range(10):  # isolated 5 m/s² spikes (plausible, far outside the gate)
@@ -147,16 +148,18 @@ def test_it_does_not_learn_on_the_ground_nor_with_the_thrust_cut_or_saturated():
         est.update(t, 0.3, (0.0, 0.0, -G), in_air=False)
     assert est.estimate == 0.5 and est.fused == 0 and not est.valid
     assert est.skipped["on_ground"] == 499  # the first sample only starts the clock
-    for _ in range(100):  # thrust cut (idle) and saturated: free fall / full climb are not hover evidence
+    for _ in range(100):  # thrust cut (idle) and saturated: not hover evidence
         t += 0.01
-        est.update(t, 0.05, (0.0, 0.0, 0.0))
+        est.update(t, 0.05, (0.0, 0.0, 3.0 - G))
         t += 0.01
-        est.update(t, 0.95, (0.0, 0.0, -2.0 * G))
+        est.update(t, 0.95, (0.0, 0.0, -4.0 - G))
     assert est.estimate == 0.5 and est.fused == 0
     assert est.skipped["thrust_range"] == 200
     t += 0.01
     est.update(t, 0.5, (0.0, 0.0, -G - 30.0))  # a touchdown impact
-    assert est.skipped["implausible"] == 1 and est.estimate == 0.5
+    t += 0.01
+    est.update(t, 0.5, (0.0, 0.0, 0.0))  # free fall
+    assert est.skipped["implausible"] == 2 and est.estimate == 0.5
 
 
 def test_valid_is_lost_on_the_ground_but_the_estimate_is_kept():
@@ -191,6 +194,25 @@ def test_a_bad_config_is_refused():
         HoverThrustEstimator(0.5, HoverConfig(gate_sd=0.0))
     with pytest.raises(ValueError, match="min_estimate"):
         HoverThrustEstimator(0.5, HoverConfig(min_estimate=0.9, max_estimate=0.5))
+
+
+def test_vertical_motion_desensitizes_it():
+    # A steady 2 m/s descent after a 1 s acceleration: the dead-reckoned speed says so, and a drag-like
+    # bias of 0.6 m/s² moves the estimate more slowly than it would at rest (half as far in 0.5 s).
+    def run(speed_ref: float) -> HoverThrustEstimator:
+        est = HoverThrustEstimator(0.5, HoverConfig(speed_ref_m_s=speed_ref))
+        t = _synthetic(est, 0.5, 3.0, random.Random(10), wander=0.0, noise_m_s2=0.05)
+        for i in range(100):
+            est.update(t + 0.01 * (i + 1), 0.5 * (1.0 - 2.0 / G), (0.0, 0.0, -G + 2.0))  # accelerate down, 2 m/s²
+        t += 1.0
+        for i in range(50):  # then a constant speed, where drag asks for 0.6 m/s² less thrust
+            est.update(t + 0.01 * (i + 1), 0.5 * (1.0 - 0.6 / G), (0.0, 0.0, -G))
+        return est
+
+    plain, desensitized = run(0.0), run(0.3)
+    assert desensitized.vertical_speed_m_s == pytest.approx(2.0 * math.exp(-0.1), abs=0.1)  # 2 m/s, 10 s leak
+    assert plain.vertical_speed_m_s == pytest.approx(desensitized.vertical_speed_m_s)
+    assert abs(desensitized.estimate - 0.5) < 0.5 * abs(plain.estimate - 0.5)
 
 
 def test_the_frame_helpers_follow_the_stated_conventions():

@@ -1,0 +1,84 @@
+"""Hover-thrust estimation in the loop: the pipeline's IMU hook and lockstep flights with a wrong MPC_THR_HOVER."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from offboard.config import load_law
+from offboard.hover import HoverThrustEstimator
+from offboard.measurements import Measurements
+from offboard.pipeline import Phase, Pipeline, PipelineConfig
+from offboard.sim.ideal import IdealSource
+from offboard.sim.lockstep import SimConfig, fly
+from sitl_mock.geometry import quat_from_euler, rotate_inverse
+from sitl_mock.scenario import parse_scenario
+
+G = 9.80665
+
+
+def _scenario(hover_thrust: float, x: float = -5.0, h: float = 12.0):
+    doc = {"name": "hover", "vehicle": {"position_ned_m": [x, 0.3 * x, -h]},
+           "target": {"position_ned_m": [0.0, 0.0, 0.0]}, "vehicle_params": {"hover_thrust": hover_thrust},
+           "time_limit_s": 60.0}
+    return parse_scenario(doc, "<test>")
+
+
+def _ideal(s):
+    return IdealSource(s, s.noise)
+
+
+@pytest.mark.parametrize("true_hover", [0.6, 0.4])
+def test_a_wrong_mpc_thr_hover_lands_softly_on_the_point_with_estimation(true_hover):
+    cfg = SimConfig(record_every_s=None, assumed_hover_thrust=0.5, imu_rate_hz=250.0, estimate_hover=True)
+    r = fly(_scenario(true_hover), load_law("product"), _ideal, cfg).result
+    assert r.landed and not r.collided
+    assert r.touchdown_error_m is not None and r.touchdown_error_m < 0.10
+    assert r.touchdown_speed_m_s is not None and r.touchdown_speed_m_s < 0.3
+
+
+def test_without_estimation_the_same_flights_fail():
+    cfg = SimConfig(record_every_s=None, assumed_hover_thrust=0.5)
+    heavy = fly(_scenario(0.6), load_law("product"), _ideal, cfg).result
+    assert heavy.landed and heavy.touchdown_speed_m_s is not None and heavy.touchdown_speed_m_s > 1.0
+    light = fly(_scenario(0.4), load_law("product"), _ideal, cfg).result
+    assert not light.landed
+
+
+def test_estimation_needs_an_imu():
+    with pytest.raises(ValueError, match="imu_rate_hz"):
+        fly(_scenario(0.5), load_law("product"), _ideal, SimConfig(estimate_hover=True))
+
+
+def test_the_pipeline_feeds_the_estimator_with_the_vertical_thrust_at_the_samples_attitude():
+    est = HoverThrustEstimator(0.5)
+    p = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
+    p.add_imu(0.0, (0.0, 0.0, -G), (1.0, 0.0, 0.0, 0.0))
+    assert est.fused == 0 and not est.skipped  # no setpoint yet: nothing to pair the sample with
+    # The pad 45° off the vertical: the touchdown detector cannot suspect contact (straight down it would, for a
+    # vehicle that does not follow a downward command — and the estimator would then not learn, see below).
+    tick = p.control(Measurements(0.0, (math.sqrt(0.5), 0.0, math.sqrt(0.5)), (0.0, 0.0, 0.0)))
+    thrust = tick.setpoint.thrust
+    tilted = quat_from_euler(math.radians(20.0), 0.0, 0.0)
+    # The vehicle tilted 20°, its thrust (at the true hover 0.6) exactly holding it: a_z = 0 only if
+    # T_z = thrust·cos 20° is what the estimator is given. It moves towards thrust·cos 20° / 1 g.
+    at_rest_body = rotate_inverse(tilted, (0.0, 0.0, -G))
+    for k in range(1, 300):
+        p.add_imu(k * 0.004, at_rest_body, tilted)
+    assert est.fused > 250
+    assert est.estimate == pytest.approx(thrust * math.cos(math.radians(20.0)), abs=0.01)
+    assert p.hover_thrust == est.estimate
+
+
+def test_while_the_touchdown_detector_suspects_contact_the_estimator_does_not_learn():
+    est = HoverThrustEstimator(0.5)
+    p = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
+    level = (1.0, 0.0, 0.0, 0.0)
+    for k in range(50):  # on the pad: bearing straight down, no flow, the IMU at rest while the law says down
+        t = k * 0.02
+        p.add_imu(t, (0.0, 0.0, -G), level)
+        p.control(Measurements(t, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
+    # until the cut (after 0.3 s of contact) every sample is refused as on the ground; after it none is fed
+    assert est.fused == 0 and est.skipped["on_ground"] >= 10 and p.phase is not Phase.FLY
+    assert est.estimate == pytest.approx(0.5, abs=0.01)
