@@ -13,9 +13,11 @@ import math
 import random
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Protocol
 
 from offboard.config import LawConfig, with_gain_overrides
+from offboard.flightlog import FlightLogWriter, tick_record
 from offboard.hover import HoverConfig, HoverThrustEstimator
 from offboard.law import LawMode
 from offboard.measurements import Measurements
@@ -55,6 +57,9 @@ class SimConfig:
     # Learn the hover thrust in flight from the IMU (offboard/hover.py), seeded with the believed one.
     estimate_hover: bool = False
     hover_config: HoverConfig = field(default_factory=HoverConfig)
+    # Write the client's per-tick flight log (offboard/flightlog.py) here; wall_time_s and frame_latency_ms
+    # are NaN (no wall clock in lockstep), frame_age_ms is the control tick's time less the frame's.
+    flight_log: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -117,6 +122,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
     mode = LawMode.BLIND.value
     result: LandingResult | None = None
+    writer = FlightLogWriter(cfg.flight_log) if cfg.flight_log is not None else None
     for i in range(n_steps):
         wind = scenario.wind.at(state.time_s)
         if imu_every is not None and i % imu_every == 0:
@@ -127,10 +133,13 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
             latest = source.measure(state, gyro_body_rad_s(params, state, rng))
         if i % ctrl_every == 0 and latest is not None:
             try:
-                tick = pipeline.control(latest)
+                tick = pipeline.control(latest, getattr(source, "last_diagnostics", None))
             except SetpointError as exc:
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
+            if writer is not None:
+                writer.write(tick_record(tick, math.nan, math.nan, (state.time_s - latest.time_s) * 1e3,
+                                         hover_estimator))
             mode = tick.law.mode.value if tick.law is not None else tick.phase.value
             sp = tick.setpoint
             command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
@@ -141,6 +150,8 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         result = monitor.observe(state, event)
         if result is not None:
             break
+    if writer is not None:
+        writer.close()
     if result is None:
         result = monitor.end_without_landing(state.time_s, EndReason.TIMED_OUT,
                                              f"still flying after {scenario.time_limit_s:g} s")
