@@ -5,6 +5,11 @@ at ``measurement_rate_hz`` and the controller runs at ``control_rate_hz`` (50 Hz
 measurement, its setpoint held between runs (zero-order hold, as a real offboard stream). The same law,
 setpoint conversion and vehicle model as the MAVLink loop; only the clock is simulated. A flight ends
 landed, collided, diverged or timed out (sitl_mock.result.LandingMonitor decides).
+
+With ``imu_rate_hz`` the simulated accelerometer (sitl_mock.sensors, its own random stream) feeds the
+pipeline's ``add_imu`` at that rate, and with ``estimate_hover`` the pipeline learns the hover thrust from it
+(offboard/hover.py), seeded with the believed one; both are off by default, so that the flights of the
+tables measured before them stay bit for bit the same.
 """
 
 from __future__ import annotations
