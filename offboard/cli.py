@@ -90,7 +90,12 @@ def _client_config(args: argparse.Namespace) -> ClientConfig:
 
 
 def _hover_factory(cfg: ClientConfig) -> Callable[[float], HoverEstimator] | None:
-    return None
+    """The in-flight hover-thrust estimator (offboard/hover.py) seeded from MPC_THR_HOVER, if configured."""
+    if not cfg.hover_estimation:
+        return None
+    from offboard.hover import HoverThrustEstimator
+
+    return HoverThrustEstimator
 
 
 def _print_report(rep: LandingReport, as_json: Path | None) -> None:

@@ -23,10 +23,13 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
   that a step too small to be gated out (0.5 → 0.6) is followed in seconds, not in tens of seconds;
 - adaptive noise: R follows the residual's variance about its own low-passed mean plus H P H, with time
   constant ``noise_time_constant_s``, kept within [``accel_var_min``, ``accel_var_max``] (m²/s⁴);
-- desensitization while moving vertically (PX4's HTE_VZ_THR, without a velocity): R is scaled by
-  1 + (v_z/``speed_ref_m_s``)², v_z dead-reckoned from the measured a_z with a leak (``speed_leak_s``, so an
-  accelerometer bias b cannot run away: it settles at b·leak). Vertical drag is not in the model — a fast
-  descent reads as less thrust needed — and this keeps the estimate from following it as readily;
+- no desensitization with speed (PX4 scales R up above HTE_VZ_THR and HTE_VXY_THR): the client has no
+  velocity, and one dead-reckoned from a_z made a trap — a vehicle climbing away because θ is still wrong
+  desensitized the very estimator that would stop the climb (hover 0.4 believed 0.5: 6 of 20 lockstep
+  starts climbed away). So vertical drag, which is not in the model, is absorbed into θ: a descent at
+  3.5 m/s with 0.3 N/(m/s) of drag on 1 kg reads about 9 % low, and it comes back as the vehicle slows.
+  What that means for the law: the estimate is the thrust that gives the commanded acceleration, drag
+  included, so drag no longer adds damping. The product's gains do not need it; the paper's do (README);
 - bounds: θ stays within [``min_estimate``, ``max_estimate``];
 - valid: P below ``valid_variance`` (and, to become valid, the last test ratio passing) for
   ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.
@@ -86,21 +89,17 @@ class HoverConfig:
     max_accel_z_m_s2: float = 6.0  # |a_z| above this is an impact or a bad sample
     max_specific_force_m_s2: float = 40.0
     max_dt_s: float = 0.5  # a longer gap between samples restarts the clock only
-    # Desensitization while moving vertically (drag, prop wash), like PX4's HTE_VZ_THR: R is scaled by
-    # 1 + (v_z / speed_ref)², v_z dead-reckoned from the measured a_z (leaky, so that bias cannot run away).
-    speed_ref_m_s: float = 0.3  # 0: off
-    speed_leak_s: float = 10.0
 
     def validate(self) -> None:
         """Raise ValueError naming the first value out of range."""
         positive = ("gravity_m_s2", "initial_std", "gate_sd", "accel_var_init_m2_s4", "accel_var_min_m2_s4",
                     "noise_time_constant_s", "residual_time_constant_s", "recovery_ratio", "valid_variance",
-                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s", "speed_leak_s")
+                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
-        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s", "speed_ref_m_s"):
+        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -170,7 +169,6 @@ class HoverThrustEstimator:
     _residual_lpf: float = field(init=False)
     _signed_ratio_lpf: float = field(init=False)
     _valid_since_s: float | None = field(init=False)
-    vertical_speed_m_s: float = field(init=False)  # dead-reckoned v_z (NED, down positive) since the start
 
     def __post_init__(self) -> None:
         self.config.validate()
@@ -195,7 +193,6 @@ class HoverThrustEstimator:
         self._residual_lpf = 0.0
         self._signed_ratio_lpf = 0.0
         self._valid_since_s = None
-        self.vertical_speed_m_s = 0.0
 
     def _skip(self, reason: str) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
@@ -223,7 +220,6 @@ class HoverThrustEstimator:
             self._skip("on_ground")
             self.valid = False
             self._valid_since_s = None
-            self.vertical_speed_m_s = 0.0
             return
         f = specific_force_ned_m_s2
         if not (math.isfinite(thrust_z) and all(math.isfinite(v) for v in f)):
@@ -234,23 +230,15 @@ class HoverThrustEstimator:
             self._skip("implausible")
             return
         if not c.min_thrust_z <= thrust_z <= c.max_thrust_z:
-            self._dead_reckon(a_z, dt)
             self._skip("thrust_range")
             return
         self._fuse(time_s, dt, thrust_z, a_z)
-
-    def _dead_reckon(self, a_z: float, dt: float) -> None:
-        """The vertical speed, only to judge how much drag may bias a_z (leaks back to 0)."""
-        c = self.config
-        self.vertical_speed_m_s += (a_z - self.vertical_speed_m_s / c.speed_leak_s) * dt
 
     def _fuse(self, time_s: float, dt: float, thrust_z: float, a_z: float) -> None:
         c = self.config
         g, theta, p = c.gravity_m_s2, self.estimate, self.variance
         h = g * thrust_z / (theta * theta)
         r = self.accel_var_m2_s4
-        if c.speed_ref_m_s > 0.0:
-            r *= 1.0 + (self.vertical_speed_m_s / c.speed_ref_m_s) ** 2
         s = max(h * p * h + r, r)
         nu = a_z - (g - g * thrust_z / theta)
         ratio = nu * nu / (c.gate_sd * c.gate_sd * s)
@@ -261,10 +249,8 @@ class HoverThrustEstimator:
             self.variance = min(1.0, max(1e-10, (1.0 - k * h) * p))
             residual = a_z - (g - g * thrust_z / self.estimate)  # after the update θ has moved
             self.fused += 1
-            self._dead_reckon(a_z, dt)
         else:
             self.rejected += 1
-            self._dead_reckon(g - g * thrust_z / theta, dt)  # an outlier must not widen the next gate
         if abs(self._signed_ratio_lpf) > c.recovery_ratio:
             # Innovations persistently of one sign: θ has changed (or the filter is off); let it follow again.
             self.variance = min(1.0, self.variance + c.recovery_bump * c.process_noise_1_sqrt_s**2 * dt)

@@ -97,7 +97,7 @@ def test_it_learns_at_100_hz_too():
 def test_outliers_are_gated_out_and_counted():
     rng = random.Random(3)
     est = HoverThrustEstimator(0.5)
-    t = _synthetic(est, 0.6, 5.0, rng, wander=0.0)  # a steady hover (moving vertically widens the gate)
+    t = _synthetic(est, 0.6, 5.0, rng, wander=0.0)  # a steady hover
     before = est.estimate
     fused, rejected = est.fused, est.rejected
     for _ in range(10):  # isolated 5 m/s² spikes (plausible, far outside the gate)
@@ -194,25 +194,6 @@ def test_a_bad_config_is_refused():
         HoverThrustEstimator(0.5, HoverConfig(gate_sd=0.0))
     with pytest.raises(ValueError, match="min_estimate"):
         HoverThrustEstimator(0.5, HoverConfig(min_estimate=0.9, max_estimate=0.5))
-
-
-def test_vertical_motion_desensitizes_it():
-    # A steady 2 m/s descent after a 1 s acceleration: the dead-reckoned speed says so, and a drag-like
-    # bias of 0.6 m/s² moves the estimate more slowly than it would at rest (half as far in 0.5 s).
-    def run(speed_ref: float) -> HoverThrustEstimator:
-        est = HoverThrustEstimator(0.5, HoverConfig(speed_ref_m_s=speed_ref))
-        t = _synthetic(est, 0.5, 3.0, random.Random(10), wander=0.0, noise_m_s2=0.05)
-        for i in range(100):
-            est.update(t + 0.01 * (i + 1), 0.5 * (1.0 - 2.0 / G), (0.0, 0.0, -G + 2.0))  # accelerate down, 2 m/s²
-        t += 1.0
-        for i in range(50):  # then a constant speed, where drag asks for 0.6 m/s² less thrust
-            est.update(t + 0.01 * (i + 1), 0.5 * (1.0 - 0.6 / G), (0.0, 0.0, -G))
-        return est
-
-    plain, desensitized = run(0.0), run(0.3)
-    assert desensitized.vertical_speed_m_s == pytest.approx(2.0 * math.exp(-0.1), abs=0.1)  # 2 m/s, 10 s leak
-    assert plain.vertical_speed_m_s == pytest.approx(desensitized.vertical_speed_m_s)
-    assert abs(desensitized.estimate - 0.5) < 0.5 * abs(plain.estimate - 0.5)
 
 
 def test_the_frame_helpers_follow_the_stated_conventions():
