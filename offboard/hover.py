@@ -35,9 +35,10 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
   ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.
 
 What it does not learn from, and how it knows (each sample is then skipped: predicted, not fused):
-- ``in_air=False``: on the ground the contact force holds the vehicle (a_z = 0 whatever T) — the caller
-  passes the autopilot's land detector (MAVSDK's ``landed_state``/``in_air``; the lockstep simulator the
-  vehicle's ground contact). No IMU test can tell resting on the gear from hovering, hence the flag.
+- ``in_air=False``: on the ground the contact force holds the vehicle (a_z = 0 whatever T). No IMU test
+  can tell resting on the gear from hovering, hence the flag: the pipeline passes its touchdown detector's
+  suspicion (a downward command the IMU does not see happen, offboard/pipeline.py) and stops feeding once it
+  cuts the thrust; a caller may add the autopilot's land detector (MAVSDK's ``landed_state``).
 - T_z outside [``min_thrust_z``, ``max_thrust_z``]: thrust cut or near idle (motors at their minimum, where
   the thrust curve is least linear, or a vehicle tipping over), or saturated at the top (PX4 no longer
   delivers what was asked). The caller may also pass ``in_air=False`` while its setpoint is saturated.
