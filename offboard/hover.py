@@ -41,7 +41,7 @@ What it does not learn from, and how it knows (each sample is then skipped: pred
   cuts the thrust; a caller may add the autopilot's land detector (MAVSDK's ``landed_state``).
 - T_z outside [``min_thrust_z``, ``max_thrust_z``]: thrust cut or near idle (motors at their minimum, where
   the thrust curve is least linear, or a vehicle tipping over), or saturated at the top (PX4 no longer
-  delivers what was asked). The caller may also pass ``in_air=False`` while its setpoint is saturated.
+  delivers what was asked). A tilt-limited setpoint is fine: the thrust asked for is still delivered.
 - |a_z| above ``max_accel_z_m_s2`` or |f| above ``max_specific_force_m_s2``: an impact (touchdown, a
   collision) or a bad sample, not flight.
 - any non-finite input, a time that does not advance, or a gap longer than ``max_dt_s`` (only the clock
@@ -80,7 +80,7 @@ class HoverConfig:
     noise_time_constant_s: float = 2.0  # adaptation of R
     residual_time_constant_s: float = 1.0  # low pass of the residual (its bias) and of the signed test ratio
     recovery_ratio: float = 0.2  # |low-passed signed test ratio| above which P is bumped
-    recovery_bump: float = 1000.0  # P += recovery_bump · q² · dt per rejected sample while recovering
+    recovery_bump: float = 1000.0  # P += recovery_bump · q² · dt per sample while innovations stay one-sided
     min_estimate: float = 0.1
     max_estimate: float = 0.9
     valid_variance: float = 1e-3  # P below this (σ = 0.03, PX4's) counts towards valid
