@@ -1,13 +1,15 @@
 """Off-nominal check of the law presets on the full vehicle model: wind, drag, a slower attitude loop.
 
   python tools/robustness.py [--measurements ideal|camera] [--law NAME ...] [--condition TEXT ...] [--workers N]
+                             [--imu-rate-hz HZ]
 
 Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each condition (a wrong hover-thrust
 belief included, without and with the client's in-flight hover-thrust estimation from the simulated IMU at
-IMU_RATE_HZ; ``--condition`` keeps those whose label contains the text) with each preset (``--law``;
-default product and paper) and the ideal measurements' default noise or, with ``--measurements camera``, the
-rendered camera and the vision estimator, and prints landed count, worst touchdown error, worst vertical and
-total touchdown speed, and collisions (``-v``: and each flight that did not land).
+``--imu-rate-hz``, default IMU_RATE_HZ; ``--condition`` keeps those whose label contains the text) with each
+preset (``--law``; default product and paper) and the ideal measurements' default noise or, with
+``--measurements camera``, the rendered camera and the vision estimator, and prints landed count, worst
+touchdown error, worst vertical and total touchdown speed, and collisions (``-v``: and each flight that did
+not land).
 """
 
 from __future__ import annotations
@@ -60,9 +62,9 @@ CONDITIONS: list[Condition] = [
 STARTS = list(itertools.product((-12.0, -5.0, 0.0, 6.0, 12.0), (2.0, 6.0, 12.0, 18.0)))
 
 
-def _fly(job: tuple[str, str, int, int]) -> LandingResult:
-    """One flight: (measurements, law name, condition index, start index) → its result (a pool task)."""
-    measurements, law_name, k, start = job
+def _fly(job: tuple[str, str, int, int, float]) -> LandingResult:
+    """One flight: (measurements, law name, condition index, start index, IMU rate) → its result (a pool task)."""
+    measurements, law_name, k, start, imu_rate_hz = job
     cond = CONDITIONS[k]
     x, h = STARTS[start]
     doc: dict[str, Any] = {"name": "r", "vehicle": {"position_ned_m": [x, 0.3 * x, -h]},
@@ -70,7 +72,7 @@ def _fly(job: tuple[str, str, int, int]) -> LandingResult:
     doc.update(cond.extra)
     make, rate_hz = source_factory(measurements)
     cfg = SimConfig(record_every_s=None, assumed_hover_thrust=cond.believed, measurement_rate_hz=rate_hz,
-                    imu_rate_hz=IMU_RATE_HZ if cond.estimate_hover else None, estimate_hover=cond.estimate_hover)
+                    imu_rate_hz=imu_rate_hz if cond.estimate_hover else None, estimate_hover=cond.estimate_hover)
     return fly(parse_scenario(doc, "<robustness>"), load_law(law_name), make, cfg).result
 
 
@@ -81,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--law", action="append", help="law preset(s) (default: product and paper)")
     ap.add_argument("--condition", action="append", help="keep the conditions whose label contains this")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--imu-rate-hz", type=float, default=IMU_RATE_HZ, help="IMU rate of the estimated rows (Hz)")
     ap.add_argument("-v", "--verbose", action="store_true", help="also list each flight that did not land")
     args = ap.parse_args(argv)
     laws = args.law or ["product", "paper"]
@@ -90,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         for k in conditions:
             for law_name in laws:
-                jobs = [(args.measurements, law_name, k, i) for i in range(len(STARTS))]
+                jobs = [(args.measurements, law_name, k, i, args.imu_rate_hz) for i in range(len(STARTS))]
                 results = list(pool.map(_fly, jobs))
                 landed = [r for r in results if r.landed]
                 worst = [max((getattr(r, f) or 0.0) for r in landed) if landed else float("nan")
