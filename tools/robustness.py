@@ -30,7 +30,7 @@ from offboard.sim.sweep import source_factory
 from sitl_mock.result import LandingResult
 from sitl_mock.scenario import parse_scenario
 
-IMU_RATE_HZ = 250.0  # the accelerometer samples the hover-thrust estimator learns from (PX4 SITL's IMU rate)
+IMU_RATE_HZ = 250.0  # accelerometer samples for the hover-thrust estimator (the physics rate; PX4 streams 50 Hz)
 
 
 class Condition(NamedTuple):
