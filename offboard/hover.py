@@ -36,9 +36,10 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
 
 What it does not learn from, and how it knows (each sample is then skipped: predicted, not fused):
 - ``in_air=False``: on the ground the contact force holds the vehicle (a_z = 0 whatever T). No IMU test
-  can tell resting on the gear from hovering, hence the flag: the pipeline passes its touchdown detector's
-  suspicion (a downward command the IMU does not see happen, offboard/pipeline.py) and stops feeding once it
-  cuts the thrust; a caller may add the autopilot's land detector (MAVSDK's ``landed_state``).
+  can tell resting on the gear from hovering, hence the flag, for a caller that has a land detector
+  (MAVSDK's ``landed_state``). The pipeline stops feeding once its touchdown detector cuts the thrust, but
+  feeds while contact is only suspected: a vehicle lighter than believed, climbing against the law's
+  downward command, looks like a contact until the estimate is right (offboard/pipeline.py).
 - T_z outside [``min_thrust_z``, ``max_thrust_z``]: thrust cut or near idle (motors at their minimum, where
   the thrust curve is least linear, or a vehicle tipping over), or saturated at the top (PX4 no longer
   delivers what was asked). A tilt-limited setpoint is fine: the thrust asked for is still delivered.

@@ -106,11 +106,6 @@ class TouchdownDetector:
         """Forget a contact in progress."""
         self._since_s = None
 
-    @property
-    def suspected(self) -> bool:
-        """The contact evidence holds now (not yet for ``contact_time_s``)."""
-        return self._since_s is not None
-
     def update(self, m: Measurements, out: LawOutput, accel_down_m_s2: float | None) -> bool:
         """True once contact has held for ``contact_time_s``."""
         c = self.config
@@ -210,9 +205,12 @@ class Pipeline:
         if self.hover is not None and sp is not None and self.phase is Phase.FLY:
             # Vertical part of the thrust vector: the commanded thrust acts along the body's −z at the attitude
             # the vehicle has (this sample's), whose NED z component is R[2, 2] (positive up once negated).
-            # While the touchdown detector sees ground contact, the ground, not the thrust, holds the vehicle.
+            # Fed in every FLY tick, a suspected contact included: a vehicle lighter than believed climbs
+            # against the law's downward command and looks like one (the detector's signature) until the
+            # estimate is right, which takes ~0.2 s of learning; a real contact ends in the cut, after which
+            # nothing is fed, and the estimate no longer matters.
             rz = float(r[2, 2])
-            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=not self.touchdown.suspected)
+            self.hover.update(time_s, sp.thrust * rz, f_ned)
 
     # -- the two halves ---------------------------------------------------------------------------------------
 

@@ -71,7 +71,33 @@ def test_the_pipeline_feeds_the_estimator_with_the_vertical_thrust_at_the_sample
     assert p.hover_thrust == est.estimate
 
 
-def test_while_the_touchdown_detector_suspects_contact_the_estimator_does_not_learn():
+def _climbing_vehicle(p: Pipeline, true_hover: float, seconds: float) -> list[Phase]:
+    """Right above the pad, at rest, a vehicle lighter than believed: the IMU shows what the commanded thrust
+    really does (a_z = g − g T/θ_true, upwards), the flow does not see the slow climb yet."""
+    level = (1.0, 0.0, 0.0, 0.0)
+    phases = []
+    for k in range(round(seconds * 50)):
+        t = k * 0.02
+        thrust = p.last_setpoint.thrust if p.last_setpoint is not None and p.phase is Phase.FLY else true_hover
+        for j in range(5):  # 250 Hz IMU
+            a_z = G - G * thrust / true_hover
+            p.add_imu(t + j * 0.004, (0.0, 0.0, a_z - G), level)
+        phases.append(p.control(Measurements(t + 0.016, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0))).phase)
+    return phases
+
+
+def test_a_vehicle_lighter_than_believed_is_not_taken_for_a_touchdown_once_the_estimate_learns():
+    # It climbs against the law's downward command: the touchdown detector's signature. Without estimation
+    # the detector cuts the thrust in the air; with it, the estimate is right within the contact time.
+    without = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0))
+    assert Phase.CUT in _climbing_vehicle(without, 0.4, 1.0)
+    est = HoverThrustEstimator(0.5)
+    with_estimation = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
+    assert set(_climbing_vehicle(with_estimation, 0.4, 1.0)) == {Phase.FLY}
+    assert est.estimate == pytest.approx(0.4, abs=0.01)
+
+
+def test_after_the_cut_the_estimator_is_no_longer_fed():
     est = HoverThrustEstimator(0.5)
     p = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
     level = (1.0, 0.0, 0.0, 0.0)
@@ -79,6 +105,9 @@ def test_while_the_touchdown_detector_suspects_contact_the_estimator_does_not_le
         t = k * 0.02
         p.add_imu(t, (0.0, 0.0, -G), level)
         p.control(Measurements(t, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
-    # until the cut (after 0.3 s of contact) every sample is refused as on the ground; after it none is fed
-    assert est.fused == 0 and est.skipped["on_ground"] >= 10 and p.phase is not Phase.FLY
-    assert est.estimate == pytest.approx(0.5, abs=0.01)
+    assert p.phase is not Phase.FLY
+    fed = est.fused + est.rejected + sum(est.skipped.values())
+    for k in range(50, 100):
+        p.add_imu(k * 0.02, (0.0, 0.0, -G), level)
+        p.control(Measurements(k * 0.02, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
+    assert est.fused + est.rejected + sum(est.skipped.values()) == fed
