@@ -55,9 +55,9 @@ class HoverEstimator(Protocol):
     @property
     def estimate(self) -> float: ...
 
-    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3) -> None:
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True) -> None:
         """One IMU sample: the vertical part of the commanded normalized thrust (positive up) and the
-        measured specific force rotated to NED (m/s², −g on z when at rest)."""
+        measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn."""
         ...
 
 
@@ -203,9 +203,13 @@ class Pipeline:
         self._accel_time_s = time_s
         sp = self.last_setpoint
         if self.hover is not None and sp is not None and self.phase is Phase.FLY:
-            # Vertical part of the commanded thrust vector: thrust along −body z, whose NED z component is
-            # R[2, 2] of the commanded attitude (positive up once negated).
-            rz = float(matrix(sp.q_wxyz)[2, 2])
+            # Vertical part of the thrust vector: the commanded thrust acts along the body's −z at the attitude
+            # the vehicle has (this sample's), whose NED z component is R[2, 2] (positive up once negated).
+            # Fed in every FLY tick, a suspected contact included: a vehicle lighter than believed climbs
+            # against the law's downward command and looks like one (the detector's signature) until the
+            # estimate is right, which takes ~0.2 s of learning; a real contact ends in the cut, after which
+            # nothing is fed, and the estimate no longer matters.
+            rz = float(r[2, 2])
             self.hover.update(time_s, sp.thrust * rz, f_ned)
 
     # -- the two halves ---------------------------------------------------------------------------------------
