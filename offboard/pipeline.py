@@ -68,8 +68,8 @@ class TouchdownConfig:
     Contact is declared when, for ``contact_time_s`` without a break, all hold: the law tracks the target;
     the target's bearing is within ``max_bearing_tilt_deg`` of straight down; the vertical flow w_z (= v_z/h)
     is below ``max_w_z_1_s`` (the vehicle no longer comes down, whatever its height); the law commands at
-    least ``min_command_down_m_s2`` downward; and the IMU's vertical acceleration is below
-    ``max_accel_ratio`` times that command (the ground holds the vehicle up). A free-flying vehicle follows a
+    least ``min_command_down_m_s2`` downward; and the IMU's vertical acceleration is, either way, below
+    ``max_accel_ratio`` times that command (the ground holds the vehicle still). A free-flying vehicle follows a
     downward command within the motor lag, so the last two together are the ground's signature.
     """
 
@@ -117,7 +117,9 @@ class TouchdownDetector:
                   and b[2] >= math.cos(math.radians(c.max_bearing_tilt_deg))
                   and w[2] < c.max_w_z_1_s
                   and cmd_down >= c.min_command_down_m_s2
-                  and accel_down_m_s2 is not None and accel_down_m_s2 < c.max_accel_ratio * cmd_down)
+                  # |a| small: neither following the command down nor climbing against it (a vehicle lighter than
+                  # believed climbs while the law asks it down: that is not the ground either).
+                  and accel_down_m_s2 is not None and abs(accel_down_m_s2) < c.max_accel_ratio * cmd_down)
         if not ok:
             self._since_s = None
             return False

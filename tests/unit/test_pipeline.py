@@ -97,3 +97,13 @@ def test_that_non_finite_inputs_are_refused_or_ignored():
     assert tick.setpoint.thrust == pytest.approx(0.5) and tick.setpoint.roll_deg == pytest.approx(0.0, abs=1e-9)
     with pytest.raises(ValueError, match="contact_time_s"):
         _pipeline(contact_time_s=-1.0)
+
+
+def test_that_a_vehicle_climbing_against_a_downward_command_is_not_on_the_ground():
+    # A vehicle lighter than believed climbs while the law asks it down: no flow downward, but the IMU sees
+    # it accelerate up — not the ground's stillness.
+    p = _pipeline()
+    for k in range(100):
+        t = k / 50.0
+        p.add_imu(t, (0.0, 0.0, -(G + 1.0)), LEVEL_Q)  # 1 m/s² upward
+        assert p.control(Measurements(t, DOWN, (0.0, 0.0, -0.05))).phase is Phase.FLY
