@@ -33,7 +33,6 @@ DEMO_SCENARIO = Path(__file__).resolve().parent.parent / "configs" / "scenarios"
 if TYPE_CHECKING:
     from offboard.client_config import ClientConfig
     from offboard.landing import LandingReport
-    from offboard.pipeline import HoverEstimator
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -87,15 +86,6 @@ def _client_config(args: argparse.Namespace) -> ClientConfig:
     if getattr(args, "camera", None):
         cfg = replace(cfg, camera_url=args.camera)
     return cfg
-
-
-def _hover_factory(cfg: ClientConfig) -> Callable[[float], HoverEstimator] | None:
-    """The in-flight hover-thrust estimator (offboard/hover.py) seeded from MPC_THR_HOVER, if configured."""
-    if not cfg.hover_estimation:
-        return None
-    from offboard.hover import HoverThrustEstimator
-
-    return HoverThrustEstimator
 
 
 def _print_report(rep: LandingReport, as_json: Path | None) -> None:
@@ -153,8 +143,8 @@ def _land(args: argparse.Namespace) -> int:
         try:
             await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
                                 "attitude and arming state")
-            return await visual_landing(link, frames, cfg, args.pad, make_hover=_hover_factory(cfg),
-                                        status=_status_printer(args.quiet))
+            return await visual_landing(link, frames, cfg, args.pad, status=_status_printer(args.quiet),
+                                        log_path=args.log)
         except LinkError as exc:
             print(f"offboard land: {exc}", file=sys.stderr)
             return None
@@ -189,6 +179,9 @@ def _mission(args: argparse.Namespace) -> int:
         print(f"offboard mission: {exc}", file=sys.stderr)
         return 2
 
+    if args.log_dir is not None:
+        args.log_dir.mkdir(parents=True, exist_ok=True)
+
     async def run() -> MissionReport | None:
         try:
             await frames.start()
@@ -204,8 +197,8 @@ def _mission(args: argparse.Namespace) -> int:
         try:
             await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
                                 "attitude and arming state")
-            return await run_mission(link, frames, cfg, mission, make_hover=_hover_factory(cfg),
-                                     status=_status_printer(args.quiet))
+            return await run_mission(link, frames, cfg, mission, status=_status_printer(args.quiet),
+                                     log_dir=args.log_dir)
         except LinkError as exc:
             print(f"offboard mission: {exc}", file=sys.stderr)
             return None
@@ -247,13 +240,13 @@ def _demo(args: argparse.Namespace) -> int:
         return 2
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    report_path, tlog_path = out / "report.json", out / "flight.tlog"
+    report_path, tlog_path, log_path = out / "report.json", out / "flight.tlog", out / "log.csv"
     report_path.unlink(missing_ok=True)
     print(f"offboard demo: the bundled mock (air spawn, {args.scenario}) and the client over loopback UDP",
           flush=True)
     try:
         result = asyncio.run(fly_against_mock(cfg, args.scenario, report_path, tlog_path, speed=args.speed,
-                                              make_hover=_hover_factory(cfg), status=_status_printer(args.quiet)))
+                                              status=_status_printer(args.quiet), log_path=log_path))
     except (MockProcessError, LinkError) as exc:
         print(f"offboard demo: {exc}", file=sys.stderr)
         return 2
@@ -266,8 +259,28 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"mock ground truth: {t['reason']}, touchdown {t['touchdown_error_m']:.3f} m from the pad, "
               f"{t['touchdown_vertical_speed_m_s']:.3f} m/s vertical, {t['touchdown_speed_m_s']:.3f} m/s total, "
               f"collided {t['collided']}")
-    print(f"wrote {report_path}, {tlog_path}, {out / 'landing.json'}")
+    written = [report_path, tlog_path, out / "landing.json", log_path]
+    if _plot(log_path, report_path, tlog_path, out / "flight.png"):
+        written.append(out / "flight.png")
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0 if result.ok else 1
+
+
+def _plot(log: Path, report: Path, tlog: Path, png: Path) -> bool:
+    """tools/plot_flight.py on the demo's files, when the checkout has it (it reads the tlog with pymavlink,
+    which the client itself never imports). A plot that fails is reported, not fatal."""
+    import subprocess
+
+    tool = Path(__file__).resolve().parent.parent / "tools" / "plot_flight.py"
+    if not tool.exists() or not log.exists():
+        return False
+    try:
+        subprocess.run([sys.executable, str(tool), str(log), "--report", str(report), "--tlog", str(tlog),
+                        "--out", str(png)], check=True, capture_output=True, timeout=120)
+    except (subprocess.SubprocessError, OSError) as exc:
+        print(f"offboard demo: no plot: {exc}", file=sys.stderr)
+        return False
+    return True
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -292,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     ld.add_argument("--config", type=Path, metavar="FILE", help="client configuration (default configs/client.yaml)")
     ld.add_argument("--pad", type=int, default=1, help="pad number in the configuration (default 1)")
     ld.add_argument("--json", type=Path, metavar="OUT", help="write the landing report as JSON")
+    ld.add_argument("--log", type=Path, metavar="OUT.csv", help="write the per-tick flight log (docs/client.md)")
     ld.add_argument("-q", "--quiet", action="store_true", help="no status line")
     ld.set_defaults(func=_land)
 
@@ -301,6 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     ms.add_argument("--camera", metavar="URL", help="frames: udp://HOST:PORT or cv:INDEX|PATH|URL (default: config)")
     ms.add_argument("--config", type=Path, metavar="FILE", help="client configuration (default configs/client.yaml)")
     ms.add_argument("--json", type=Path, metavar="OUT", help="write the mission report as JSON")
+    ms.add_argument("--log-dir", type=Path, metavar="DIR", help="write each visual landing's flight log here")
     ms.add_argument("-q", "--quiet", action="store_true", help="no status line")
     ms.set_defaults(func=_mission)
 

@@ -51,8 +51,8 @@ class DemoResult:
 async def fly_against_mock(config: ClientConfig, scenario: Path | None, report: Path, tlog: Path | None,
                            pad: int = 1, speed: float = 1.0, params: dict[str, float] | None = None,
                            make_hover: Callable[[float], HoverEstimator] | None = None,
-                           on_tick: TickSink | None = None, status: Callable[[str], None] | None = None
-                           ) -> DemoResult:
+                           on_tick: TickSink | None = None, status: Callable[[str], None] | None = None,
+                           log_path: Path | None = None) -> DemoResult:
     """Start the mock (air spawn at the scenario's start), land with the client, stop the mock."""
     frames = UdpFrameSource("127.0.0.1", 0)
     await frames.start()
@@ -66,7 +66,7 @@ async def fly_against_mock(config: ClientConfig, scenario: Path | None, report: 
                                     and t.landed_state == "IN_AIR", SETTLE_TIMEOUT_S,
                                     "an armed vehicle in the air with attitude telemetry")
                 landing = await visual_landing(link, frames, config, pad, make_hover=make_hover, on_tick=on_tick,
-                                               status=status)
+                                               status=status, log_path=log_path)
                 if landing.outcome is Outcome.LANDED:
                     await asyncio.sleep(AFTER_LANDING_S / speed)
             finally:

@@ -36,11 +36,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from pathlib import Path
 from typing import Any
 
 from offboard.camera_io import Frame, FrameSource, UdpFrameSource
 from offboard.client_config import ClientConfig, FailsafeAction
 from offboard.clock import ClockMap
+from offboard.flightlog import FlightLogWriter, tick_record
+from offboard.hover import HoverThrustEstimator
 from offboard.link import AttitudeSample, CommandError, ImuSample, Link, LinkError
 from offboard.pipeline import HoverEstimator, Phase, Pipeline, PipelineConfig, Tick, level_setpoint
 from offboard.setpoint import SetpointError, euler_deg
@@ -160,10 +163,13 @@ async def _failsafe(link: Link, action: FailsafeAction) -> str:
 async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, pad: int = 1,
                          make_hover: Callable[[float], HoverEstimator] | None = None,
                          on_tick: TickSink | None = None, status: Callable[[str], None] | None = None,
-                         block_hook: Callable[[Tick], None] | None = None) -> LandingReport:
+                         block_hook: Callable[[Tick], None] | None = None,
+                         log_path: Path | None = None) -> LandingReport:
     """Land on pad ``pad`` (1-based, configs/client.yaml ``pads``). Never raises for a flight outcome: the
-    report says how it ended. ``make_hover(seed)`` builds the hover-thrust estimator (None: the seed is used
-    throughout); ``block_hook`` is a test hook called on each tick inside the control loop."""
+    report says how it ended. ``make_hover(seed)`` builds the hover-thrust estimator (None: offboard/hover.py's
+    when the configuration's ``hover_estimation`` is on, else the seed is used throughout); ``log_path``:
+    write the per-tick flight log there (offboard/flightlog.py); ``block_hook`` is a test hook called on each
+    tick inside the control loop."""
     t = config.timeouts
     clock = link.clock
     started = clock()
@@ -211,6 +217,8 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
     assert att is not None
     yaw_deg = euler_deg(att.q_wxyz)[2]
     try:
+        if make_hover is None and config.hover_estimation:
+            make_hover = HoverThrustEstimator
         pipeline = Pipeline(PipelineConfig(config.law, seed, yaw_deg), make_estimator(config, pad),
                             make_hover(seed) if make_hover is not None else None)
     except ValueError as exc:
@@ -238,6 +246,8 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
             stream.halt()  # stop commanding now, not at the next frame
 
     removers = [link.on_attitude(on_attitude), link.on_imu(on_imu), link.on_mode(on_mode)]
+    flight_log = FlightLogWriter(log_path) if log_path is not None else None
+    hover = pipeline.hover if isinstance(pipeline.hover, HoverThrustEstimator) else None
     watchdog = Watchdog(t.watchdog_s, lambda reason: log.error("watchdog: %s → %s",
                                                                 reason, link.exit_offboard_blocking(fail.value)),
                         clock)
@@ -285,8 +295,11 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
                 latency_ms = (handed - frame.arrival_s) * 1e3 if math.isfinite(frame.arrival_s) else math.nan
                 ap_now = clock_map.to_autopilot(handed)
                 age_ms = (ap_now - frame_time) * 1e3 if ap_now is not None else math.nan
+                info = TickInfo(time.time(), tel.flight_mode, latency_ms, age_ms)
+                if flight_log is not None:
+                    flight_log.write(tick_record(tick, info.wall_time_s, latency_ms, age_ms, hover))
                 if on_tick is not None:
-                    on_tick(tick, TickInfo(time.time(), tel.flight_mode, latency_ms, age_ms))
+                    on_tick(tick, info)
                 _watch_target(st, tick, t.acquire_s, t.lost_s)
                 if block_hook is not None:
                     block_hook(tick)
@@ -336,6 +349,8 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
         await stream.stop()
         for remove in removers:
             remove()
+        if flight_log is not None:
+            flight_log.close()
 
 
 async def _next_frame(frames: FrameSource, timeout_s: float, watchdog: Watchdog) -> Frame | None:

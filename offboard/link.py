@@ -35,6 +35,7 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.exceptions import MavsdkError
+from mavsdk.logging import LogLevel, log_subscribe
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
@@ -48,6 +49,25 @@ Quat = tuple[float, float, float, float]
 DEFAULT_URL = "udpin://0.0.0.0:14540"
 STATUS_TEXTS_KEPT = 50
 EARTH_RADIUS_M = 6_371_000.0
+
+
+_MAVSDK_LOG = logging.getLogger("mavsdk")
+_MAVSDK_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, LogLevel.WARN: logging.WARNING,
+                  LogLevel.ERROR: logging.ERROR}
+_log_forwarded = False
+
+
+def _forward_mavsdk_log(level: LogLevel, message: str, file: str | None, line: int) -> bool:
+    # Called on MAVSDK's threads: into Python's logging (thread-safe) instead of MAVSDK's own coloured stdout.
+    _MAVSDK_LOG.log(_MAVSDK_LEVELS.get(level, logging.INFO), "%s", message)
+    return True
+
+
+def _forward_mavsdk_logging() -> None:
+    global _log_forwarded
+    if not _log_forwarded:
+        log_subscribe(_forward_mavsdk_log)
+        _log_forwarded = True
 
 
 class LinkError(RuntimeError):
@@ -163,6 +183,7 @@ class Link:
     async def connect(cls, url: str = DEFAULT_URL, timeout_s: float = 10.0,
                       clock: Callable[[], float] = time.monotonic) -> Link:
         """Open ``url`` and wait up to ``timeout_s`` for an autopilot; start the telemetry pumps."""
+        _forward_mavsdk_logging()
         mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
         try:
             try:

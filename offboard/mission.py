@@ -194,8 +194,9 @@ async def _until(predicate: Callable[[], bool], timeout_s: float, what: str) -> 
 
 async def run_mission(link: Link, frames: FrameSource, config: ClientConfig, mission: Mission,
                       make_hover: Callable[[float], HoverEstimator] | None = None,
-                      status: Callable[[str], None] | None = None) -> MissionReport:
-    """Run every step in order; a failing step stops the mission (``report.error`` names it)."""
+                      status: Callable[[str], None] | None = None, log_dir: Path | None = None) -> MissionReport:
+    """Run every step in order; a failing step stops the mission (``report.error`` names it). With ``log_dir``
+    each visual landing writes its flight log there (``landing-K-pad-N.csv``)."""
     report = MissionReport(mission.name)
     tel = link.telemetry
     for step in mission.steps:
@@ -203,7 +204,8 @@ async def run_mission(link: Link, frames: FrameSource, config: ClientConfig, mis
         if status is not None:
             status(f"mission {mission.name}: {step}")
         try:
-            await asyncio.wait_for(_run_step(link, frames, config, step, report, make_hover, status), step.timeout_s)
+            await asyncio.wait_for(_run_step(link, frames, config, step, report, make_hover, status, log_dir),
+                                   step.timeout_s)
         except TimeoutError as exc:
             report.error = f"{mission.source}: {step}: {exc or f'not done within {step.timeout_s:g} s'}"
         except (LinkError, MissionError) as exc:
@@ -224,7 +226,7 @@ async def run_mission(link: Link, frames: FrameSource, config: ClientConfig, mis
 
 async def _run_step(link: Link, frames: FrameSource, config: ClientConfig, step: Step, report: MissionReport,
                     make_hover: Callable[[float], HoverEstimator] | None,
-                    status: Callable[[str], None] | None) -> None:
+                    status: Callable[[str], None] | None, log_dir: Path | None) -> None:
     tel = link.telemetry
     a = step.args
     if step.kind == "arm":
@@ -254,7 +256,9 @@ async def _run_step(link: Link, frames: FrameSource, config: ClientConfig, step:
 
         await _until(there, step.timeout_s, f"arrival {GOTO_TOLERANCE_M:g} m from ({n:g}, {e:g}, {up:g} up)")
     elif step.kind == "land":
-        landing = await visual_landing(link, frames, config, int(a["pad"]), make_hover=make_hover, status=status)
+        log = None if log_dir is None else log_dir / f"landing-{len(report.landings) + 1}-pad-{int(a['pad'])}.csv"
+        landing = await visual_landing(link, frames, config, int(a["pad"]), make_hover=make_hover, status=status,
+                                       log_path=log)
         report.landings.append(landing)
         if not landing.ok:
             raise MissionError(f"visual landing {landing.outcome.value}: {landing.detail}")
