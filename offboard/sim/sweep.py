@@ -1,99 +1,53 @@
 """Batch sweeps: fly many scenarios with one or more laws and collect their results.
 
 Scenario files that cannot be flown are refused one by one (their result says why) and the sweep goes
-on. Large sweeps use every core through a process pool; each flight is deterministic, so a sweep gives the
-same results however it is split.
+on. Flights run on an executor (offboard/sim/executors.py): a local process pool by default, or a Ray or
+Dask cluster; the scenario documents are read here and travel to the workers. Each flight is deterministic,
+so a sweep gives the same results however and wherever it is split.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
-import os
-import sys
-import time
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
-from offboard.config import ConfigError as ClientConfigError
 from offboard.config import LawConfig, load_law
-from offboard.sim.ideal import IdealSource
-from offboard.sim.lockstep import Flight, MeasurementSource, SimConfig, fly
-from sitl_mock.config import ConfigError
-from sitl_mock.result import LandingResult, refused
-from sitl_mock.scenario import Scenario, load_scenario, scenario_files
+from offboard.sim.campaign import (
+    MEASUREMENT_SOURCES,
+    FlightSpec,
+    Outcome,
+    Progress,
+    read_documents,
+    run_flights,
+    source_factory,
+)
+from offboard.sim.executors import Executor, LocalExecutor
+from offboard.sim.lockstep import Flight
+from sitl_mock.result import LandingResult
 
 log = logging.getLogger(__name__)
 
 POOL_THRESHOLD = 8  # flights; below this a pool's start-up costs more than it saves
-MEASUREMENT_SOURCES = ("ideal", "camera")
+
+__all__ = ["MEASUREMENT_SOURCES", "POOL_THRESHOLD", "check_laws", "results_json", "results_table", "run_sweep",
+           "source_factory", "summary", "sweep_specs"]
 
 
-def source_factory(kind: str) -> tuple[Callable[[Scenario], MeasurementSource], float]:
-    """The measurement source factory for a kind, and the rate (Hz) it measures at."""
-    if kind == "ideal":
-        return (lambda s: IdealSource(s, s.noise)), SimConfig.measurement_rate_hz
-    if kind == "camera":
-        from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
-
-        return make_camera_source, CAMERA_RATE_HZ
-    raise ValueError(f"unknown measurement source {kind!r} (choose from {', '.join(MEASUREMENT_SOURCES)})")
-
-
-@dataclass(frozen=True)
-class Job:
-    """One flight of a sweep: a scenario file, a law preset and a measurement source."""
-
-    path: Path
-    law: str
-    measurements: str
-    record: bool
-
-
-def run_job(job: Job) -> Flight:
-    """Fly one job; a scenario or preset that cannot be used becomes a refused result, never an exception."""
-    try:
-        law = load_law(job.law)
-        scenario = load_scenario(job.path)
-        make_source, rate_hz = source_factory(job.measurements)
-        cfg = SimConfig(measurement_rate_hz=rate_hz, record_every_s=0.1 if job.record else None)
-        flight = fly(scenario, law, make_source, cfg)
-    except (ConfigError, ClientConfigError, ValueError) as exc:
-        # ValueError: a combination the loaders cannot see alone (e.g. a vehicle whose hover thrust does not
-        # fit the law's thrust limits); refused like a bad file, never a crash of the whole sweep.
-        return Flight(replace(refused(job.path.stem, str(job.path), str(exc)), law=job.law,
-                              measurements=job.measurements))
-    return flight
-
-
-class Progress:
-    """A one-line progress bar on a terminal; a line every 10 % otherwise."""
-
-    def __init__(self, total: int, stream: TextIO = sys.stderr, enabled: bool = True) -> None:
-        self.total, self.stream, self.enabled = total, stream, enabled and total > 1
-        self.start = time.monotonic()
-        self.done = 0
-        self._tty = stream.isatty()
-        self._next_report = 0.1
-
-    def tick(self) -> None:
-        """One more flight done."""
-        self.done += 1
-        if not self.enabled:
-            return
-        frac = self.done / self.total
-        elapsed = time.monotonic() - self.start
-        if self._tty:
-            bar = "#" * int(30 * frac)
-            self.stream.write(f"\r[{bar:<30}] {self.done}/{self.total} {elapsed:5.1f} s")
-            if self.done == self.total:
-                self.stream.write("\n")
-            self.stream.flush()
-        elif frac >= self._next_report or self.done == self.total:
-            self.stream.write(f"{self.done}/{self.total} flights, {elapsed:.1f} s\n")
-            self._next_report += 0.1
+def sweep_specs(paths: Sequence[Path], laws: Sequence[LawConfig], measurements: str = "ideal",
+                record: bool = False) -> list[FlightSpec]:
+    """One flight per (scenario file, law), in that order."""
+    specs: list[FlightSpec] = []
+    for source, doc, error in read_documents(paths):
+        for law in laws:
+            seed = None
+            if isinstance(doc, dict) and isinstance(doc.get("noise"), dict):
+                s = doc["noise"].get("seed")
+                seed = s if isinstance(s, int) and not isinstance(s, bool) else None
+            specs.append(FlightSpec(f"{source}|{law.name}", len(specs), source, doc, law, measurements, seed,
+                                    None, record, (), error))
+    return specs
 
 
 def run_sweep(
@@ -103,24 +57,38 @@ def run_sweep(
     record: bool = False,
     workers: int | None = None,
     progress: bool = True,
+    executor: Executor | None = None,
+    out: Path | None = None,
+    batch_size: int | None = None,
 ) -> list[Flight]:
-    """Fly every scenario under ``paths`` with every law; results in (scenario, law) order."""
-    files = scenario_files(list(paths))
-    jobs = [Job(p, law, measurements, record) for p in files for law in laws]
-    bar = Progress(len(jobs), enabled=progress)
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    flights: list[Flight] = []
-    if n_workers > 1 and len(jobs) >= POOL_THRESHOLD:
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-        with ctx.Pool(processes=min(n_workers, len(jobs))) as pool:
-            for f in pool.imap(run_job, jobs, chunksize=max(1, len(jobs) // (8 * n_workers))):
-                flights.append(f)
-                bar.tick()
-    else:
-        for job in jobs:
-            flights.append(run_job(job))
-            bar.tick()
-    return flights
+    """Fly every scenario under ``paths`` with every law; results in (scenario, law) order.
+
+    ``executor``: where to fly (default: a local pool of ``workers`` processes, one per core, or this
+    process for fewer than POOL_THRESHOLD flights). ``out``: also write a results row per flight there
+    (.csv or a Parquet dataset), as they arrive.
+    """
+    specs = sweep_specs(paths, [load_law(n) for n in laws], measurements, record)
+    if executor is None:
+        executor = LocalExecutor(workers if len(specs) >= POOL_THRESHOLD else 1)
+    bar = Progress(len(specs), enabled=progress)
+    store: Any = None
+    on_outcomes = None
+    if out is not None:
+        from offboard.sim.results_store import ResultsStore, make_row
+
+        store = ResultsStore(out, [], resume=False)
+
+        def on_outcomes(outcomes: list[Outcome]) -> None:
+            store.append(make_row(specs[o.index], o, o.scenario_columns, []) for o in outcomes)
+
+    flights: list[Flight | None] = [None] * len(specs)
+    try:
+        for o in run_flights(specs, executor, on_outcomes=on_outcomes, batch_size=batch_size, progress=bar):
+            flights[o.index] = o.flight
+    finally:
+        if store is not None:
+            store.close()
+    return [f for f in flights if f is not None]
 
 
 def results_table(results: Iterable[LandingResult]) -> str:
