@@ -101,4 +101,6 @@ def quat_integrate(q: Quat, rate_body_rad_s: Vec3, dt_s: float) -> Quat:
 
 def is_finite(values: tuple[float, ...]) -> bool:
     """True when every element is a finite float."""
-    return all(math.isfinite(v) for v in values)
+    # A sum of finite floats is finite unless it overflows; NaN or ±inf anywhere makes it non-finite. The
+    # sum is one C call; only a non-finite sum needs the element-wise look (called every physics step).
+    return math.isfinite(sum(values)) or all(math.isfinite(v) for v in values)

@@ -106,7 +106,8 @@ class LandingMonitor:
             self.result = LandingResult(self.scenario, True, False, err, speed, v[2], t, self.min_clearance_m,
                                         EndReason.LANDED)
             return self.result
-        d = math.sqrt(sum((p[i] - self.target_ned_m[i]) ** 2 for i in range(3)))
+        tg = self.target_ned_m
+        d = math.sqrt((p[0] - tg[0]) ** 2 + (p[1] - tg[1]) ** 2 + (p[2] - tg[2]) ** 2)
         if d > self.divergence_radius_m:
             return self._end(t, EndReason.DIVERGED, f"{d:.1f} m from the target")
         return None

@@ -21,13 +21,56 @@ from sitl_mock.vehicle import VehicleState
 NO_NOISE = MeasurementNoise()
 
 
-def _perturb_direction(u: Vec3, sigma_rad: float, rng: random.Random) -> Vec3:
+TWO_PI = 2.0 * math.pi
+NORMAL_BLOCK = 64  # standard normals drawn at a time
+
+
+class NormalStream:
+    """The standard normals ``random.Random(seed).gauss(0, 1)`` gives, in the same order, drawn in blocks.
+
+    CPython's gauss is Box–Muller on two ``random()`` draws, returning the cosine branch and keeping the sine
+    branch for the next call; this is the same arithmetic without a Python call per sample (the ideal
+    source draws a dozen per measurement). tests/unit/test_ideal_speed.py checks it against gauss.
+    """
+
+    def __init__(self, seed: int) -> None:
+        self._random = random.Random(seed).random
+        self._block: list[float] = []
+        self._i = 0
+
+    def _refill(self) -> None:
+        r, cos, sin, sqrt, log = self._random, math.cos, math.sin, math.sqrt, math.log
+        block: list[float] = []
+        for _ in range(NORMAL_BLOCK // 2):
+            x2pi = r() * TWO_PI
+            g2rad = sqrt(-2.0 * log(1.0 - r()))
+            block.append(cos(x2pi) * g2rad)
+            block.append(sin(x2pi) * g2rad)
+        self._block, self._i = block, 0
+
+    def gauss(self, mu: float, sigma: float) -> float:
+        """One sample of N(mu, sigma²), as ``random.Random.gauss(mu, sigma)`` computes it."""
+        if self._i >= len(self._block):
+            self._refill()
+        z = self._block[self._i]
+        self._i += 1
+        return mu + z * sigma
+
+
+def _perturb_direction(u: Vec3, sigma_rad: float, rng: NormalStream) -> Vec3:
     """Tilt a unit vector by a random tangent-plane error of σ radians per axis."""
     if sigma_rad <= 0.0:
         return u
-    n = (rng.gauss(0.0, sigma_rad), rng.gauss(0.0, sigma_rad), rng.gauss(0.0, sigma_rad))
-    tangent = add(n, scale(-dot(n, u), u))
-    return unit(add(u, tangent))
+    g = rng.gauss
+    n0, n1, n2 = g(0.0, sigma_rad), g(0.0, sigma_rad), g(0.0, sigma_rad)
+    u0, u1, u2 = u
+    # unit(u + (n − (n·u) u)), spelled out with the vec helpers' operation order.
+    s = -(n0 * u0 + n1 * u1 + n2 * u2)
+    a0, a1, a2 = u0 + (n0 + s * u0), u1 + (n1 + s * u1), u2 + (n2 + s * u2)
+    norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    if not norm > 0.0:
+        raise ValueError("cannot normalize a zero or non-finite vector")
+    return (a0 / norm, a1 / norm, a2 / norm)
 
 
 @dataclass
@@ -39,7 +82,7 @@ class IdealSource:
     name: str = "ideal"
 
     def __post_init__(self) -> None:
-        self._rng = random.Random(self.noise.seed)
+        self._rng = NormalStream(self.noise.seed)
         fov = self.noise.field_of_view_deg
         self._cos_half_fov = math.cos(math.radians(fov / 2.0)) if fov is not None and fov < 360.0 else -2.0
 
@@ -49,6 +92,7 @@ class IdealSource:
     def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
         """The measurements at the state's instant (the gyro is not needed: this model is derotated)."""
         n, rng = self.noise, self._rng
+        gauss = rng.gauss
         p = state.position_ned_m
         v = state.velocity_ned_m_s
         axis = body_z_ned(state.attitude_q)
@@ -62,10 +106,11 @@ class IdealSource:
         h = -p[2]
         w = scale(1.0 / h, v)
         wn = length(w) * n.w_relative
+        wf = n.w_floor_1_s
         w = (
-            w[0] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
-            w[1] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
-            w[2] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
+            w[0] + gauss(0.0, wn) + gauss(0.0, wf),
+            w[1] + gauss(0.0, wn) + gauss(0.0, wf),
+            w[2] + gauss(0.0, wn) + gauss(0.0, wf),
         )
         obstacles: list[ObstacleMeasurement] = []
         for i, s in enumerate(self.scenario.obstacles):
@@ -77,7 +122,7 @@ class IdealSource:
                 continue
             d_i = dist_c - s.radius_m
             rate = -dot(v, p_i) / d_i  # ḋ_i/d_i, with ḋ_i = −v·p_i
-            rate *= 1.0 + rng.gauss(0.0, n.divergence_relative)
+            rate *= 1.0 + gauss(0.0, n.divergence_relative)
             obstacles.append(
                 ObstacleMeasurement(i, _perturb_direction(p_i, math.radians(n.obstacle_bearing_deg), rng), rate)
             )

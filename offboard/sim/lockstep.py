@@ -105,12 +105,16 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
     mode = LawMode.BLIND.value
     result: LandingResult | None = None
+    # The loop runs ~5,000 times a flight: names bound once, the wind looked up only when it has gusts.
+    measure, control, observe, step_fn = source.measure, pipeline.control, monitor.observe, step
+    wind = scenario.wind
+    steady_wind = wind.velocity_ned_m_s if wind.gust_amplitude_m_s == 0.0 else None
     for i in range(n_steps):
         if i % meas_every == 0:
-            latest = source.measure(state, gyro_body_rad_s(params, state, rng))
+            latest = measure(state, gyro_body_rad_s(params, state, rng))
         if i % ctrl_every == 0 and latest is not None:
             try:
-                tick = pipeline.control(latest)
+                tick = control(latest)
             except SetpointError as exc:
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
@@ -120,8 +124,9 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         if rec_every is not None and i % rec_every == 0:
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
                                                command.thrust, mode))
-        state, event = step(params, state, command, dt, scenario.wind.at(state.time_s))
-        result = monitor.observe(state, event)
+        state, event = step_fn(params, state, command, dt,
+                               steady_wind if steady_wind is not None else wind.at(state.time_s))
+        result = observe(state, event)
         if result is not None:
             break
     if result is None:
