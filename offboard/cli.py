@@ -122,7 +122,7 @@ def _campaign(args: argparse.Namespace) -> int:
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        skipped, flown = run_campaign(specs, executor, results, resume=not args.fresh, batch_size=args.batch,
+        run_campaign(specs, executor, results, resume=not args.fresh, batch_size=args.batch,
                                       progress=not args.quiet, on_start=started)
     except KeyboardInterrupt:
         print(f"offboard campaign: interrupted; the flights done are in {results}, run the same command "

@@ -14,6 +14,7 @@ missing raises ``ExecutorError`` with the command that installs it.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import multiprocessing.connection
@@ -103,7 +104,7 @@ class LocalExecutor(Executor):
             for i, item in enumerate(items):
                 yield i, fn(item)
             return
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+        ctx: Any = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
         queue: deque[int] = deque(range(len(items)))
         attempts = [0] * len(items)
         slots: list[_Slot] = []
@@ -166,10 +167,8 @@ class LocalExecutor(Executor):
             for s in slots:
                 if s.process.is_alive():
                     if s.item is None:
-                        try:
+                        with contextlib.suppress(OSError):
                             s.conn.send(None)
-                        except OSError:
-                            pass
                     else:
                         s.process.terminate()
             for s in slots:
@@ -252,10 +251,12 @@ class DaskExecutor(Executor):
 
     def __init__(self, address: str | None, workers: int | None = None) -> None:
         try:
-            import distributed
+            import distributed as _distributed
         except ImportError:
             raise ExecutorError(f"the Dask executor needs dask[distributed]: {INSTALL_HINT}") from None
+        distributed: Any = _distributed  # untyped library
         self._distributed = distributed
+        self.client: Any = None
         self._cluster: Any = None
         try:
             if address:

@@ -13,7 +13,7 @@ import random
 from dataclasses import dataclass
 
 from offboard.measurements import Measurements, ObstacleMeasurement
-from offboard.vec import Vec3, add, dot, length, scale, unit
+from offboard.vec import Vec3, dot, length, scale, unit
 from sitl_mock.geometry import body_z_ned
 from sitl_mock.scenario import MeasurementNoise, Scenario
 from sitl_mock.vehicle import VehicleState

@@ -342,7 +342,7 @@ def percentiles(values: Sequence[float]) -> dict[str, float]:
 
 def conditions(rows: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     """Rows grouped by condition, conditions in order of their first flight's index."""
-    ordered = sorted(rows, key=lambda r: (r.get("index") if r.get("index") is not None else 0))
+    ordered = sorted(rows, key=lambda r: int(r.get("index") or 0))
     groups: dict[str, list[dict[str, Any]]] = {}
     for r in ordered:
         groups.setdefault(str(r.get("condition") or r.get("law")), []).append(r)
