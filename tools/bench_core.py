@@ -1,11 +1,20 @@
-"""Benchmark of the core: lockstep real-time factor of one landing, and a 1,000-scenario sweep.
+"""Benchmark of the core: lockstep real-time factor of one landing, a campaign of random landings, and the
+per-frame cost of camera mode split into render and estimate.
 
-  python tools/bench_core.py [--sweep-size 1000] [--repeat 5]
+  python tools/bench_core.py [--sweep-size 1000] [--repeat 15] [--workers N] [--executor local|ray|dask]
+                             [--camera] [--skip-sweep]
 
-Prints the machine, the real-time factor (simulated seconds per wall second, median of --repeat runs, one
-process) of a landing that lasts about 20 s, and the wall time of a sweep of --sweep-size random scenarios
-(starts 1–20 m high, up to 15 m out, speeds up to 2 m/s) over every core. Targets (issue 2): ≥ 200× and
-< 60 s on a 2-core machine.
+Prints the machine, then:
+- the real-time factor (simulated seconds per wall second) of a landing that lasts about 22 s, ideal
+  measurements, the paper's law, in this process: best and median of --repeat runs. On a shared machine
+  the best is the figure to compare (other loads only ever slow a run down); pin it to one core with
+  ``taskset -c 1`` and run the other checkout's tools/bench_core.py the same way, alternately, to get a ratio;
+- the wall time of --sweep-size random landings (starts 1–20 m high, up to 15 m out, speeds up to 2 m/s,
+  the product's law) through the campaign machinery (offboard/sim/campaign.py) on the chosen executor —
+  every core of this machine by default — and flights per second;
+- with --camera: one camera-mode landing (fig1-v1-x-5-h7), its real-time factor and the median and p90
+  milliseconds per frame of the renderer and of the estimator, and the rest of the loop per frame.
+Targets (issue 11): ≥ 1000× for the single landing; 10⁴ landings (``--sweep-size 10000``) < 60 s on 2 cores.
 """
 
 from __future__ import annotations
@@ -18,26 +27,27 @@ import argparse
 import random
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
-
-import yaml
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import describe
 
 from offboard.config import load_law
+from offboard.sim.campaign import FlightSpec, run_flights
+from offboard.sim.executors import close_executor, make_executor
 from offboard.sim.lockstep import SimConfig, fly
-from offboard.sim.sweep import run_sweep, source_factory
-from sitl_mock.scenario import parse_scenario
+from offboard.sim.sweep import source_factory
+from sitl_mock.scenario import load_scenario, parse_scenario
 
 LONG_START = {"name": "bench-20s", "vehicle": {"position_ned_m": [-35.0, 0.0, -20.0]},
               "target": {"position_ned_m": [0.0, 0.0, 0.0]}}
+CAMERA_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml"
 
 
-def bench_single(repeat: int) -> tuple[float, float]:
-    """(median real-time factor, simulated seconds) of the long landing with the paper's law."""
+def bench_single(repeat: int) -> tuple[float, float, float]:
+    """(best, median real-time factor, simulated seconds) of the long landing with the paper's law."""
     s = parse_scenario(LONG_START, "<bench>")
     law = load_law("paper")
     make, rate = source_factory("ideal")
@@ -47,38 +57,115 @@ def bench_single(repeat: int) -> tuple[float, float]:
         r = fly(s, law, make, SimConfig(measurement_rate_hz=rate, record_every_s=None)).result
         factors.append(r.time_s / (time.perf_counter() - t0))
         sim_s = r.time_s
-    return statistics.median(factors), sim_s
+    return max(factors), statistics.median(factors), sim_s
 
 
-def bench_sweep(n: int) -> tuple[float, int, float]:
-    """(wall seconds, landed count, simulated seconds) of a sweep of n random scenarios with the product law."""
+def random_flights(n: int) -> list[FlightSpec]:
+    """n random landings with the product law, as a campaign's flights (documents, no files)."""
     rng = random.Random(42)
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(n):
-            h = rng.uniform(1.0, 20.0)
-            doc = {"name": f"r{i:04d}",
-                   "vehicle": {"position_ned_m": [rng.uniform(-15, 15), rng.uniform(-15, 15), -h],
-                               "velocity_ned_m_s": [rng.uniform(-2, 2) for _ in range(3)]},
-                   "target": {"position_ned_m": [0.0, 0.0, 0.0]}}
-            (Path(tmp) / f"r{i:04d}.yaml").write_text(yaml.safe_dump(doc))
+    law = load_law("product")
+    specs = []
+    for i in range(n):
+        h = rng.uniform(1.0, 20.0)
+        doc = {"name": f"r{i:05d}",
+               "vehicle": {"position_ned_m": [rng.uniform(-15, 15), rng.uniform(-15, 15), -h],
+                           "velocity_ned_m_s": [rng.uniform(-2, 2) for _ in range(3)]},
+               "target": {"position_ned_m": [0.0, 0.0, 0.0]}}
+        specs.append(FlightSpec(f"r{i:05d}", i, f"<bench r{i:05d}>", doc, law, "ideal"))
+    return specs
+
+
+def bench_sweep(n: int, executor_kind: str, address: str | None, workers: int | None
+                ) -> tuple[float, int, float, str]:
+    """(wall seconds, landed count, simulated seconds, executor) of n random landings."""
+    specs = random_flights(n)
+    ex = make_executor(executor_kind, address, workers)
+    try:
         t0 = time.perf_counter()
-        flights = run_sweep([Path(tmp)], ["product"], progress=False)
+        outcomes = list(run_flights(specs, ex))
         wall = time.perf_counter() - t0
-    return wall, sum(f.result.landed for f in flights), sum(f.result.time_s for f in flights)
+        desc = ex.describe()
+    finally:
+        close_executor(ex)
+    return wall, sum(o.flight.result.landed for o in outcomes), sum(o.flight.result.time_s for o in outcomes), desc
+
+
+class _Timed:
+    """Times one method of a wrapped object (the renderer's render, the estimator's process)."""
+
+    def __init__(self, inner: Any, method: str) -> None:
+        self._inner, self._method = inner, method
+        self.samples_ms: list[float] = []
+        self._call = getattr(inner, method)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == self._method:
+            return self._timed
+        return getattr(self._inner, name)
+
+    def _timed(self, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        out = self._call(*args)
+        self.samples_ms.append((time.perf_counter() - t0) * 1e3)
+        return out
+
+
+def bench_camera() -> dict[str, float]:
+    """One camera-mode landing: real-time factor and the per-frame cost split into render and estimate."""
+    from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
+
+    scenario = load_scenario(CAMERA_SCENARIO)
+    timers: dict[str, _Timed] = {}
+
+    def make(s: Any) -> Any:
+        src = make_camera_source(s)
+        timers["render"] = _Timed(src.renderer, "render")
+        timers["estimate"] = _Timed(src.estimator, "process")
+        src.renderer = timers["render"]  # type: ignore[assignment]
+        src.estimator = timers["estimate"]  # type: ignore[assignment]
+        return src
+
+    t0 = time.perf_counter()
+    r = fly(scenario, load_law("product"), make, SimConfig(measurement_rate_hz=CAMERA_RATE_HZ,
+                                                           record_every_s=None)).result
+    wall = time.perf_counter() - t0
+    render, est = timers["render"].samples_ms, timers["estimate"].samples_ms
+    frames = len(render)
+
+    def p90(x: list[float]) -> float:
+        return sorted(x)[int(0.9 * (len(x) - 1))]
+
+    return {"sim_s": r.time_s, "wall_s": wall, "factor": r.time_s / wall, "frames": frames,
+            "render_p50": statistics.median(render), "render_p90": p90(render),
+            "estimate_p50": statistics.median(est), "estimate_p90": p90(est),
+            "rest_ms": (wall * 1e3 - sum(render) - sum(est)) / frames, "landed": float(r.landed)}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sweep-size", type=int, default=1000)
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--repeat", type=int, default=15)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--executor", choices=("local", "ray", "dask"), default="local")
+    parser.add_argument("--address", default=None)
+    parser.add_argument("--camera", action="store_true", help="also time a camera-mode landing per frame")
+    parser.add_argument("--skip-sweep", action="store_true")
     args = parser.parse_args()
     print(f"machine: {describe()}")
-    factor, sim_s = bench_single(args.repeat)
-    print(f"single landing: {sim_s:.1f} s simulated, real-time factor {factor:.0f}x (median of {args.repeat}, "
-          f"one core; target >= 200x)")
-    wall, landed, total = bench_sweep(args.sweep_size)
-    print(f"sweep: {args.sweep_size} scenarios in {wall:.1f} s wall on {os.cpu_count()} cores, {landed} landed, "
-          f"{total:.0f} s simulated (target < 60 s)")
+    best, median, sim_s = bench_single(args.repeat)
+    print(f"single landing: {sim_s:.1f} s simulated, real-time factor best {best:.0f}x, median {median:.0f}x "
+          f"of {args.repeat} (one process; target >= 1000x)", flush=True)
+    if args.camera:
+        c = bench_camera()
+        print(f"camera landing: {c['sim_s']:.1f} s simulated in {c['wall_s']:.1f} s ({c['factor']:.1f}x), "
+              f"{c['frames']:.0f} frames: render {c['render_p50']:.2f} ms (p90 {c['render_p90']:.2f}), "
+              f"estimate {c['estimate_p50']:.2f} ms (p90 {c['estimate_p90']:.2f}), rest of the loop "
+              f"{c['rest_ms']:.2f} ms per frame", flush=True)
+    if not args.skip_sweep:
+        wall, landed, total, desc = bench_sweep(args.sweep_size, args.executor, args.address, args.workers)
+        print(f"campaign: {args.sweep_size} landings in {wall:.1f} s wall on {desc} "
+              f"({args.sweep_size / wall:.0f} flights/s), {landed} landed, {total:.0f} s simulated "
+              f"(target: 10000 in < 60 s on 2 cores)")
     return 0
 
 
