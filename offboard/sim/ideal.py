@@ -25,21 +25,23 @@ TWO_PI = 2.0 * math.pi
 NORMAL_BLOCK = 64  # standard normals drawn at a time
 
 
-class NormalStream:
-    """The standard normals ``random.Random(seed).gauss(0, 1)`` gives, in the same order, drawn in blocks.
+class NormalStream(random.Random):
+    """A ``random.Random`` whose ``gauss`` draws its standard normals in blocks: the same numbers in the same
+    order as ``random.Random(seed).gauss``, without a Python call's worth of work per sample.
 
     CPython's gauss is Box–Muller on two ``random()`` draws, returning the cosine branch and keeping the sine
-    branch for the next call; this is the same arithmetic without a Python call per sample (the ideal
-    source draws a dozen per measurement). tests/unit/test_ideal_speed.py checks it against gauss.
+    branch for the next call; ``_refill`` is that arithmetic, a block at a time (the ideal source draws a
+    dozen normals per measurement, the gyro three). Only ``gauss`` may be used on it: the other methods
+    would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
     """
 
     def __init__(self, seed: int) -> None:
-        self._random = random.Random(seed).random
+        super().__init__(seed)
         self._block: list[float] = []
         self._i = 0
 
     def _refill(self) -> None:
-        r, cos, sin, sqrt, log = self._random, math.cos, math.sin, math.sqrt, math.log
+        r, cos, sin, sqrt, log = self.random, math.cos, math.sin, math.sqrt, math.log
         block: list[float] = []
         for _ in range(NORMAL_BLOCK // 2):
             x2pi = r() * TWO_PI
@@ -48,7 +50,7 @@ class NormalStream:
             block.append(sin(x2pi) * g2rad)
         self._block, self._i = block, 0
 
-    def gauss(self, mu: float, sigma: float) -> float:
+    def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
         """One sample of N(mu, sigma²), as ``random.Random.gauss(mu, sigma)`` computes it."""
         if self._i >= len(self._block):
             self._refill()

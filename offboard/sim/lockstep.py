@@ -10,7 +10,6 @@ landed, collided, diverged or timed out (sitl_mock.result.LandingMonitor decides
 from __future__ import annotations
 
 import math
-import random
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Protocol
@@ -20,6 +19,7 @@ from offboard.law import LawMode
 from offboard.measurements import Measurements
 from offboard.pipeline import Pipeline, PipelineConfig
 from offboard.setpoint import SetpointError
+from offboard.sim.ideal import NormalStream
 from offboard.vec import Vec3
 from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
@@ -89,7 +89,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     except ValueError as exc:
         raise ConfigError(f"{scenario.source}: vehicle_params.hover_thrust: {hover} does not fit the law "
                           f"{law.name!r}'s thrust limits: {exc}") from None
-    rng = random.Random(scenario.noise.seed + 1)
+    rng = NormalStream(scenario.noise.seed + 1)  # random.Random(seed + 1)'s normals, drawn in blocks
     state = initial_state(params, start.position_ned_m, start.velocity_ned_m_s, math.radians(start.yaw_deg))
     dist0 = math.dist(start.position_ned_m, scenario.target_ned_m)
     monitor = LandingMonitor(scenario.name, scenario.target_ned_m, scenario.obstacles, params.radius_m,
