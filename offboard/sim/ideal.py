@@ -13,8 +13,7 @@ import random
 from dataclasses import dataclass
 
 from offboard.measurements import Measurements, ObstacleMeasurement
-from offboard.vec import Vec3, dot, length, scale, unit
-from sitl_mock.geometry import body_z_ned
+from offboard.vec import Vec3, dot, length, scale
 from sitl_mock.scenario import MeasurementNoise, Scenario
 from sitl_mock.vehicle import VehicleState
 
@@ -87,37 +86,48 @@ class IdealSource:
         self._rng = NormalStream(self.noise.seed)
         fov = self.noise.field_of_view_deg
         self._cos_half_fov = math.cos(math.radians(fov / 2.0)) if fov is not None and fov < 360.0 else -2.0
+        self._bearing_sigma_rad = math.radians(self.noise.bearing_deg)
+        self._obstacle_sigma_rad = math.radians(self.noise.obstacle_bearing_deg)
 
     def _visible(self, direction: Vec3, axis: Vec3) -> bool:
         return dot(direction, axis) >= self._cos_half_fov
 
     def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
-        """The measurements at the state's instant (the gyro is not needed: this model is derotated)."""
+        """The measurements at the state's instant (the gyro is not needed: this model is derotated).
+
+        Runs every measurement instant of every flight of a sweep, so the vector helpers are written out,
+        with the same operations in the same order (the bundled ideal sweep's JSON is byte-identical to the
+        helper version's).
+        """
         n, rng = self.noise, self._rng
         gauss = rng.gauss
         p = state.position_ned_m
+        p0, p1, p2 = p
         v = state.velocity_ned_m_s
-        axis = body_z_ned(state.attitude_q)
+        qw, qx, qy, qz = state.attitude_q
+        axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
         t = self.scenario.target_ned_m
-        to_target = (t[0] - p[0], t[1] - p[1], t[2] - p[2])
-        bearing: Vec3 | None = unit(to_target)
-        if bearing is not None and self._visible(bearing, axis):
-            bearing = _perturb_direction(bearing, math.radians(n.bearing_deg), rng)
-        else:
-            bearing = None
-        h = -p[2]
-        w = scale(1.0 / h, v)
-        wn = length(w) * n.w_relative
+        d0, d1, d2 = t[0] - p0, t[1] - p1, t[2] - p2
+        dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if not dn > 0.0:
+            raise ValueError("cannot normalize a zero or non-finite vector")
+        b0, b1, b2 = d0 / dn, d1 / dn, d2 / dn
+        bearing: Vec3 | None = None
+        if b0 * axis[0] + b1 * axis[1] + b2 * axis[2] >= self._cos_half_fov:
+            bearing = _perturb_direction((b0, b1, b2), self._bearing_sigma_rad, rng)
+        inv_h = 1.0 / -p2
+        w0, w1, w2 = inv_h * v[0], inv_h * v[1], inv_h * v[2]
+        wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * n.w_relative
         wf = n.w_floor_1_s
         w = (
-            w[0] + gauss(0.0, wn) + gauss(0.0, wf),
-            w[1] + gauss(0.0, wn) + gauss(0.0, wf),
-            w[2] + gauss(0.0, wn) + gauss(0.0, wf),
+            w0 + gauss(0.0, wn) + gauss(0.0, wf),
+            w1 + gauss(0.0, wn) + gauss(0.0, wf),
+            w2 + gauss(0.0, wn) + gauss(0.0, wf),
         )
         obstacles: list[ObstacleMeasurement] = []
         for i, s in enumerate(self.scenario.obstacles):
             c = s.center_ned_m
-            to_c = (c[0] - p[0], c[1] - p[1], c[2] - p[2])
+            to_c = (c[0] - p0, c[1] - p1, c[2] - p2)
             dist_c = length(to_c)
             p_i = scale(1.0 / dist_c, to_c)
             if not self._visible(p_i, axis):
@@ -125,7 +135,5 @@ class IdealSource:
             d_i = dist_c - s.radius_m
             rate = -dot(v, p_i) / d_i  # ḋ_i/d_i, with ḋ_i = −v·p_i
             rate *= 1.0 + gauss(0.0, n.divergence_relative)
-            obstacles.append(
-                ObstacleMeasurement(i, _perturb_direction(p_i, math.radians(n.obstacle_bearing_deg), rng), rate)
-            )
+            obstacles.append(ObstacleMeasurement(i, _perturb_direction(p_i, self._obstacle_sigma_rad, rng), rate))
         return Measurements(state.time_s, bearing, w, tuple(obstacles))
