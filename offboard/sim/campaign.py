@@ -45,7 +45,7 @@ from offboard.sim.executors import Executor, WorkerLost
 from offboard.sim.lockstep import Flight, SimConfig, fly
 from sitl_mock.config import ConfigError, read_yaml
 from sitl_mock.result import EndReason, LandingResult, refused
-from sitl_mock.scenario import Scenario, default_vehicle_data, parse_scenario, scenario_files
+from sitl_mock.scenario import Scenario, default_noise_data, default_vehicle_data, parse_scenario, scenario_files
 
 log = logging.getLogger(__name__)
 
@@ -117,6 +117,7 @@ class Outcome:
     wall_s: float
     worker: str
     scenario_columns: dict[str, Any] = field(default_factory=dict)
+    lost: bool = False  # never flown: its worker died on every attempt
 
 
 # ---- the worker side --------------------------------------------------------------------------------------
@@ -196,13 +197,18 @@ def fly_batch(batch: Batch) -> list[Outcome]:
     return out
 
 
+def executor_retries(executor: Executor) -> int:
+    """The retries an executor gives a work item whose worker died."""
+    return int(getattr(executor, "max_retries", 3))
+
+
 def lost_outcome(spec: FlightSpec, lost: WorkerLost) -> Outcome:
     """The outcome of a flight whose worker died on every attempt: aborted, with the reason."""
     name = spec.document.get("name") if isinstance(spec.document, dict) else None
     result = LandingResult(str(name or Path(spec.source).stem), False, False, None, None, None, 0.0, None,
                            EndReason.ABORTED, f"not flown: {lost.detail}", law=spec.law.name,
                            measurements=spec.measurements, source=spec.source)
-    return Outcome(spec.key, spec.index, Flight(result), 0.0, "")
+    return Outcome(spec.key, spec.index, Flight(result), 0.0, "", lost=True)
 
 
 # ---- the driver side --------------------------------------------------------------------------------------
@@ -388,13 +394,22 @@ def _set_path(doc: dict[str, Any], dotted: str, value: Any) -> None:
 
 
 def read_documents(paths: Sequence[Path]) -> list[tuple[str, Any, str | None]]:
-    """(source, document, error) for every scenario file under paths (read on the driver: what travels)."""
+    """(source, document, error) for every scenario file under paths (read on the driver: what travels).
+
+    The measurement-noise defaults (configs/measurements/ideal.yaml) are written into each document's
+    ``noise`` section here, so a worker's own copy of that file cannot change a result.
+    """
+    noise_defaults = default_noise_data()
     out: list[tuple[str, Any, str | None]] = []
     for p in scenario_files(list(paths)):
         try:
-            out.append((str(p), read_yaml(p), None))
+            doc = read_yaml(p)
         except ConfigError as exc:
             out.append((str(p), None, str(exc)))
+            continue
+        if isinstance(doc, dict) and isinstance(doc.get("noise", {}), dict):
+            doc = {**doc, "noise": {**noise_defaults, **(doc.get("noise") or {})}}
+        out.append((str(p), doc, None))
     return out
 
 
@@ -463,13 +478,21 @@ def run_campaign(
     by_key = {s.key: s for s in todo}
     bar = Progress(len(specs), enabled=progress, done=skipped)
 
+    lost: list[str] = []
+
     def write(outcomes: list[Outcome]) -> None:
-        store.append(make_row(by_key[o.key], o, o.scenario_columns, params) for o in outcomes)
+        # A flight whose worker died on every attempt is not written: a rerun flies it again.
+        kept = [o for o in outcomes if not o.lost]
+        lost.extend(o.key for o in outcomes if o.lost)
+        store.append(make_row(by_key[o.key], o, o.scenario_columns, params) for o in kept)
 
     flown = 0
     try:
-        for _ in run_flights(todo, executor, on_outcomes=write, batch_size=batch_size, progress=bar):
-            flown += 1
+        for o in run_flights(todo, executor, on_outcomes=write, batch_size=batch_size, progress=bar):
+            flown += not o.lost
     finally:
         store.close()
+    if lost:
+        log.warning("%d flights were not flown (their workers died %d times); run again to retry them: %s",
+                    len(lost), executor_retries(executor) + 1, ", ".join(lost[:5]))
     return skipped, flown

@@ -144,3 +144,24 @@ def test_that_the_campaign_command_writes_results_summary_and_plots_and_compare_
     assert main(["compare", str(a), str(tmp_path / "nothing")]) == 2
     rows = summarize(read_rows(a / "results.csv"))
     assert rows[0].law == "product"
+
+
+class _LosesTheFirstItem(LocalExecutor):
+    """Runs items here, but reports the first as lost (its worker died on every attempt)."""
+
+    def run(self, fn, items):
+        from offboard.sim.executors import WorkerLost
+
+        for i, item in enumerate(items):
+            yield i, (WorkerLost(4, "test: worker died") if i == 0 else fn(item))
+
+
+def test_that_flights_whose_workers_always_died_are_not_written_and_a_rerun_flies_them(tmp_path: Path, caplog):
+    spec = load_campaign(write_campaign(tmp_path, seeds=1, sites=3, hover=(0.5,)))
+    flights = expand(spec, resolve_laws(spec.laws))
+    out = tmp_path / "results.csv"
+    assert run_campaign(flights, _LosesTheFirstItem(1), out, batch_size=1, progress=False) == (0, 2)
+    assert "1 flights were not flown" in caplog.text
+    assert len(read_rows(out)) == 2
+    assert run_campaign(flights, LocalExecutor(1), out, progress=False) == (2, 1)
+    assert sorted(r["flight_key"] for r in read_rows(out)) == sorted(f.key for f in flights)
