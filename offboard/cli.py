@@ -40,6 +40,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if missing:
         print(f"offboard sweep: no such file or directory: {missing[0]}", file=sys.stderr)
         return 2
+    if args.executor == "local" and args.address:
+        print("offboard sweep: --address is for the ray and dask executors", file=sys.stderr)
+        return 2
     executor = _executor(args, "sweep") if args.executor != "local" else None
     if args.executor != "local" and executor is None:
         return 2

@@ -190,7 +190,15 @@ def fly_batch(batch: Batch) -> list[Outcome]:
     out = []
     for spec in batch.flights:
         t0 = time.perf_counter()
-        flight, scenario = fly_spec(spec, vd)
+        try:
+            flight, scenario = fly_spec(spec, vd)
+        except Exception as exc:  # a bug in one flight must not end the campaign: that flight says what it was
+            log.exception("flight %s failed", spec.key)
+            name = spec.document.get("name") if isinstance(spec.document, dict) else None
+            flight = Flight(LandingResult(str(name or Path(spec.source).stem), False, False, None, None, None, 0.0,
+                                          None, EndReason.ABORTED, f"error: {type(exc).__name__}: {exc}",
+                                          law=spec.law.name, measurements=spec.measurements, source=spec.source))
+            scenario = None
         wall = time.perf_counter() - t0
         cols = scenario_columns(scenario) if scenario is not None else {}
         out.append(Outcome(spec.key, spec.index, flight, wall, worker, cols))
