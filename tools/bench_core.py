@@ -6,9 +6,10 @@ per-frame cost of camera mode split into render and estimate.
 
 Prints the machine, then:
 - the real-time factor (simulated seconds per wall second) of a landing that lasts about 22 s, ideal
-  measurements, the paper's law, in this process: best and median of --repeat runs. On a shared machine
-  the best is the figure to compare (other loads only ever slow a run down); pin it to one core with
-  ``taskset -c 1`` and run the other checkout's tools/bench_core.py the same way, alternately, to get a ratio;
+  measurements, the paper's law, in this process: best and median of --repeat runs, and the best per second
+  of this process's CPU time. On a shared machine the best is the figure to compare (other loads only ever
+  slow a run down), and the CPU-time figure the steadier one; pin it to one core with ``taskset -c 1`` and
+  run the other checkout's tools/bench_core.py the same way, alternately, to get a ratio;
 - the wall time of --sweep-size random landings (starts 1–20 m high, up to 15 m out, speeds up to 2 m/s,
   the product's law) through the campaign machinery (offboard/sim/campaign.py) on the chosen executor —
   every core of this machine by default — and flights per second;
@@ -46,18 +47,20 @@ LONG_START = {"name": "bench-20s", "vehicle": {"position_ned_m": [-35.0, 0.0, -2
 CAMERA_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml"
 
 
-def bench_single(repeat: int) -> tuple[float, float, float]:
-    """(best, median real-time factor, simulated seconds) of the long landing with the paper's law."""
+def bench_single(repeat: int) -> tuple[float, float, float, float]:
+    """(best and median wall-clock real-time factor, best per CPU second, simulated seconds) of the long
+    landing with the paper's law."""
     s = parse_scenario(LONG_START, "<bench>")
     law = load_law("paper")
     make, rate = source_factory("ideal")
-    factors, sim_s = [], 0.0
+    factors, cpu_factors, sim_s = [], [], 0.0
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = fly(s, law, make, SimConfig(measurement_rate_hz=rate, record_every_s=None)).result
         factors.append(r.time_s / (time.perf_counter() - t0))
+        cpu_factors.append(r.time_s / (time.process_time() - c0))
         sim_s = r.time_s
-    return max(factors), statistics.median(factors), sim_s
+    return max(factors), statistics.median(factors), max(cpu_factors), sim_s
 
 
 def random_flights(n: int) -> list[FlightSpec]:
@@ -76,8 +79,8 @@ def random_flights(n: int) -> list[FlightSpec]:
 
 
 def bench_sweep(n: int, executor_kind: str, address: str | None, workers: int | None
-                ) -> tuple[float, int, float, str]:
-    """(wall seconds, landed count, simulated seconds, executor) of n random landings."""
+                ) -> tuple[float, int, float, str, float]:
+    """(wall seconds, landed count, simulated seconds, executor, worker CPU seconds) of n random landings."""
     specs = random_flights(n)
     ex = make_executor(executor_kind, address, workers)
     try:
@@ -87,7 +90,8 @@ def bench_sweep(n: int, executor_kind: str, address: str | None, workers: int | 
         desc = ex.describe()
     finally:
         close_executor(ex)
-    return wall, sum(o.flight.result.landed for o in outcomes), sum(o.flight.result.time_s for o in outcomes), desc
+    return (wall, sum(o.flight.result.landed for o in outcomes), sum(o.flight.result.time_s for o in outcomes), desc,
+            sum(o.cpu_s for o in outcomes))
 
 
 class _Timed:
@@ -125,17 +129,17 @@ def bench_camera() -> dict[str, float]:
         src.estimator = timers["estimate"]  # type: ignore[assignment]
         return src
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = fly(scenario, load_law("product"), make, SimConfig(measurement_rate_hz=CAMERA_RATE_HZ,
                                                            record_every_s=None)).result
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     render, est = timers["render"].samples_ms, timers["estimate"].samples_ms
     frames = len(render)
 
     def p90(x: list[float]) -> float:
         return sorted(x)[int(0.9 * (len(x) - 1))]
 
-    return {"sim_s": r.time_s, "wall_s": wall, "factor": r.time_s / wall, "frames": frames,
+    return {"sim_s": r.time_s, "wall_s": wall, "cpu_s": cpu, "factor": r.time_s / wall, "frames": frames,
             "render_p50": statistics.median(render), "render_p90": p90(render),
             "estimate_p50": statistics.median(est), "estimate_p90": p90(est),
             "rest_ms": (wall * 1e3 - sum(render) - sum(est)) / frames, "landed": float(r.landed)}
@@ -152,20 +156,22 @@ def main() -> int:
     parser.add_argument("--skip-sweep", action="store_true")
     args = parser.parse_args()
     print(f"machine: {describe()}")
-    best, median, sim_s = bench_single(args.repeat)
+    best, median, best_cpu, sim_s = bench_single(args.repeat)
     print(f"single landing: {sim_s:.1f} s simulated, real-time factor best {best:.0f}x, median {median:.0f}x "
-          f"of {args.repeat} (one process; target >= 1000x)", flush=True)
+          f"of {args.repeat}, best per CPU second {best_cpu:.0f}x (one process; target >= 1000x)", flush=True)
     if args.camera:
         c = bench_camera()
-        print(f"camera landing: {c['sim_s']:.1f} s simulated in {c['wall_s']:.1f} s ({c['factor']:.1f}x), "
+        print(f"camera landing: {c['sim_s']:.1f} s simulated in {c['wall_s']:.1f} s ({c['factor']:.1f}x; "
+              f"{c['cpu_s']:.1f} CPU s), "
               f"{c['frames']:.0f} frames: render {c['render_p50']:.2f} ms (p90 {c['render_p90']:.2f}), "
               f"estimate {c['estimate_p50']:.2f} ms (p90 {c['estimate_p90']:.2f}), rest of the loop "
               f"{c['rest_ms']:.2f} ms per frame", flush=True)
     if not args.skip_sweep:
-        wall, landed, total, desc = bench_sweep(args.sweep_size, args.executor, args.address, args.workers)
+        wall, landed, total, desc, cpu = bench_sweep(args.sweep_size, args.executor, args.address, args.workers)
         print(f"campaign: {args.sweep_size} landings in {wall:.1f} s wall on {desc} "
-              f"({args.sweep_size / wall:.0f} flights/s), {landed} landed, {total:.0f} s simulated "
-              f"(target: 10000 in < 60 s on 2 cores)")
+              f"({args.sweep_size / wall:.0f} flights/s), {landed} landed, {total:.0f} s simulated; the flights "
+              f"took {cpu:.1f} CPU s in the workers ({1e3 * cpu / args.sweep_size:.1f} ms each, "
+              f"{total / cpu:.0f}x real time per core) (target: 10000 in < 60 s on 2 cores)")
     return 0
 
 

@@ -109,7 +109,7 @@ class Batch:
 
 @dataclass(frozen=True)
 class Outcome:
-    """A flown flight: its spec's key and index, the flight, the wall time it took and where it ran."""
+    """A flown flight: its spec's key and index, the flight, the wall and CPU time it took, where it ran."""
 
     key: str
     index: int
@@ -117,6 +117,7 @@ class Outcome:
     wall_s: float
     worker: str
     scenario_columns: dict[str, Any] = field(default_factory=dict)
+    cpu_s: float = 0.0  # CPU time of the worker process for this flight (the cost, whatever the load)
     lost: bool = False  # never flown: its worker died on every attempt
 
 
@@ -189,7 +190,7 @@ def fly_batch(batch: Batch) -> list[Outcome]:
     vd = batch.vehicle_defaults or None
     out = []
     for spec in batch.flights:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             flight, scenario = fly_spec(spec, vd)
         except Exception as exc:  # a bug in one flight must not end the campaign: that flight says what it was
@@ -199,9 +200,9 @@ def fly_batch(batch: Batch) -> list[Outcome]:
                                           None, EndReason.ABORTED, f"error: {type(exc).__name__}: {exc}",
                                           law=spec.law.name, measurements=spec.measurements, source=spec.source))
             scenario = None
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         cols = scenario_columns(scenario) if scenario is not None else {}
-        out.append(Outcome(spec.key, spec.index, flight, wall, worker, cols))
+        out.append(Outcome(spec.key, spec.index, flight, wall, worker, cols, cpu))
     return out
 
 

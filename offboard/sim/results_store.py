@@ -10,7 +10,7 @@ Two formats, chosen by the path:
 
 Columns: the flight's key, index and condition; the scenario's name, file and parameters (start, wind,
 hover thrust, obstacle count); the law preset, measurements, seed and assumed hover thrust; every field of
-the landing result; the wall time, the real-time factor and the worker (host:pid) that flew it; and one
+the landing result; the wall and CPU time, the real-time factor and the worker (host:pid) that flew it; and one
 ``p:AXIS`` column per grid axis (numbers as numbers, other values as JSON text).
 Reopening a results path resumes it: ``done_keys`` are the flights already there.
 """
@@ -44,7 +44,7 @@ BASE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("landed", "bool"), ("collided", "bool"), ("touchdown_error_m", "float"), ("touchdown_speed_m_s", "float"),
     ("touchdown_vertical_speed_m_s", "float"), ("time_s", "float"), ("min_clearance_m", "float"),
     ("reason", "str"), ("detail", "str"),
-    ("wall_s", "float"), ("realtime_factor", "float"), ("worker", "str"),
+    ("wall_s", "float"), ("cpu_s", "float"), ("realtime_factor", "float"), ("worker", "str"),
 )
 RESULT_COLUMNS = ("scenario", "landed", "collided", "touchdown_error_m", "touchdown_speed_m_s",
                   "touchdown_vertical_speed_m_s", "time_s", "min_clearance_m", "reason", "detail", "law",
@@ -76,7 +76,8 @@ def make_row(spec: FlightSpec, outcome: Outcome, scenario_cols: dict[str, Any],
         "touchdown_speed_m_s": r.touchdown_speed_m_s,
         "touchdown_vertical_speed_m_s": r.touchdown_vertical_speed_m_s, "time_s": r.time_s,
         "min_clearance_m": r.min_clearance_m, "reason": r.reason.value, "detail": r.detail,
-        "wall_s": outcome.wall_s, "realtime_factor": (r.time_s / outcome.wall_s) if outcome.wall_s > 0 else None,
+        "wall_s": outcome.wall_s, "cpu_s": outcome.cpu_s,
+        "realtime_factor": (r.time_s / outcome.wall_s) if outcome.wall_s > 0 else None,
         "worker": outcome.worker,
     }
     row.update(scenario_cols)
