@@ -5,8 +5,9 @@
   offboard campaign SPEC.yaml --out DIR [--executor local|ray|dask] [--address ADDR] [--fresh]
   offboard compare RESULTS_A RESULTS_B
 
-Exit status: 0 when every flight landed without collision, 1 when some did not, 2 for refused scenarios or
-bad arguments.
+Exit status of sweep: 0 when every flight landed without collision, 1 when some did not, 2 for refused
+scenarios or bad arguments. Of campaign: 0 when every flight is in the results (however it ended), 1 when some
+could not be flown (workers kept dying; a rerun retries them), 2 for a bad spec, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -125,7 +126,7 @@ def _campaign(args: argparse.Namespace) -> int:
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        run_campaign(specs, executor, results, resume=not args.fresh, batch_size=args.batch,
+        skipped, flown = run_campaign(specs, executor, results, resume=not args.fresh, batch_size=args.batch,
                                       progress=not args.quiet, on_start=started)
     except KeyboardInterrupt:
         print(f"offboard campaign: interrupted; the flights done are in {results}, run the same command "
@@ -136,7 +137,8 @@ def _campaign(args: argparse.Namespace) -> int:
         return 2
     finally:
         close_executor(executor)
-    rows = read_rows(results)
+    keys = {s.key for s in specs}
+    rows = [r for r in read_rows(results) if r["flight_key"] in keys]  # this spec's flights only
     sums = summarize(rows)
     table = summary_table(sums)
     print(table)
@@ -145,6 +147,11 @@ def _campaign(args: argparse.Namespace) -> int:
                                           encoding="utf-8")
     if not args.no_plots:
         plot_summary(rows, out_dir, title=spec.name)
+    missing = len(specs) - skipped - flown
+    if missing:
+        print(f"offboard campaign: {missing} flights not flown (their workers kept dying); run the same command "
+              "again to retry them", file=sys.stderr)
+        return 1
     return 0
 
 
