@@ -120,11 +120,23 @@ class LocalExecutor(Executor):
             slots = [spawn() for _ in range(n)]
             busy = 0
             while queue or busy:
-                for s in slots:
+                for k, s in enumerate(slots):
                     if s.item is None and queue:
-                        s.item = queue.popleft()
-                        attempts[s.item] += 1
-                        s.conn.send(items[s.item])
+                        idx = queue.popleft()
+                        try:
+                            if not s.process.is_alive():
+                                raise BrokenPipeError
+                            s.conn.send(items[idx])
+                        except (BrokenPipeError, ConnectionError, OSError):
+                            # Died while idle (between items): replace it; the item was not started.
+                            log.warning("local worker died while idle (exit code %s); replacing it",
+                                        s.process.exitcode)
+                            s.process.join(timeout=1.0)
+                            s.conn.close()
+                            slots[k] = s = spawn()
+                            s.conn.send(items[idx])
+                        s.item = idx
+                        attempts[idx] += 1
                         busy += 1
                 waitables: list[Any] = [s.conn for s in slots if s.item is not None]
                 waitables += [s.process.sentinel for s in slots if s.item is not None]
@@ -155,6 +167,7 @@ class LocalExecutor(Executor):
                     # The worker died with this item: replace it, retry the item (or give it up).
                     code = s.process.exitcode
                     s.process.join(timeout=1.0)
+                    s.conn.close()
                     slots[k] = spawn()
                     if attempts[idx] <= self.max_retries:
                         log.warning("local worker died (exit code %s) on item %d; retrying it (attempt %d)",

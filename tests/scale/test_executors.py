@@ -73,7 +73,7 @@ def test_that_a_local_worker_killed_mid_campaign_costs_a_retry_not_the_campaign(
     run_campaign(flights, LocalExecutor(2), out, batch_size=1, progress=False)
     killer.join(timeout=5)
     assert killer.killed is not None
-    assert "local worker died (exit code -9)" in caplog.text  # it was killed, and retried
+    assert "exit code -9" in caplog.text  # it was killed (busy: its item retried; idle: replaced)
     assert result_columns(out) == expected  # every flight, once, and the same numbers
 
 
@@ -185,3 +185,22 @@ def _descendants_named(root: int, needle: str) -> list[int]:
             if needle in cmd:
                 out.append(c)
     return out
+
+
+def test_that_a_local_worker_killed_between_items_is_replaced():
+    import multiprocessing
+
+    ex = LocalExecutor(2)
+    it = ex.run(_slow_identity, list(range(8)))
+    got = [next(it)]
+    for p in multiprocessing.active_children():  # whichever is idle or busy: both must be survivable
+        os.kill(p.pid, signal.SIGKILL)
+        break
+    time.sleep(0.3)  # let the kill land while the driver is not waiting
+    got.extend(it)
+    assert sorted(i for i, _ in got) == list(range(8)) and all(i == out for i, out in got)
+
+
+def _slow_identity(x: int) -> int:
+    time.sleep(0.05)
+    return x
