@@ -99,7 +99,8 @@ class _Timed:
 
     def __init__(self, inner: Any, method: str) -> None:
         self._inner, self._method = inner, method
-        self.samples_ms: list[float] = []
+        self.samples_ms: list[float] = []  # wall clock
+        self.cpu_ms: list[float] = []  # this process's CPU time (what other loads on the machine do not inflate)
         self._call = getattr(inner, method)
 
     def __getattr__(self, name: str) -> Any:
@@ -108,8 +109,9 @@ class _Timed:
         return getattr(self._inner, name)
 
     def _timed(self, *args: Any) -> Any:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = self._call(*args)
+        self.cpu_ms.append((time.process_time() - c0) * 1e3)
         self.samples_ms.append((time.perf_counter() - t0) * 1e3)
         return out
 
@@ -139,10 +141,13 @@ def bench_camera() -> dict[str, float]:
     def p90(x: list[float]) -> float:
         return sorted(x)[int(0.9 * (len(x) - 1))]
 
+    render_cpu, est_cpu = timers["render"].cpu_ms, timers["estimate"].cpu_ms
     return {"sim_s": r.time_s, "wall_s": wall, "cpu_s": cpu, "factor": r.time_s / wall, "frames": frames,
             "render_p50": statistics.median(render), "render_p90": p90(render),
             "estimate_p50": statistics.median(est), "estimate_p90": p90(est),
-            "rest_ms": (wall * 1e3 - sum(render) - sum(est)) / frames, "landed": float(r.landed)}
+            "rest_ms": (wall * 1e3 - sum(render) - sum(est)) / frames,
+            "render_cpu": sum(render_cpu) / frames, "estimate_cpu": sum(est_cpu) / frames,
+            "rest_cpu": (cpu * 1e3 - sum(render_cpu) - sum(est_cpu)) / frames, "landed": float(r.landed)}
 
 
 def main() -> int:
@@ -165,7 +170,8 @@ def main() -> int:
               f"{c['cpu_s']:.1f} CPU s), "
               f"{c['frames']:.0f} frames: render {c['render_p50']:.2f} ms (p90 {c['render_p90']:.2f}), "
               f"estimate {c['estimate_p50']:.2f} ms (p90 {c['estimate_p90']:.2f}), rest of the loop "
-              f"{c['rest_ms']:.2f} ms per frame", flush=True)
+              f"{c['rest_ms']:.2f} ms per frame; CPU time per frame: render {c['render_cpu']:.2f} ms, estimate "
+              f"{c['estimate_cpu']:.2f} ms, the rest {c['rest_cpu']:.2f} ms", flush=True)
     if not args.skip_sweep:
         wall, landed, total, desc, cpu = bench_sweep(args.sweep_size, args.executor, args.address, args.workers)
         print(f"campaign: {args.sweep_size} landings in {wall:.1f} s wall on {desc} "
