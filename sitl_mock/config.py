@@ -8,11 +8,12 @@ Validation is pydantic's (strict mode over the JSON form of the document, so YAM
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import yaml
 from pydantic import ConfigDict, TypeAdapter, ValidationError
@@ -65,12 +66,21 @@ def _to_json(data: Any, source: str) -> str:
         raise ConfigError(f"{source}: value that is not plain data: {exc}") from exc
 
 
+@functools.lru_cache(maxsize=64)
+def _adapter(kind: Any) -> TypeAdapter[Any]:
+    """pydantic's validator for a type, built once (building one costs milliseconds; a campaign parses
+    thousands of scenarios)."""
+    return TypeAdapter(kind)
+
+
 def parse_as(kind: type[T], data: Any, source: str, prefix: str = "") -> T:
     """Validate plain data (as YAML gives it) into ``kind``; raise ConfigError on the first problem."""
     if data is None:
         data = {}
     try:
-        return TypeAdapter(kind).validate_json(_to_json(data, source))
+        adapter: Any = _adapter(cast(Any, kind))
+        value: T = adapter.validate_json(_to_json(data, source))
+        return value
     except ValidationError as exc:
         raise ConfigError(_format_error(source, exc.errors()[0], prefix)) from None
 
