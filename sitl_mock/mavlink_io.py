@@ -7,9 +7,11 @@ conventions here, so the autopilot sees one form for COMMAND_LONG and COMMAND_IN
 NaN sent as an integer) or a COMMAND_LONG with INT32_MAX in params 5 and 6 is flagged in
 ``InCommand.wire_error`` for the shell to answer DENIED. It never raises on input: bad CRCs, truncated frames, junk
 bytes, unknown message ids and messages whose fields pymavlink cannot unpack are counted in
-``DecodeStats`` and dropped. Each datagram is parsed with a fresh parser state, so a truncated frame cannot
-swallow the start of the next datagram. ``decode_telemetry`` is the other direction's decoder, for the camera
-side-car that listens to an autopilot (PX4 SITL or the mock): it returns ``sitl_mock.truth``'s types.
+``DecodeStats`` and dropped. Mission-protocol messages arrive as ``InMission`` (MISSION_ITEM(_INT) already
+turned into a ``mission.MissionItem``), FILE_TRANSFER_PROTOCOL as ``InFtp``; STATUSTEXT goes out in PX4's
+50-byte chunks (``statustext_frames``). Each datagram is parsed with a fresh parser state, so a truncated frame
+cannot swallow the start of the next datagram. ``decode_telemetry`` is the other direction's decoder, for the
+camera side-car that listens to an autopilot (PX4 SITL or the mock): it returns ``sitl_mock.truth``'s types.
 
 ``UdpLink`` is an asyncio ``DatagramProtocol``: no ``mavutil``, no polling, no threads. A link either sends
 to a fixed address (``udpout://host:port``, like PX4 SITL towards 14540/14550) and hears the replies on the
@@ -34,6 +36,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: MAVLink 2 fra
 from pymavlink.dialects.v20 import common as mavlink2
 
 from sitl_mock.autopilot import CommandRequest
+from sitl_mock.mission import MissionItem, as_item
 from sitl_mock.setpoints import AttitudeTarget, PositionTarget
 from sitl_mock.telemetry import OutMsg
 from sitl_mock.truth import (
@@ -54,7 +57,8 @@ log = logging.getLogger(__name__)
 PEER_TIMEOUT_S = 10.0  # wall seconds after which a silent udpin peer stops getting telemetry
 SYSTEM_ID = 1
 COMPONENT_ID = 1
-_STATUSTEXT_MAX = 50
+_STATUSTEXT_MAX = 50  # bytes of text in one STATUSTEXT
+STATUSTEXT_TEXT_MAX = 126  # PX4's mavlink_log text is char[127]: longer texts are cut there
 
 # COMMAND_INT x/y conventions PX4's mavlink_receiver applies before anything else:
 INT32_MAX = 2**31 - 1  # x = y = INT32_MAX: "no position given" (PX4 turns both into NaN)
@@ -167,6 +171,33 @@ class InPing:
 
 
 @dataclass(frozen=True)
+class InMission:
+    """One of the mission-protocol messages, by ``name`` (MISSION_COUNT, MISSION_ITEM(_INT),
+    MISSION_REQUEST(_INT), MISSION_REQUEST_LIST, MISSION_CLEAR_ALL, MISSION_SET_CURRENT, MISSION_ACK).
+
+    ``item`` is set for MISSION_ITEM(_INT); ``value`` is the count, seq or ack type the message carries.
+    """
+
+    src: Source
+    target_system: int
+    target_component: int
+    name: str
+    mission_type: int
+    value: int
+    item: MissionItem | None = None
+
+
+@dataclass(frozen=True)
+class InFtp:
+    """FILE_TRANSFER_PROTOCOL: the 251-byte payload."""
+
+    src: Source
+    target_system: int
+    target_component: int
+    payload: bytes
+
+
+@dataclass(frozen=True)
 class InOther:
     """A valid message the mock does not act on (counted by name)."""
 
@@ -175,7 +206,7 @@ class InOther:
 
 
 Inbound = (InHeartbeat | InCommand | InAttitudeTarget | InPositionTarget | InParamRequestList
-           | InParamRequestRead | InParamSet | InTimesync | InPing | InOther)
+           | InParamRequestRead | InParamSet | InTimesync | InPing | InMission | InFtp | InOther)
 
 
 @dataclass
@@ -207,9 +238,10 @@ class Codec:
     def __init__(self, sysid: int = SYSTEM_ID, compid: int = COMPONENT_ID) -> None:
         self._enc = mavlink2.MAVLink(None, sysid, compid)
         self.stats = DecodeStats()
+        self._statustext_id = 0
 
     def encode(self, msg: OutMsg) -> bytes:
-        """One frame; strings become bytes and STATUSTEXT is cut to its 50 characters."""
+        """One frame; strings become bytes (16 for ids; STATUSTEXT's 50, see ``statustext_frames``)."""
         fields: dict[str, Any] = {}
         for k, v in msg.fields.items():
             if isinstance(v, str):
@@ -220,9 +252,18 @@ class Codec:
         self._enc.seq = (self._enc.seq + 1) % 256
         return frame
 
-    def statustext(self, severity: int, text: str) -> bytes:
-        """A STATUSTEXT frame."""
-        return self.encode(OutMsg("STATUSTEXT", {"severity": severity, "text": text}))
+    def statustext_frames(self, severity: int, text: str) -> list[bytes]:
+        """STATUSTEXT frames for one text, as PX4's STATUSTEXT stream sends it: cut to 126 bytes, split into
+        50-byte chunks that share an ``id`` (a counter per text, from 0, wrapping at 65536) with ``chunk_seq``
+        0, 1, …; a text of 50 bytes or fewer is one frame. A client that knows MAVLink 2 chunking joins them.
+        """
+        raw = text.encode("utf-8")[:STATUSTEXT_TEXT_MAX]
+        ident = self._statustext_id
+        self._statustext_id = (self._statustext_id + 1) % 65536
+        chunks = [raw[i:i + _STATUSTEXT_MAX] for i in range(0, len(raw), _STATUSTEXT_MAX)] or [b""]
+        return [self.encode(OutMsg("STATUSTEXT", {"severity": severity, "text": chunk, "id": ident,
+                                                  "chunk_seq": seq}))
+                for seq, chunk in enumerate(chunks)]
 
     def _parse(self, data: bytes) -> list[Any]:
         """The valid pymavlink messages of one datagram; everything malformed is counted in ``stats``."""
@@ -315,7 +356,27 @@ class Codec:
             return InTimesync(src, m.tc1, m.ts1)
         if name == "PING":
             return InPing(src, m.time_usec, m.seq, m.target_system, m.target_component)
+        if name in _MISSION_VALUE_FIELD:
+            value_field = _MISSION_VALUE_FIELD[name]
+            mission_type = int(getattr(m, "mission_type", 0))
+            item = None
+            if name in ("MISSION_ITEM", "MISSION_ITEM_INT"):
+                item = as_item(m.seq, m.frame, m.command, (float(m.param1), float(m.param2), float(m.param3),
+                                                            float(m.param4)),
+                               float(m.x), float(m.y), float(m.z), bool(m.autocontinue), mission_type,
+                               name == "MISSION_ITEM_INT")
+            value = int(getattr(m, value_field)) if value_field else 0
+            return InMission(src, m.target_system, m.target_component, name, mission_type, value, item)
+        if name == "FILE_TRANSFER_PROTOCOL":
+            return InFtp(src, m.target_system, m.target_component, bytes(bytearray(m.payload)))
         return InOther(src, name)
+
+
+_MISSION_VALUE_FIELD = {
+    "MISSION_COUNT": "count", "MISSION_ITEM": "seq", "MISSION_ITEM_INT": "seq", "MISSION_REQUEST": "seq",
+    "MISSION_REQUEST_INT": "seq", "MISSION_REQUEST_LIST": "", "MISSION_CLEAR_ALL": "", "MISSION_SET_CURRENT": "seq",
+    "MISSION_ACK": "type",
+}
 
 
 def _command_int_xy(x: int, y: int, frame: int) -> tuple[float, float, str | None]:
