@@ -97,6 +97,11 @@ class LocalExecutor(Executor):
     def __init__(self, workers: int | None = None, max_retries: int = DEFAULT_MAX_RETRIES) -> None:
         self.workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
         self.max_retries = max_retries
+        self._slots: list[_Slot] = []
+
+    def pids(self) -> list[int]:
+        """The worker processes of the run in progress (none when it runs in this process)."""
+        return [s.process.pid for s in list(self._slots) if s.process.pid is not None]
 
     def run(self, fn: WorkFn, items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         n = min(self.workers, len(items))
@@ -117,7 +122,7 @@ class LocalExecutor(Executor):
             return _Slot(proc, parent)
 
         try:
-            slots = [spawn() for _ in range(n)]
+            slots = self._slots = [spawn() for _ in range(n)]
             busy = 0
             while queue or busy:
                 for k, s in enumerate(slots):
@@ -190,6 +195,7 @@ class LocalExecutor(Executor):
                     s.process.kill()
                     s.process.join(timeout=2.0)
                 s.conn.close()
+            self._slots = []
 
 
 class RayExecutor(Executor):

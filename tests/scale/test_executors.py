@@ -65,12 +65,11 @@ def test_that_the_local_pool_gives_the_serial_results_flight_by_flight(tmp_path:
 
 
 def test_that_a_local_worker_killed_mid_campaign_costs_a_retry_not_the_campaign(tmp_path: Path, reference, caplog):
-    import multiprocessing
-
     flights, expected = reference
     out = tmp_path / "killed.csv"
-    killer = _kill_when_started(lambda: [p.pid for p in multiprocessing.active_children()], out)
-    run_campaign(flights, LocalExecutor(2), out, batch_size=1, progress=False)
+    ex = LocalExecutor(2)
+    killer = _kill_when_started(ex.pids, out)  # the pool's own processes, not a cluster fixture's
+    run_campaign(flights, ex, out, batch_size=1, progress=False)
     killer.join(timeout=5)
     assert killer.killed is not None
     assert "exit code -9" in caplog.text  # it was killed (busy: its item retried; idle: replaced)
@@ -188,14 +187,10 @@ def _descendants_named(root: int, needle: str) -> list[int]:
 
 
 def test_that_a_local_worker_killed_between_items_is_replaced():
-    import multiprocessing
-
     ex = LocalExecutor(2)
     it = ex.run(_slow_identity, list(range(8)))
     got = [next(it)]
-    for p in multiprocessing.active_children():  # whichever is idle or busy: both must be survivable
-        os.kill(p.pid, signal.SIGKILL)
-        break
+    os.kill(ex.pids()[0], signal.SIGKILL)  # whichever it is, idle or busy: both must be survivable
     time.sleep(0.3)  # let the kill land while the driver is not waiting
     got.extend(it)
     assert sorted(i for i, _ in got) == list(range(8)) and all(i == out for i, out in got)
