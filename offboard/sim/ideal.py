@@ -13,21 +13,65 @@ import random
 from dataclasses import dataclass
 
 from offboard.measurements import Measurements, ObstacleMeasurement
-from offboard.vec import Vec3, add, dot, length, scale, unit
-from sitl_mock.geometry import body_z_ned
+from offboard.vec import Vec3, dot, length, scale
 from sitl_mock.scenario import MeasurementNoise, Scenario
 from sitl_mock.vehicle import VehicleState
 
 NO_NOISE = MeasurementNoise()
 
 
-def _perturb_direction(u: Vec3, sigma_rad: float, rng: random.Random) -> Vec3:
+TWO_PI = 2.0 * math.pi
+NORMAL_BLOCK = 64  # standard normals drawn at a time
+
+
+class NormalStream(random.Random):
+    """A ``random.Random`` whose ``gauss`` draws its standard normals in blocks: the same numbers in the same
+    order as ``random.Random(seed).gauss``, without a Python call's worth of work per sample.
+
+    CPython's gauss is Box–Muller on two ``random()`` draws, returning the cosine branch and keeping the sine
+    branch for the next call; ``_refill`` is that arithmetic, a block at a time (the ideal source draws a
+    dozen normals per measurement, the gyro three). Only ``gauss`` may be used on it: the other methods
+    would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
+    """
+
+    def __init__(self, seed: int) -> None:
+        super().__init__(seed)
+        self._block: list[float] = []
+        self._i = 0
+
+    def _refill(self) -> None:
+        r, cos, sin, sqrt, log = self.random, math.cos, math.sin, math.sqrt, math.log
+        block: list[float] = []
+        for _ in range(NORMAL_BLOCK // 2):
+            x2pi = r() * TWO_PI
+            g2rad = sqrt(-2.0 * log(1.0 - r()))
+            block.append(cos(x2pi) * g2rad)
+            block.append(sin(x2pi) * g2rad)
+        self._block, self._i = block, 0
+
+    def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
+        """One sample of N(mu, sigma²), as ``random.Random.gauss(mu, sigma)`` computes it."""
+        if self._i >= len(self._block):
+            self._refill()
+        z = self._block[self._i]
+        self._i += 1
+        return mu + z * sigma
+
+
+def _perturb_direction(u: Vec3, sigma_rad: float, rng: NormalStream) -> Vec3:
     """Tilt a unit vector by a random tangent-plane error of σ radians per axis."""
     if sigma_rad <= 0.0:
         return u
-    n = (rng.gauss(0.0, sigma_rad), rng.gauss(0.0, sigma_rad), rng.gauss(0.0, sigma_rad))
-    tangent = add(n, scale(-dot(n, u), u))
-    return unit(add(u, tangent))
+    g = rng.gauss
+    n0, n1, n2 = g(0.0, sigma_rad), g(0.0, sigma_rad), g(0.0, sigma_rad)
+    u0, u1, u2 = u
+    # unit(u + (n − (n·u) u)), spelled out with the vec helpers' operation order.
+    s = -(n0 * u0 + n1 * u1 + n2 * u2)
+    a0, a1, a2 = u0 + (n0 + s * u0), u1 + (n1 + s * u1), u2 + (n2 + s * u2)
+    norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    if not norm > 0.0:
+        raise ValueError("cannot normalize a zero or non-finite vector")
+    return (a0 / norm, a1 / norm, a2 / norm)
 
 
 @dataclass
@@ -39,46 +83,57 @@ class IdealSource:
     name: str = "ideal"
 
     def __post_init__(self) -> None:
-        self._rng = random.Random(self.noise.seed)
+        self._rng = NormalStream(self.noise.seed)
         fov = self.noise.field_of_view_deg
         self._cos_half_fov = math.cos(math.radians(fov / 2.0)) if fov is not None and fov < 360.0 else -2.0
+        self._bearing_sigma_rad = math.radians(self.noise.bearing_deg)
+        self._obstacle_sigma_rad = math.radians(self.noise.obstacle_bearing_deg)
 
     def _visible(self, direction: Vec3, axis: Vec3) -> bool:
         return dot(direction, axis) >= self._cos_half_fov
 
     def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
-        """The measurements at the state's instant (the gyro is not needed: this model is derotated)."""
+        """The measurements at the state's instant (the gyro is not needed: this model is derotated).
+
+        Runs every measurement instant of every flight of a sweep, so the vector helpers are written out,
+        with the same operations in the same order (the bundled ideal sweep's JSON is byte-identical to the
+        helper version's).
+        """
         n, rng = self.noise, self._rng
+        gauss = rng.gauss
         p = state.position_ned_m
+        p0, p1, p2 = p
         v = state.velocity_ned_m_s
-        axis = body_z_ned(state.attitude_q)
+        qw, qx, qy, qz = state.attitude_q
+        axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
         t = self.scenario.target_ned_m
-        to_target = (t[0] - p[0], t[1] - p[1], t[2] - p[2])
-        bearing: Vec3 | None = unit(to_target)
-        if bearing is not None and self._visible(bearing, axis):
-            bearing = _perturb_direction(bearing, math.radians(n.bearing_deg), rng)
-        else:
-            bearing = None
-        h = -p[2]
-        w = scale(1.0 / h, v)
-        wn = length(w) * n.w_relative
+        d0, d1, d2 = t[0] - p0, t[1] - p1, t[2] - p2
+        dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if not dn > 0.0:
+            raise ValueError("cannot normalize a zero or non-finite vector")
+        b0, b1, b2 = d0 / dn, d1 / dn, d2 / dn
+        bearing: Vec3 | None = None
+        if b0 * axis[0] + b1 * axis[1] + b2 * axis[2] >= self._cos_half_fov:
+            bearing = _perturb_direction((b0, b1, b2), self._bearing_sigma_rad, rng)
+        inv_h = 1.0 / -p2
+        w0, w1, w2 = inv_h * v[0], inv_h * v[1], inv_h * v[2]
+        wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * n.w_relative
+        wf = n.w_floor_1_s
         w = (
-            w[0] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
-            w[1] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
-            w[2] + rng.gauss(0.0, wn) + rng.gauss(0.0, n.w_floor_1_s),
+            w0 + gauss(0.0, wn) + gauss(0.0, wf),
+            w1 + gauss(0.0, wn) + gauss(0.0, wf),
+            w2 + gauss(0.0, wn) + gauss(0.0, wf),
         )
         obstacles: list[ObstacleMeasurement] = []
         for i, s in enumerate(self.scenario.obstacles):
             c = s.center_ned_m
-            to_c = (c[0] - p[0], c[1] - p[1], c[2] - p[2])
+            to_c = (c[0] - p0, c[1] - p1, c[2] - p2)
             dist_c = length(to_c)
             p_i = scale(1.0 / dist_c, to_c)
             if not self._visible(p_i, axis):
                 continue
             d_i = dist_c - s.radius_m
             rate = -dot(v, p_i) / d_i  # ḋ_i/d_i, with ḋ_i = −v·p_i
-            rate *= 1.0 + rng.gauss(0.0, n.divergence_relative)
-            obstacles.append(
-                ObstacleMeasurement(i, _perturb_direction(p_i, math.radians(n.obstacle_bearing_deg), rng), rate)
-            )
+            rate *= 1.0 + gauss(0.0, n.divergence_relative)
+            obstacles.append(ObstacleMeasurement(i, _perturb_direction(p_i, self._obstacle_sigma_rad, rng), rate))
         return Measurements(state.time_s, bearing, w, tuple(obstacles))

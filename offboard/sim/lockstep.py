@@ -19,7 +19,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from offboard.config import LawConfig, with_gain_overrides
 from offboard.flightlog import FlightLogWriter, tick_record
@@ -28,6 +28,7 @@ from offboard.law import LawMode
 from offboard.measurements import Measurements
 from offboard.pipeline import Pipeline, PipelineConfig
 from offboard.setpoint import SetpointError
+from offboard.sim.ideal import NormalStream
 from offboard.vec import Vec3
 from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
@@ -109,7 +110,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     except ValueError as exc:
         raise ConfigError(f"{scenario.source}: vehicle_params.hover_thrust: {hover} does not fit the law "
                           f"{law.name!r}'s thrust limits: {exc}") from None
-    rng = random.Random(scenario.noise.seed + 1)
+    rng = NormalStream(scenario.noise.seed + 1)  # random.Random(seed + 1)'s normals, drawn in blocks
     imu_rng = random.Random(scenario.noise.seed + 2)  # its own stream: the gyro's draws stay as they were
     state = initial_state(params, start.position_ned_m, start.velocity_ned_m_s, math.radians(start.yaw_deg))
     dist0 = math.dist(start.position_ned_m, scenario.target_ned_m)
@@ -128,17 +129,23 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     mode = LawMode.BLIND.value
     result: LandingResult | None = None
     writer = FlightLogWriter(cfg.flight_log) if cfg.flight_log is not None else None
+    # The loop runs ~5,000 times a flight: names bound once, the wind looked up only when it has gusts.
+    measure, control, observe, step_fn = source.measure, pipeline.control, monitor.observe, step
+    wind_model = scenario.wind
+    steady_wind = wind_model.velocity_ned_m_s if wind_model.gust_amplitude_m_s == 0.0 else None
+    diagnostics: Callable[[], Any] = ((lambda: getattr(source, "last_diagnostics", None)) if writer is not None
+                                      else (lambda: None))
     for i in range(n_steps):
-        wind = scenario.wind.at(state.time_s)
+        wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
         if imu_every is not None and i % imu_every == 0:
             # The accelerometer at this instant (the thrust and drag of the step that led here), before the
             # control tick: the estimator pairs it with the setpoint that was acting.
             pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
         if i % meas_every == 0:
-            latest = source.measure(state, gyro_body_rad_s(params, state, rng))
+            latest = measure(state, gyro_body_rad_s(params, state, rng))
         if i % ctrl_every == 0 and latest is not None:
             try:
-                tick = pipeline.control(latest, getattr(source, "last_diagnostics", None))
+                tick = control(latest, diagnostics())
             except SetpointError as exc:
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
@@ -151,8 +158,8 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         if rec_every is not None and i % rec_every == 0:
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
                                                command.thrust, mode))
-        state, event = step(params, state, command, dt, wind)
-        result = monitor.observe(state, event)
+        state, event = step_fn(params, state, command, dt, wind)
+        result = observe(state, event)
         if result is not None:
             break
     if writer is not None:
