@@ -87,10 +87,11 @@ def _climbing_vehicle(p: Pipeline, true_hover: float, seconds: float) -> list[Ph
 
 
 def test_a_vehicle_lighter_than_believed_is_not_taken_for_a_touchdown_once_the_estimate_learns():
-    # It climbs against the law's downward command: the touchdown detector's signature. Without estimation
-    # the detector cuts the thrust in the air; with it, the estimate is right within the contact time.
+    # It climbs against the law's downward command. The touchdown detector tells that climb from the ground's
+    # stillness by the IMU (|a| must be small), with or without estimation; with it, the estimate is also
+    # right within the contact time.
     without = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0))
-    assert Phase.CUT in _climbing_vehicle(without, 0.4, 1.0)
+    assert set(_climbing_vehicle(without, 0.4, 1.0)) == {Phase.FLY}
     est = HoverThrustEstimator(0.5)
     with_estimation = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
     assert set(_climbing_vehicle(with_estimation, 0.4, 1.0)) == {Phase.FLY}
