@@ -37,6 +37,7 @@ from offboard.setpoint import AttitudeSetpoint, ThrustLimits, acceleration_to_se
 from offboard.vec import Vec3, finite
 from offboard.vision.attitude import AttitudeHistory, matrix
 from offboard.vision.estimator import Diagnostics, Estimator
+from offboard.vision.target import TargetSource
 
 GRAVITY_M_S2 = 9.80665
 
@@ -69,12 +70,17 @@ class TouchdownConfig:
     the target's bearing is within ``max_bearing_tilt_deg`` of straight down; the vertical flow w_z (= v_z/h)
     is below ``max_w_z_1_s`` (the vehicle no longer comes down, whatever its height); the law commands at
     least ``min_command_down_m_s2`` downward; and the IMU's vertical acceleration is, either way, below
-    ``max_accel_ratio`` times that command (the ground holds the vehicle still). A free-flying vehicle follows a
-    downward command within the motor lag, so the last two together are the ground's signature.
+    ``max_accel_ratio`` times that command (the ground holds the vehicle still). A free-flying vehicle follows
+    a downward command within the motor lag, so the last two together are the ground's signature. When the
+    bearing is not measured in the frame (dead-reckoned or held: near the ground its direction can be tens of
+    degrees off), the bearing test is dropped and the rest must hold for ``unmeasured_contact_time_s``. While
+    the evidence holds at all (``suspected``), the hover-thrust estimator does not learn: on the ground the
+    IMU shows no acceleration whatever the thrust, and learning there would drive the estimate down.
     """
 
     enabled: bool = True
     contact_time_s: float = 0.3
+    unmeasured_contact_time_s: float = 1.0  # the same evidence, with a dead-reckoned bearing, for this long
     max_bearing_tilt_deg: float = 25.0
     max_w_z_1_s: float = 0.15
     min_command_down_m_s2: float = 0.5
@@ -85,8 +91,8 @@ class TouchdownConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad threshold."""
-        for name in ("contact_time_s", "max_w_z_1_s", "min_command_down_m_s2", "max_accel_ratio",
-                     "accel_filter_s", "cut_ramp_s", "fall_accel_m_s2"):
+        for name in ("contact_time_s", "unmeasured_contact_time_s", "max_w_z_1_s", "min_command_down_m_s2",
+                     "max_accel_ratio", "accel_filter_s", "cut_ramp_s", "fall_accel_m_s2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"touchdown.{name} must be a finite number > 0, got {v}")
@@ -106,26 +112,31 @@ class TouchdownDetector:
         """Forget a contact in progress."""
         self._since_s = None
 
-    def update(self, m: Measurements, out: LawOutput, accel_down_m_s2: float | None) -> bool:
-        """True once contact has held for ``contact_time_s``."""
+    def update(self, m: Measurements, out: LawOutput, accel_down_m_s2: float | None,
+               bearing_measured: bool = True) -> bool:
+        """True once contact has held for ``contact_time_s`` — or, when the bearing is not measured this frame
+        (dead-reckoned or held: its direction may be off by tens of degrees near the ground), for
+        ``unmeasured_contact_time_s`` without the bearing test."""
         c = self.config
-        ok = c.enabled and out.mode is LawMode.TRACK and accel_down_m_s2 is not None
-        if ok:
-            b, w = m.target_bearing_ned, m.w_ned_1_s
-            cmd_down = out.accel_ned_m_s2[2]
-            ok = (b is not None and w is not None
-                  and b[2] >= math.cos(math.radians(c.max_bearing_tilt_deg))
-                  and w[2] < c.max_w_z_1_s
-                  and cmd_down >= c.min_command_down_m_s2
-                  # |a| small: neither following the command down nor climbing against it (a vehicle lighter than
-                  # believed climbs while the law asks it down: that is not the ground either).
-                  and accel_down_m_s2 is not None and abs(accel_down_m_s2) < c.max_accel_ratio * cmd_down)
-        if not ok:
+        w = m.w_ned_1_s
+        cmd_down = out.accel_ned_m_s2[2]
+        still = (c.enabled and out.mode is LawMode.TRACK and w is not None and accel_down_m_s2 is not None
+                 and w[2] < c.max_w_z_1_s
+                 and cmd_down >= c.min_command_down_m_s2
+                 # |a| small: neither following the command down nor climbing against it (a vehicle lighter
+                 # than believed climbs while the law asks it down: that is not the ground either).
+                 and abs(accel_down_m_s2) < c.max_accel_ratio * cmd_down)
+        if not still:
             self._since_s = None
             return False
         if self._since_s is None:
             self._since_s = m.time_s
-        return m.time_s - self._since_s >= c.contact_time_s
+        held = m.time_s - self._since_s
+        if not bearing_measured:
+            return held >= c.unmeasured_contact_time_s
+        b = m.target_bearing_ned
+        below = b is not None and b[2] >= math.cos(math.radians(c.max_bearing_tilt_deg))
+        return below and held >= c.contact_time_s
 
 
 @dataclass(frozen=True)
@@ -247,7 +258,8 @@ class Pipeline:
             limits = self.limits(self.config.hover_thrust)  # an estimate outside the limits is not used
             hover = self.config.hover_thrust
         sp = acceleration_to_setpoint(out.accel_ned_m_s2, self.config.yaw_deg, limits)
-        if self.touchdown.update(m, out, self._accel_down):
+        measured = diagnostics is None or diagnostics.target_source is TargetSource.DETECTED
+        if self.touchdown.update(m, out, self._accel_down, measured):
             self.phase = Phase.CUT
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)

@@ -107,3 +107,29 @@ def test_that_a_vehicle_climbing_against_a_downward_command_is_not_on_the_ground
         t = k / 50.0
         p.add_imu(t, (0.0, 0.0, -(G + 1.0)), LEVEL_Q)  # 1 m/s² upward
         assert p.control(Measurements(t, DOWN, (0.0, 0.0, -0.05))).phase is Phase.FLY
+
+
+def test_that_contact_with_a_dead_reckoned_bearing_off_to_the_side_needs_a_longer_stillness():
+    # Near the ground the pad outgrows the view and the bearing is dead-reckoned, possibly tens of degrees off
+    # (measured 53° on PX4 SITL): the bearing test is dropped, the stillness must last 1 s.
+    from types import SimpleNamespace
+
+    from offboard.vision.target import TargetSource
+
+    p = _pipeline()
+    side = (math.sin(math.radians(53)), 0.0, math.cos(math.radians(53)))
+    diag = SimpleNamespace(target_source=TargetSource.PROPAGATED)
+    phases = []
+    for k in range(100):
+        t = k / 50.0
+        p.add_imu(t, (0.0, 0.0, -G), LEVEL_Q)
+        phases.append(p.control(Measurements(t, side, (0.0, 0.0, 0.0)), diag).phase)
+    assert Phase.CUT in phases
+    assert 0.98 <= phases.index(Phase.CUT) / 50.0 <= 1.06
+    # measured off to the side: no contact (the pad is not below)
+    q = _pipeline()
+    detected = SimpleNamespace(target_source=TargetSource.DETECTED)
+    for k in range(100):
+        t = k / 50.0
+        q.add_imu(t, (0.0, 0.0, -G), LEVEL_Q)
+        assert q.control(Measurements(t, side, (0.0, 0.0, 0.0)), detected).phase is Phase.FLY
