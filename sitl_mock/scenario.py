@@ -1,12 +1,20 @@
 """The scenario file: one landing, as every tool that flies one reads it (format in docs/architecture).
 
-A scenario gives the start, the target and the obstacles, and may override the defaults of configs/:
-``vehicle_params`` (keys of configs/vehicle.yaml), ``noise`` (keys of configs/measurements/ideal.yaml, the
-simulated measurement noise; keys not given keep their defaults), ``wind``, and
-two sections this package carries without interpreting: ``gains`` (the controller's, validated by the
+A scenario gives the start, the target (or a list of landing pads) and the obstacles, and may override the
+defaults of configs/: ``vehicle_params`` (keys of configs/vehicle.yaml), ``noise`` (keys of
+configs/measurements/ideal.yaml, the simulated measurement noise; keys not given keep their defaults), ``wind``,
+and two sections this package carries without interpreting: ``gains`` (the controller's, validated by the
 client side) and ``camera`` (the camera model's). A scenario that cannot be flown — a missing, unknown or
 mistyped key, a start below the ground or inside an obstacle, an obstacle touching the ground, a target
-off the ground plane — raises one ConfigError naming the file and the key.
+off the ground plane, a pad whose layout does not exist, ids repeated between pads, overlapping pads —
+raises one ConfigError naming the file and the key.
+
+``pads:`` (optional, instead of ``target:``) lists the landing pads in mission order, each
+``{position_ned_m: [x, y, 0], layout: NAME, marker_ids: [...]}``: ``layout`` names a file of configs/pads/
+(or is a path), ``marker_ids`` (optional; one per marker of the layout, in its order) prints the pad with
+other ids than the layout file's, so that several pads of one layout can be told apart. Pad 1 is the
+scenario's target. Without ``pads:``, ``target:`` is pad 1, drawn as the camera section's render settings
+say (one marker).
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ from typing import Any
 
 from sitl_mock.config import STRICT, ConfigError, config_dir, merged, parse_as, read_yaml
 from sitl_mock.geometry import Vec3
+from sitl_mock.pad_layout import PadLayout, dictionary_size, layout_path, load_pad_layout
 from sitl_mock.vehicle import VehicleParams
 from sitl_mock.world import Sphere, Wind, surface_distance_m
 
@@ -57,6 +66,25 @@ class Target:
 
 
 @dataclass(frozen=True)
+class _PadFile:
+    __pydantic_config__ = STRICT
+    position_ned_m: tuple[float, float, float]
+    layout: str
+    marker_ids: tuple[int, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Pad:
+    """A landing pad: its number (1-based, the ``pads:`` list's order), centre (the landing point, on z = 0,
+    NED m) and layout, printed with this pad's marker ids; ``layout`` is None for a scenario's ``target:``
+    (the renderer draws it from its settings, the client looks for its configured pad)."""
+
+    number: int
+    position_ned_m: Vec3
+    layout: PadLayout | None
+
+
+@dataclass(frozen=True)
 class MeasurementNoise:
     """Noise and visibility of the simulated (``ideal``) measurements, as the paper's section 5 uses them.
 
@@ -81,7 +109,8 @@ class _ScenarioFile:
     __pydantic_config__ = STRICT
     name: str
     vehicle: VehicleStart
-    target: Target
+    target: Target | None = None
+    pads: tuple[_PadFile, ...] | None = None
     obstacles: tuple[_Sphere, ...] = ()
     wind: _Wind = field(default_factory=_Wind)
     noise: dict[str, Any] = field(default_factory=dict)
@@ -93,7 +122,8 @@ class _ScenarioFile:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One landing to fly. ``source`` is the file it came from (for messages)."""
+    """One landing to fly. ``source`` is the file it came from (for messages). ``target_ned_m`` is pad 1's
+    centre; ``pads`` every pad (at least the target's)."""
 
     name: str
     start: VehicleStart
@@ -106,6 +136,7 @@ class Scenario:
     camera: dict[str, Any]
     time_limit_s: float
     source: str
+    pads: tuple[Pad, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -179,10 +210,11 @@ def parse_scenario(data: Any, source: str, vehicle_defaults: dict[str, Any] | No
     vehicle = vehicle_params_from(merged(base, raw.vehicle_params), source, "vehicle_params")
     noise = parse_as(MeasurementNoise, merged(default_noise_data(), raw.noise), source, "noise")
     obstacles = tuple(Sphere(o.center_ned_m, o.radius_m) for o in raw.obstacles)
+    pads = _pads(raw, source)
     scenario = Scenario(
         name=raw.name,
         start=raw.vehicle,
-        target_ned_m=raw.target.position_ned_m,
+        target_ned_m=pads[0].position_ned_m,
         obstacles=obstacles,
         wind=Wind(raw.wind.velocity_ned_m_s, raw.wind.gust_amplitude_m_s, raw.wind.gust_period_s),
         noise=noise,
@@ -191,9 +223,62 @@ def parse_scenario(data: Any, source: str, vehicle_defaults: dict[str, Any] | No
         camera=raw.camera,
         time_limit_s=raw.time_limit_s,
         source=source,
+        pads=pads,
     )
     _check_geometry(scenario)
     return scenario
+
+
+def _pads(raw: _ScenarioFile, source: str) -> tuple[Pad, ...]:
+    """The pads of ``pads:`` (layouts loaded, ids applied), or the ``target:`` as pad 1; ConfigError naming
+    the key for a missing layout, wrong ids, ids shared between pads, overlapping pads."""
+    if raw.pads is not None and raw.target is not None:
+        raise ConfigError(f"{source}: pads: give either target or pads, not both (pad 1 is the target)")
+    if raw.pads is None:
+        if raw.target is None:
+            raise ConfigError(f"{source}: target: missing key")
+        return (Pad(1, raw.target.position_ned_m, None),)
+    if not raw.pads:
+        raise ConfigError(f"{source}: pads: needs at least one pad")
+    pads: list[Pad] = []
+    used: dict[tuple[str, int], int] = {}
+    for i, p in enumerate(raw.pads):
+        key = f"pads.{i}"
+        if abs(p.position_ned_m[2]) > 1e-6:
+            raise ConfigError(f"{source}: {key}.position_ned_m: a pad must lie on the ground plane (z = 0)")
+        if not layout_path(p.layout).is_file():
+            raise ConfigError(f"{source}: {key}.layout: no pad layout {p.layout!r} ({layout_path(p.layout)})")
+        try:
+            layout = load_pad_layout(p.layout)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {key}.layout: {exc}") from None
+        if p.marker_ids is not None:
+            if len(p.marker_ids) != len(layout.markers):
+                raise ConfigError(f"{source}: {key}.marker_ids: layout {layout.name} has {len(layout.markers)} "
+                                  f"markers, got {len(p.marker_ids)} ids")
+            n_ids = dictionary_size(layout.dictionary)
+            for k, mid in enumerate(p.marker_ids):
+                if not 0 <= mid < n_ids:
+                    raise ConfigError(f"{source}: {key}.marker_ids.{k}: must be in 0..{n_ids - 1}")
+                if mid in p.marker_ids[:k]:
+                    raise ConfigError(f"{source}: {key}.marker_ids.{k}: id {mid} is used twice")
+            layout = layout.with_ids(p.marker_ids)
+        for mid in layout.ids:
+            other = used.get((layout.dictionary, mid))
+            if other is not None:
+                raise ConfigError(f"{source}: {key}.marker_ids: marker id {mid} is also on pad {other} "
+                                  "(pads need distinct ids)")
+            used[(layout.dictionary, mid)] = i + 1
+        pad = Pad(i + 1, p.position_ned_m, layout)
+        for q in pads:
+            assert q.layout is not None
+            reach = layout.extent_m() + q.layout.extent_m()
+            if (abs(pad.position_ned_m[0] - q.position_ned_m[0]) < reach
+                    and abs(pad.position_ned_m[1] - q.position_ned_m[1]) < reach):
+                raise ConfigError(f"{source}: {key}.position_ned_m: pad {pad.number} overlaps pad {q.number}")
+        pads.append(pad)
+    return tuple(pads)
+
 
 
 def _check_geometry(s: Scenario) -> None:
@@ -223,8 +308,10 @@ def _check_geometry(s: Scenario) -> None:
             raise ConfigError(f"{src}: obstacles.{i}.center_ned_m: the sphere touches the ground")
         if surface_distance_m(s.start.position_ned_m, o) <= s.vehicle.radius_m:
             raise ConfigError(f"{src}: vehicle.position_ned_m: the start is inside obstacle {i}")
-        if surface_distance_m(s.target_ned_m, o) <= s.vehicle.radius_m:
-            raise ConfigError(f"{src}: target.position_ned_m: the target is under obstacle {i}")
+        for p in s.pads:
+            if surface_distance_m(p.position_ned_m, o) <= s.vehicle.radius_m:
+                key = "target.position_ned_m" if p.layout is None else f"pads.{p.number - 1}.position_ned_m"
+                raise ConfigError(f"{src}: {key}: the target is under obstacle {i}")
 
 
 def load_scenario(path: Path, vehicle_defaults: dict[str, Any] | None = None) -> Scenario:

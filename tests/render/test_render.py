@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from sitl_mock import render as render_module
+from sitl_mock import render_ground
 from sitl_mock.camera_model import load_camera
 from sitl_mock.config import ConfigError
 from sitl_mock.render import Renderer, RenderSettings, Scene, render_settings_from_section
@@ -177,7 +177,7 @@ def test_that_the_coarse_lattice_shortcut_does_not_change_the_picture(height_m, 
     cam = load_camera("pinhole-320")
     state = state_at((0.3, -0.2, -height_m), 10.0, -6.0, 30.0)
     fast = Renderer(cam, FAR_TARGET).render(state).astype(int)
-    monkeypatch.setattr(render_module, "_DECIMATE", False)
+    monkeypatch.setattr(render_ground, "_DECIMATE", False)
     exact = Renderer(cam, FAR_TARGET).render(state).astype(int)
     assert np.abs(fast - exact).max() <= 1  # 8-bit rounding of a small difference
     assert np.abs(fast - exact).mean() < 0.01
@@ -194,11 +194,11 @@ def test_that_skipping_the_ground_under_a_frame_filling_marker_changes_nothing(m
     r = Renderer(cam, Scene((0.0, 0.0, 0.0)))
     state = state_at((0.01, -0.02, -0.15), 2.0, -1.0, 10.0)  # on the gear over the target
     taken = []
-    original = r._marker_covers_frame
-    monkeypatch.setattr(r, "_marker_covers_frame", lambda *a: taken.append(original(*a)) or taken[-1])
+    original = r.patches[0].covers_frame
+    monkeypatch.setattr(r.patches[0], "covers_frame", lambda *a: taken.append(original(*a)) or taken[-1])
     fast = r.render(state)
     assert taken == [True]  # the shortcut is taken here ...
-    monkeypatch.setattr(r, "_marker_covers_frame", lambda *a: False)  # ... and changes no pixel
+    monkeypatch.setattr(r.patches[0], "covers_frame", lambda *a: False)  # ... and changes no pixel
     np.testing.assert_array_equal(fast, r.render(state))
 
 

@@ -26,7 +26,7 @@ def test_that_a_pad_covering_one_pixel_is_drawn_in_that_pixel():
     ge = np.full((h, w), 500.0, np.float32)
     gn[100, 150], ge[100, 150] = 20.0, -5.0  # the only pixel whose ground point is on the pad
     q = np.full((h, w), 0.5, np.float32)
-    layer = r._marker_layer(gn, ge, q, np.ones((h, w), bool), o_ne, 10.0)
+    layer = r.patches[0].layer(gn, ge, q, np.ones((h, w), bool), o_ne, 10.0)
     assert layer is not None
     box, lum, keep = layer
     assert box == (slice(100, 101), slice(150, 151)) and lum.shape == keep.shape == (1, 1)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sitl_mock import render as render_module
+from sitl_mock import render_ground
 from sitl_mock.camera_model import load_camera
 from sitl_mock.render import Renderer, RenderSettings, Scene
 from sitl_mock.world import Sphere
@@ -28,13 +28,13 @@ MARKER_VIEWS = [
 
 def record_layers(monkeypatch, r):
     layers = []
-    original = r._marker_layer
+    original = r.patches[0].layer
 
     def recording(*args):
         layers.append(original(*args))
         return layers[-1]
 
-    monkeypatch.setattr(r, "_marker_layer", recording)
+    monkeypatch.setattr(r.patches[0], "layer", recording)
     return layers
 
 
@@ -44,11 +44,12 @@ def test_that_the_marker_reach_bound_leaves_out_no_pixel_the_exact_test_keeps(
 ):
     r = Renderer(load_camera(camera), Scene((0.0, 0.0, 0.0)), RenderSettings(marker_size_m=marker_size_m))
     state = state_at(position, roll, pitch, yaw)
-    reach_max = r._patch_half_m + 0.5 * r._marker_max_footprint_m
-    assert r._marker_reach(-position[2], math.hypot(position[0], position[1])) < 0.1 * reach_max  # a real bound
+    patch = r.patches[0]
+    reach_max = patch.patch_half_m + 0.5 * patch.max_footprint_m
+    assert patch.reach(-position[2], math.hypot(position[0], position[1])) < 0.1 * reach_max  # a real bound
     fast_layers = record_layers(monkeypatch, r)
     fast = r.render(state).astype(int)
-    monkeypatch.setattr(r, "_marker_reach", lambda height, r_target: reach_max)  # the exact test decides alone
+    monkeypatch.setattr(patch, "reach", lambda height, r_target: reach_max)  # the exact test decides alone
     exact_layers = record_layers(monkeypatch, r)
     exact = r.render(state).astype(int)
     (fast_box, _, _), (exact_box, _, exact_keep) = fast_layers[-1], exact_layers[-1]
@@ -68,17 +69,17 @@ def test_that_clamping_texel_coordinates_instead_of_folding_them_changes_nothing
     r = Renderer(load_camera("fisheye-320"), Scene((0.4, -0.3, 0.0)), RenderSettings(marker_size_m=3.0))
     state = state_at((0.0, 0.0, -height_m), 8.0, -5.0, 35.0)
     folds = []
-    sample = render_module._sample_tile
+    sample = render_ground.sample_tile
 
     def recording(tile, mx, my, fold=True):
         folds.append(fold)
         return sample(tile, mx, my, fold)
 
-    monkeypatch.setattr(render_module, "_sample_tile", recording)
+    monkeypatch.setattr(render_ground, "sample_tile", recording)
     clamped = r.render(state).astype(int)
     n_clamped = sum(folds)
     folds.clear()
-    monkeypatch.setattr(r, "_weighted_radius", lambda height, beta: math.inf)  # no bound: fold whatever spans
+    monkeypatch.setattr(r.ground_texture, "weighted_radius", lambda height, beta: math.inf)  # no bound: fold
     folded = r.render(state).astype(int)
     assert sum(folds) > n_clamped  # the clamp replaced some folds here ...
     diff = np.abs(clamped - folded)  # ... and changes no pixel beyond rounding
@@ -93,7 +94,7 @@ def test_that_culling_spheres_by_block_misses_no_hit(camera, monkeypatch):
     states = [state_at((0.0, 0.0, -8.0), 0.0, 0.0, 0.0), state_at((1.0, -0.5, -4.0), 25.0, -10.0, 70.0),
               state_at((-2.0, 2.0, -2.5), -15.0, 20.0, 200.0)]
     culled = [r.render(s) for s in states]
-    monkeypatch.setattr(r, "_cull_radius", math.pi)  # every block may hold every sphere: the whole image is tested
+    monkeypatch.setattr(r.spheres, "cull_radius", math.pi)  # every block may hold every sphere
     for s, frame in zip(states, culled, strict=True):
         np.testing.assert_array_equal(frame, r.render(s))
 
@@ -101,8 +102,9 @@ def test_that_culling_spheres_by_block_misses_no_hit(camera, monkeypatch):
 def test_that_the_atlas_reads_each_level_as_clamping_to_its_border_would():
     # A 4×4 marker of 0.375 m: 6 cells of 64 texels, so a texel is 2^−10 m and ground ↔ texel scaling is exact.
     r = Renderer(load_camera("pinhole-320"), Scene((0.0, 0.0, 0.0)), RenderSettings(marker_size_m=0.375))
-    assert r._marker_texel_m == 2.0**-10
-    levels = r._marker_levels
+    patch = r.patches[0]
+    assert patch.texel_m == 2.0**-10
+    levels = patch.levels
     size0, n = levels[0].shape[0], len(levels)
     rng = np.random.default_rng(3)
     shape = (60, 80)
@@ -112,17 +114,17 @@ def test_that_the_atlas_reads_each_level_as_clamping_to_its_border_would():
     row = (np.round(rng.uniform(-2.0 * size0, 3.0 * size0, shape) * 64.0) / 64.0).astype(np.float32)
     level = rng.uniform(0.0, n - 1.0, shape).astype(np.float32)
     level[0, :4] = (0.0, 1.0, n - 2.0, n - 1.0)
-    texel = r._marker_texel_m
+    texel = patch.texel_m
     ge, gn = col * np.float32(texel), -row * np.float32(texel)  # col = ge/texel + 0, row = −gn/texel + 0
-    got = r._sample_atlas(level, ge, gn, 0.0, 0.0)
+    got = patch.sample_atlas(level, ge, gn, 0.0, 0.0)
     # The reference: levels ⌊level⌋ (at most n − 2) and the next, each read with its own white border.
     lv = np.minimum(np.floor(level), n - 2).astype(int)
     frac = level - lv
     want = np.empty(shape, np.float32)
     for k in range(n - 1):
         sel = lv == k
-        lower = r._sample_level(k, ge, gn, 0.0, 0.0)
-        upper = r._sample_level(k + 1, ge, gn, 0.0, 0.0)
+        lower = patch.sample_level(k, ge, gn, 0.0, 0.0)
+        upper = patch.sample_level(k + 1, ge, gn, 0.0, 0.0)
         want[sel] = (lower + frac * (upper - lower))[sel]
     np.testing.assert_allclose(got, want, atol=1e-3)
     assert np.ptp(want) > 100.0  # the samples span ink and paper, not just the white outside
