@@ -12,8 +12,9 @@ pins both to the same semantics. Format (docs/camera.md, "Pad layouts"):
         center_ne_m: [0.0, 0.0] # the marker's centre from the pad's centre: north, east (m)
 
 A marker is axis-aligned (its image right = east, image down = south) and has a white quiet zone one cell
-wide. Two markers' patches (square + quiet zone) are either disjoint or nested: the later one wholly inside
-the earlier one's black square (printed over its cells). The loader is strict: any other overlap, repeated or
+wide. Two markers are either side by side (their quiet zones may share paper, but neither's quiet zone
+reaches the other's black square) or nested: the later one's patch (square + quiet zone) wholly inside the
+earlier one's black square (printed over its cells). The loader is strict: any other overlap, repeated or
 out-of-range ids, a size <= 0, an unknown dictionary or key raise one ConfigError naming the file and key.
 """
 
@@ -140,7 +141,9 @@ def _disjoint_or_nested(layout: PadLayout, first: PadMarker, later: PadMarker) -
     dn = abs(first.center_ne_m[0] - later.center_ne_m[0])
     de = abs(first.center_ne_m[1] - later.center_ne_m[1])
     h1, h2 = layout.patch_half_m(first), layout.patch_half_m(later)
-    if dn >= h1 + h2 - _EPS_M or de >= h1 + h2 - _EPS_M:
+    # Side by side: quiet zones may share paper, but neither's quiet zone may cover the other's black square.
+    apart = max(0.5 * first.size_m + h2, 0.5 * later.size_m + h1)
+    if dn >= apart - _EPS_M or de >= apart - _EPS_M:
         return True
     inner = 0.5 * first.size_m - h2  # the later patch's centre must be this close to the first's centre
     return dn <= inner + _EPS_M and de <= inner + _EPS_M

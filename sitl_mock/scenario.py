@@ -76,12 +76,14 @@ class _PadFile:
 @dataclass(frozen=True)
 class Pad:
     """A landing pad: its number (1-based, the ``pads:`` list's order), centre (the landing point, on z = 0,
-    NED m) and layout, printed with this pad's marker ids; ``layout`` is None for a scenario's ``target:``
-    (the renderer draws it from its settings, the client looks for its configured pad)."""
+    NED m) and layout, printed with this pad's marker ids; ``layout_name`` is the file's ``layout`` value (a
+    name under configs/pads/ or a path: what a client loads with its own loader). Both are None for a
+    scenario's ``target:`` (the renderer draws it from its settings, the client looks for its own pad)."""
 
     number: int
     position_ned_m: Vec3
     layout: PadLayout | None
+    layout_name: str | None = None
 
 
 @dataclass(frozen=True)
@@ -269,7 +271,7 @@ def _pads(raw: _ScenarioFile, source: str) -> tuple[Pad, ...]:
                 raise ConfigError(f"{source}: {key}.marker_ids: marker id {mid} is also on pad {other} "
                                   "(pads need distinct ids)")
             used[(layout.dictionary, mid)] = i + 1
-        pad = Pad(i + 1, p.position_ned_m, layout)
+        pad = Pad(i + 1, p.position_ned_m, layout, p.layout)
         for q in pads:
             assert q.layout is not None
             reach = layout.extent_m() + q.layout.extent_m()

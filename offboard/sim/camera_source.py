@@ -9,8 +9,10 @@ renderer is a pure function of the state (its noise is seeded by the state's tim
 clock.
 
 The scenario's ``camera:`` section picks the camera file and its overrides (both sides read it, each with
-its own loader) and the renderer's ``render:`` settings; the marker dictionary and id the estimator looks for
-are taken from those settings (on a real vehicle they come from the client's configuration).
+its own loader) and the renderer's ``render:`` settings. The pads drawn are the scenario's (``pads:``, or its
+``target:`` printed with DEFAULT_PAD_LAYOUT unless its ``render:`` section sets the marker itself), and the
+pad the estimator looks for is one of them, pad 1 by default, loaded by the client's own layout loader (on a
+real vehicle it comes from the client's configuration).
 """
 
 from __future__ import annotations
@@ -22,9 +24,12 @@ from offboard.measurements import Measurements
 from offboard.vec import Vec3
 from offboard.vision.attitude import AttitudeHistory
 from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
+from offboard.vision.pad_layout import load_pad_layout as client_pad_layout
+from offboard.vision.target import TargetConfig
 from sitl_mock.camera_model import camera_from_section as mock_camera
 from sitl_mock.camera_stream import DEFAULT_CAMERA_SECTION, camera_section
-from sitl_mock.render import Renderer, RenderSettings, Scene, render_settings_from_section
+from sitl_mock.pad_layout import load_pad_layout as mock_pad_layout
+from sitl_mock.render import Renderer, RenderSettings, render_settings_from_section, scene_for_scenario
 from sitl_mock.scenario import Scenario
 from sitl_mock.vehicle import VehicleState
 
@@ -37,6 +42,11 @@ CAMERA_RATE_HZ = 30.0
 # bundled starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a 3 m pad spans 12 px);
 # near touchdown the pad outgrows the view and the bearing is carried by the ground flow (offboard/vision/target.py).
 DEFAULT_SECTION = DEFAULT_CAMERA_SECTION
+
+DEFAULT_PAD_LAYOUT = "single-4m"
+"""The layout a scenario's ``target:`` is printed with in camera mode (configs/pads/), unless the scenario's
+``camera.render`` sets the marker (marker_dictionary, marker_id or marker_size_m)."""
+_MARKER_KEYS = frozenset({"marker_dictionary", "marker_id", "marker_size_m"})
 
 
 @dataclass
@@ -61,18 +71,38 @@ class CameraSource:
 
 
 def make_camera_source(scenario: Scenario, settings: RenderSettings | None = None,
-                       config: EstimatorConfig | None = None) -> CameraSource:
+                       config: EstimatorConfig | None = None, pad: int = 1) -> CameraSource:
     """The camera source for a scenario (raises the packages' ConfigError for a bad ``camera:`` section).
 
-    ``settings`` overrides the scenario's render settings (tests: texture off); ``config`` the estimator's.
+    ``settings`` overrides the scenario's render settings (tests: texture off); ``config`` the estimator's,
+    whose target is set to look for pad number ``pad`` of the scenario.
     """
     section = camera_section(scenario)
     mock_cam = mock_camera(section, scenario.source)
     cam = client_camera(section, scenario.source)
     rs = settings if settings is not None else render_settings_from_section(section, scenario.source)
-    renderer = Renderer(mock_cam, Scene(scenario.target_ned_m, scenario.obstacles), rs)
+    own_render = scenario.camera.get("render", {})
+    sets_marker = settings is not None or (isinstance(own_render, dict) and bool(_MARKER_KEYS & set(own_render)))
+    default_name = None if sets_marker else DEFAULT_PAD_LAYOUT
+    scene = scene_for_scenario(scenario, None if default_name is None else mock_pad_layout(default_name))
+    renderer = Renderer(mock_cam, scene, rs)
     cfg = config or EstimatorConfig()
-    if (cfg.target.dictionary, cfg.target.marker_id) != (rs.marker_dictionary, rs.marker_id):
-        t = cfg.target
-        cfg = replace(cfg, target=replace(t, dictionary=rs.marker_dictionary, marker_id=rs.marker_id))
-    return CameraSource(renderer, Estimator(cam, cfg))
+    return CameraSource(renderer, Estimator(cam, replace(cfg, target=_target_of(scenario, pad, default_name, rs,
+                                                                               cfg.target))))
+
+
+def _target_of(scenario: Scenario, number: int, default_layout: str | None, rs: RenderSettings,
+               base: TargetConfig) -> TargetConfig:
+    """``base`` set to look for pad ``number`` as the scenario prints it: its layout file read by the client's
+    loader with the pad's ids, or the render settings' single marker."""
+    pads = {p.number: p for p in scenario.pads}
+    pad = pads.get(number)
+    if pad is None and number != 1:
+        raise ValueError(f"{scenario.source}: there is no pad {number}")
+    name = pad.layout_name if pad is not None and pad.layout_name is not None else default_layout
+    if name is None:
+        return replace(base, layout=None, dictionary=rs.marker_dictionary, marker_id=rs.marker_id)
+    layout = client_pad_layout(name)
+    if pad is not None and pad.layout is not None:
+        layout = layout.with_ids(pad.layout.ids)
+    return replace(base, layout=layout, dictionary=layout.dictionary, marker_id=layout.ids[0])

@@ -1,11 +1,17 @@
-"""The target bearing b from the landing marker (an ArUco marker of OpenCV's dictionaries).
+"""The target bearing b from the landing pad: one ArUco marker, or a board of several (a pad layout,
+offboard/vision/pad_layout.py: markers of different sizes at known offsets from the pad's centre).
 
-Detection: cv2.aruco's detector, first in a window around where the marker was last seen (cheap), then on
-the whole frame when that fails. The bearing of the marker's centre is computed on the sphere, which is
-exact for any central camera (distortion included): the centre of a planar square is where its diagonals
-cross, and a 3-D line through the camera's centre of projection images as a great circle, so with the four
-corner bearings c0..c3 (NED) the centre is the direction of (c0 × c2) × (c1 × c3), signed towards the
-corners.
+Detection: cv2.aruco's detector, first in a window around where the pad was last seen (cheap), then on
+the whole frame when that fails. For a single marker centred on the landing point the bearing of its centre
+is computed on the sphere, which is exact for any central camera (distortion included): the centre of a
+planar square is where its diagonals cross, and a 3-D line through the camera's centre of projection images
+as a great circle, so with the four corner bearings c0..c3 (NED) the centre is the direction of
+(c0 × c2) × (c1 × c3), signed towards the corners. For a board, the pad centre's bearing comes from any
+visible subset of its markers (one is enough): their corners' bearings (undistorted by the lens model) are
+put on a virtual image plane facing them, the plane-to-plane homography from the pad's own coordinates to
+that plane is fitted to every visible corner, and the pad centre is mapped through it. A projective map of a
+plane is exact for a central camera, so the centre is measured even when it is hidden, out of view or
+between markers; the attitude is not needed (the estimator rotates the bearing to NED).
 
 When the marker is not detected (out of view, too close to fit in the image near touchdown, too small far
 away, blurred), the last bearing is carried forward: moved with each frame's ground-flow fit while it is
@@ -27,14 +33,17 @@ policy takes over.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from enum import StrEnum
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from offboard.camera_model import CameraModel
+from offboard.vision.pad_layout import PadLayout, load_pad_layout, single_marker
 
 FloatArray = NDArray[np.float64]
 
@@ -59,10 +68,12 @@ class TargetSource(StrEnum):
 
 @dataclass(frozen=True)
 class TargetConfig:
-    """The marker to look for and the hold policy."""
+    """The pad to look for and the hold policy. ``layout``: the pad's markers (ids, sizes, offsets from its
+    centre); None: the single marker ``marker_id`` of ``dictionary``, centred on the landing point."""
 
     dictionary: str = "DICT_4X4_50"
     marker_id: int = 0
+    layout: PadLayout | None = None
     hold_s: float = HOLD_S
     propagate_s: float = PROPAGATE_S
     propagate_max_s: float = PROPAGATE_MAX_S
@@ -94,6 +105,42 @@ class TargetConfig:
     roi_min_perimeter_rate: float = 0.25
 
 
+def target_config_for(layout_name_or_path: str, marker_ids: Sequence[int] | None = None, **overrides: Any
+                      ) -> TargetConfig:
+    """The TargetConfig that looks for a pad of this layout (a name under configs/pads/ or a path), printed
+    with ``marker_ids`` (one per marker of the layout, in its order; None: the file's ids); ``overrides`` are
+    any other TargetConfig fields (hold policy, search knobs). ConfigError for a bad or missing layout file,
+    ValueError for wrong ids, TypeError for an unknown field."""
+    layout = load_pad_layout(layout_name_or_path)
+    if marker_ids is not None:
+        layout = layout.with_ids(marker_ids)
+    return replace(TargetConfig(), layout=layout, dictionary=layout.dictionary, marker_id=layout.ids[0],
+                   **overrides)
+
+
+def pad_centre_bearing(corner_rays: FloatArray, corners_ne_m: FloatArray) -> FloatArray | None:
+    """The bearing (unit, same frame as the rays) of the pad centre, from the bearings of marker corners
+    (N×3, N ≥ 4, not all on a line) and those corners' positions on the pad (N×2, north and east from its
+    centre, m): the homography from the pad's plane to a virtual image plane facing the corners, fitted to
+    all of them (exact for 4), maps the centre (0, 0). None when degenerate."""
+    rays = np.asarray(corner_rays, np.float64)
+    axis = rays.sum(axis=0)
+    n = float(np.linalg.norm(axis))
+    if not n > 1e-12 or len(rays) < 4:
+        return None
+    rot = _frame_looking_along(axis / n)
+    v = rays @ rot  # in the virtual camera (columns of rot: its x, y, z)
+    if not bool(np.all(v[:, 2] > 1e-6)):
+        return None  # a corner 90° or more from the others' mean: no common image plane
+    uv = v[:, :2] / v[:, 2:3]
+    h, _ = cv2.findHomography(np.asarray(corners_ne_m, np.float64), uv, 0)
+    if h is None or not abs(float(h[2, 2])) > 1e-12:
+        return None
+    c = np.array([h[0, 2] / h[2, 2], h[1, 2] / h[2, 2], 1.0])
+    out: FloatArray = rot @ (c / np.linalg.norm(c))
+    return out
+
+
 @dataclass(frozen=True)
 class TargetEstimate:
     """This frame's target: bearing (NED unit) or None, its source, the detected corners (pixels, 4×2) when
@@ -123,13 +170,21 @@ def centre_bearing(corner_bearings: FloatArray) -> FloatArray | None:
 
 
 class MarkerDetector:
-    """Finds one ArUco marker's corners in a grayscale frame."""
+    """Finds the pad's markers (one, or any of a board's) in a grayscale frame."""
 
     def __init__(self, config: TargetConfig, camera: CameraModel | None = None) -> None:
-        if not config.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, config.dictionary):
-            raise ValueError(f"not a cv2.aruco dictionary: {config.dictionary}")
+        layout = config.layout or single_marker(config.dictionary, config.marker_id)
+        if not layout.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, layout.dictionary):
+            raise ValueError(f"not a cv2.aruco dictionary: {layout.dictionary}")
         self.config = config
-        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary))
+        self.layout = layout
+        # A board's corners on the pad (north, east from its centre, m), by marker id.
+        self._corners_ne = {m.id: m.corners_ne_m() for m in layout.markers}
+        # A single centred marker keeps the diagonal construction (and the search tuned for it); a board whose
+        # markers differ in size is searched for its small markers too when the large ones are lost.
+        self._single = layout.is_single_centred
+        self._multi_scale = len({m.size_m for m in layout.markers}) > 1
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary))
         self._detector = cv2.aruco.ArucoDetector(dictionary, self._parameters())
         roi = self._parameters()
         roi.minMarkerPerimeterRate = config.roi_min_perimeter_rate
@@ -142,7 +197,8 @@ class MarkerDetector:
         self._camera = camera
         self._rectify = camera is not None and camera.model == "fisheye"
         self.centre_cam: FloatArray | None = None  # this frame's detected centre bearing (camera frame) or None
-        self._last_centre_cam: FloatArray | None = None  # the last detected centre, kept while the marker is lost
+        self.markers: dict[int, FloatArray] = {}  # this frame's detected markers: id → corners (4×2 px)
+        self._last_centre_cam: FloatArray | None = None  # the last detected centre, kept while the pad is lost
         self._last_radius_rad = 0.0  # and its angular radius (centre to farthest corner)
 
     @staticmethod
@@ -156,61 +212,80 @@ class MarkerDetector:
         # blurred marker the cells' edges mix with their neighbours. Measured on 60 rendered views of the 3 m pad
         # 12–20 m away (fisheye, 25–75° elevation): 34 decoded instead of 26, at no cost, and no marker of any id
         # read in 240 searches of pad-free frames (tests/vision/test_target_scales.py checks range and silence).
+        # A board's nested markers sit in the white cells of the one they are printed on, clear of those
+        # central 30 %, so they do not change its bits.
         params.perspectiveRemoveIgnoredMarginPerCell = 0.35
         return params
 
     def reset(self) -> None:
-        """Forget where the marker was."""
+        """Forget where the pad was."""
         self._last_box = None
         self._last_side = 0.0
         self._missed = 0
         self.centre_cam = None
+        self.markers = {}
         self._last_centre_cam = None
 
     def detect(self, frame: NDArray[np.uint8]) -> FloatArray | None:
-        """The marker's four corners (4×2 pixels, cv2.aruco's order) or None; with the lens, ``centre_cam``
-        is then their centre's bearing in the camera frame (None when the corners are degenerate).
+        """The detected markers' corners (4k×2 pixels: k markers, each in cv2.aruco's order; ``markers``
+        has them by id) or None; with the lens, ``centre_cam`` is then the pad centre's bearing in the camera
+        frame (None when the corners are degenerate).
 
         Small markers (a far target) decode only at twice the resolution: the window around a small last
-        detection is searched upsampled ×2, then the whole frame. Once the marker has been missed in a frame
+        detection is searched upsampled ×2, then the whole frame. Once the pad has been missed in a frame
         the whole frame is searched only every ``full_search_every`` frames, and upsampled every
         ``upsampled_search_every`` frames: the costly searches are spread out (the propagated bearing covers
-        the frames between). A large marker (``downsample_above_px``) is searched first in a rectified view
-        when the lens is a fisheye, then at half resolution in its window and, for ``large_lost_frames`` after
-        it is lost, in the whole frame."""
+        the frames between). A large marker (``downsample_above_px``; a board: its largest seen) is searched
+        first in a rectified view when the lens is a fisheye, then at half resolution in its window and, for
+        ``large_lost_frames`` after it is lost, in the whole frame. A board of several marker sizes whose large
+        markers are lost (near touchdown they outgrow the view) is then searched at full and twice the
+        resolution in the same frame, for its small ones."""
         cfg = self.config
         self.centre_cam = None
+        self.markers = {}
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
         if large and self._rectify and self._camera is not None and self._last_centre_cam is not None:
             found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
             if found is not None:
-                self._missed = 0
-                return found
+                return self._found(found, frame.shape)
         if self._last_box is not None:
             x0, y0, x1, y1 = self._last_box
             scale = 2.0 if self._last_side < cfg.upsample_below_px else 0.5 if large else 1.0
-            found = self._detect_in(frame, (x0, y0, x1, y1), scale, window=True)
+            found = self._detect_in(frame, (x0, y0, x1, y1), scale, window=self._single)
+            if found is None and self._multi_scale and large:
+                for fine in (1.0, 2.0):
+                    found = found or self._detect_in(frame, (x0, y0, x1, y1), fine)
             if found is not None:
-                self._missed = 0
-                return found
+                return self._found(found, frame.shape)
         found = None
         missed = self._missed  # frames in a row without the marker before this one
         whole = (0, 0, frame.shape[1], frame.shape[0])
         if missed % cfg.full_search_every == 0:
             found = self._detect_in(frame, whole, 0.5 if large else 1.0)
+            if found is None and self._multi_scale and large:
+                found = self._detect_in(frame, whole, 1.0)
         if found is None and not large and missed % cfg.upsampled_search_every == 0:
             found = self._detect_in(frame, whole, 2.0)
         if found is None:
             self._last_box = None
             self._missed += 1
-        else:
-            self._missed = 0
-        return found
+            return None
+        return self._found(found, frame.shape)
+
+    def _found(self, found: dict[int, FloatArray], shape: tuple[int, ...]) -> FloatArray:
+        """Record this frame's markers (window, size, centre bearing); their corners stacked."""
+        self._missed = 0
+        self.markers = found
+        pts = np.concatenate(list(found.values()))
+        sides = [float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1))) for c in found.values()]
+        self._remember(found, pts, max(sides), shape)
+        self._last_side = max(sides)
+        return pts
 
     def _detect_in(self, frame: NDArray[np.uint8], box: tuple[int, int, int, int], scale: float,
-                   window: bool = False) -> FloatArray | None:
-        """Search ``frame[y0:y1, x0:x1]`` resized by ``scale`` (2: upsampled, 0.5: halved); corners in frame
-        pixels."""
+                   window: bool = False) -> dict[int, FloatArray] | None:
+        """Search ``frame[y0:y1, x0:x1]`` resized by ``scale`` (2: upsampled, 0.5: halved); the pad's markers
+        found (id → corners in frame pixels) or None."""
         x0, y0, x1, y1 = box
         img = frame[y0:y1, x0:x1]
         if img.shape[0] * scale < 8 or img.shape[1] * scale < 8:
@@ -224,8 +299,9 @@ class MarkerDetector:
         corners, ids, _ = (self._roi_detector if window else self._detector).detectMarkers(search)
         if ids is None or len(ids) == 0:
             return None
+        out: dict[int, FloatArray] = {}
         for c, i in zip(corners, ids.ravel(), strict=True):
-            if int(i) != self.config.marker_id:
+            if int(i) not in self._corners_ne or int(i) in out:
                 continue
             # Pixel centres: x_resized = scale·(x + ½) − ½ (cv2.resize's half-pixel convention).
             pts = (c.reshape(4, 2).astype(np.float64) + 0.5) / scale - 0.5
@@ -235,14 +311,15 @@ class MarkerDetector:
             side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
             if side < self.config.min_marker_px:
                 continue
-            self._remember(pts, side, frame.shape)
-            self._last_side = side
-            return pts
-        return None
+            out[int(i)] = pts
+            if self._single:
+                break
+        return out or None
 
     def _detect_rectified(self, frame: NDArray[np.uint8], camera: CameraModel, centre: FloatArray,
-                          radius_rad: float) -> FloatArray | None:
-        """Search a virtual pinhole view centred on the last marker; its corners back in frame pixels."""
+                          radius_rad: float) -> dict[int, FloatArray] | None:
+        """Search a virtual pinhole view centred on the last pad centre; the markers' corners back in frame
+        pixels."""
         cfg = self.config
         n = cfg.rectified_px
         half_fov = min(math.radians(cfg.rectified_max_half_fov_deg), cfg.rectified_margin * radius_rad)
@@ -261,26 +338,30 @@ class MarkerDetector:
         corners, ids, _ = self._detector.detectMarkers(view)
         if ids is None:
             return None
+        out: dict[int, FloatArray] = {}
         for c, i in zip(corners, ids.ravel(), strict=True):
-            if int(i) != cfg.marker_id:
+            if int(i) not in self._corners_ne or int(i) in out:
                 continue
             q = c.reshape(4, 2).astype(np.float64)
             back = np.column_stack([(q[:, 0] - (n - 1) / 2.0) / f, (q[:, 1] - (n - 1) / 2.0) / f, np.ones(4)]) @ rot.T
             pts, ok = camera.project(back)
             if not bool(np.all(ok)):
-                return None  # a corner outside the real image: not a marker seen whole
+                if self._single:
+                    return None  # a corner outside the real image: not a marker seen whole
+                continue
             # The virtual view is coarse at its centre (its field is wide); the corners are sharp in the frame.
-            pts = _refine_corners(frame, pts)
-            side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
-            self._remember(pts, side, frame.shape)
-            self._last_side = side
-            return pts
-        return None
+            out[int(i)] = _refine_corners(frame, pts)
+            if self._single:
+                break
+        return out or None
 
-    def _remember(self, pts: FloatArray, side: float, shape: tuple[int, ...]) -> None:
+    def _remember(self, found: dict[int, FloatArray], pts: FloatArray, side: float, shape: tuple[int, ...]) -> None:
         if self._camera is not None:
             rays = self._camera.unproject(pts)
-            c = centre_bearing(rays)
+            if self._single:
+                c = centre_bearing(rays)
+            else:
+                c = pad_centre_bearing(rays, np.concatenate([self._corners_ne[i] for i in found]))
             self.centre_cam = c
             if c is not None:
                 self._last_centre_cam = c
