@@ -118,21 +118,18 @@ def parse_pad_layout(data: Any, source: str) -> PadLayout:
         raise ConfigError(f"{source}: dictionary: not a cv2.aruco dictionary: {layout.dictionary}") from None
     if not layout.markers:
         raise ConfigError(f"{source}: markers: a layout needs at least one marker")
-    seen: set[int] = set()
     for i, m in enumerate(layout.markers):
         if not 0 <= m.id < n_ids:
             raise ConfigError(f"{source}: markers.{i}.id: must be in 0..{n_ids - 1}")
-        if m.id in seen:
+        if m.id in layout.ids[:i]:
             raise ConfigError(f"{source}: markers.{i}.id: id {m.id} is used twice")
-        seen.add(m.id)
         if not m.size_m > 0.0:
             raise ConfigError(f"{source}: markers.{i}.size_m: must be > 0")
-    for i, later in enumerate(layout.markers):
-        for k in range(i):
-            if not _disjoint_or_nested(layout, layout.markers[k], later):
+        for k, first in enumerate(layout.markers[:i]):
+            if not _disjoint_or_nested(layout, first, m):
                 raise ConfigError(
-                    f"{source}: markers.{i}.center_ne_m: marker {later.id} overlaps marker {layout.markers[k].id} "
-                    "(patches must be disjoint, or the later one wholly inside the earlier one's black square)")
+                    f"{source}: markers.{i}.center_ne_m: marker {m.id} overlaps marker {first.id} (markers {k} and "
+                    f"{i} must be side by side, or the later one wholly inside the earlier one's black square)")
     return layout
 
 

@@ -86,7 +86,8 @@ def _fly(args: tuple[str, str, str | None, float]) -> Row:
             dead_h += dh
     dead_n = sum(1 for _, src in final if src != TargetSource.DETECTED.value)
     lowest = min((h for h, src in log if src == TargetSource.DETECTED.value), default=math.inf)
-    return Row(scenario.name, bool(r.landed and not r.collided), r.touchdown_error_m if r.touchdown_error_m is not None else math.nan, total_h,
+    error = r.touchdown_error_m if r.touchdown_error_m is not None else math.nan
+    return Row(scenario.name, bool(r.landed and not r.collided), error, total_h,
                dead_h / total_h if total_h > 0 else math.nan, dead_n / len(final) if final else math.nan, lowest)
 
 

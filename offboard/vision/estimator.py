@@ -209,9 +209,9 @@ class Estimator:
         self._obstacle_discs = np.array([(*o.bearing_ned, math.cos(min(math.pi, o.angular_radius_rad + margin)))
                                          for o in obstacles]).reshape(-1, 4)
 
-        corners = self._marker.detect(frame)
-        # The detector has the lens and computed the centre bearing (camera frame); rotating it is exact, as
-        # the centre construction commutes with rotation.
+        corners = self._marker.detect(frame, r_nc)
+        # The detector has the lens and computed the centre bearing (camera frame; a board's with the attitude);
+        # rotating it is exact, as the centre construction commutes with rotation.
         c_cam = self._marker.centre_cam if corners is not None else None
         detected_ned = None if c_cam is None else c_cam @ r_nc.T
         bearing, source, age = self._target.update(time_s, detected_ned, self._last_u)

@@ -141,6 +141,34 @@ def pad_centre_bearing(corner_rays: FloatArray, corners_ne_m: FloatArray) -> Flo
     return out
 
 
+def pad_centre_bearing_level(corner_rays_ned: FloatArray, corners_ne_m: FloatArray) -> FloatArray | None:
+    """The bearing (unit, NED) of the pad centre from marker corners' bearings rotated to NED with the
+    attitude (N×3) and their positions on the pad (N×2, north and east from its centre, m). With c the camera's
+    position relative to the centre and h = −c_z its height, a corner seen along d lies at c_xy + h·d_xy/d_z:
+    two linear equations per corner in (c_x, c_y, h), solved by least squares with rows weighted by d_z² (so
+    that each counts by its angular error); the bearing is −c/|c|. Three unknowns instead of a homography's
+    eight: a small marker far from the centre still pins it. None when degenerate (a ray not pointing down)."""
+    d = np.asarray(corner_rays_ned, np.float64)
+    if len(d) < 2 or not bool(np.all(d[:, 2] > 1e-3)):
+        return None
+    n = len(d)
+    a = np.zeros((2 * n, 3))
+    a[:n, 0] = 1.0
+    a[n:, 1] = 1.0
+    a[:n, 2] = d[:, 0] / d[:, 2]
+    a[n:, 2] = d[:, 1] / d[:, 2]
+    pts = np.asarray(corners_ne_m, np.float64)
+    b = np.concatenate([pts[:, 0], pts[:, 1]])
+    w = np.concatenate([d[:, 2], d[:, 2]]) ** 2
+    sol, *_ = np.linalg.lstsq(a * w[:, None], b * w, rcond=None)
+    c = np.array([sol[0], sol[1], -sol[2]])
+    norm = float(np.linalg.norm(c))
+    if not sol[2] > 0.0 or not norm > 1e-12:
+        return None
+    out: FloatArray = -c / norm
+    return out
+
+
 @dataclass(frozen=True)
 class TargetEstimate:
     """This frame's target: bearing (NED unit) or None, its source, the detected corners (pixels, 4×2) when
@@ -198,6 +226,7 @@ class MarkerDetector:
         self._rectify = camera is not None and camera.model == "fisheye"
         self.centre_cam: FloatArray | None = None  # this frame's detected centre bearing (camera frame) or None
         self.markers: dict[int, FloatArray] = {}  # this frame's detected markers: id → corners (4×2 px)
+        self._r_nc: FloatArray | None = None  # this frame's attitude (NED from camera), if given
         self._last_centre_cam: FloatArray | None = None  # the last detected centre, kept while the pad is lost
         self._last_radius_rad = 0.0  # and its angular radius (centre to farthest corner)
 
@@ -226,10 +255,12 @@ class MarkerDetector:
         self.markers = {}
         self._last_centre_cam = None
 
-    def detect(self, frame: NDArray[np.uint8]) -> FloatArray | None:
+    def detect(self, frame: NDArray[np.uint8], r_nc: FloatArray | None = None) -> FloatArray | None:
         """The detected markers' corners (4k×2 pixels: k markers, each in cv2.aruco's order; ``markers``
         has them by id) or None; with the lens, ``centre_cam`` is then the pad centre's bearing in the camera
-        frame (None when the corners are degenerate).
+        frame (None when the corners are degenerate). ``r_nc`` (NED from camera, the frame's attitude) lets a
+        board's centre be solved with the attitude (pad_centre_bearing_level), else it is solved without it
+        (pad_centre_bearing); a single centred marker needs neither.
 
         Small markers (a far target) decode only at twice the resolution: the window around a small last
         detection is searched upsampled ×2, then the whole frame. Once the pad has been missed in a frame
@@ -243,6 +274,7 @@ class MarkerDetector:
         cfg = self.config
         self.centre_cam = None
         self.markers = {}
+        self._r_nc = r_nc
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
         if large and self._rectify and self._camera is not None and self._last_centre_cam is not None:
             found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
@@ -361,7 +393,12 @@ class MarkerDetector:
             if self._single:
                 c = centre_bearing(rays)
             else:
-                c = pad_centre_bearing(rays, np.concatenate([self._corners_ne[i] for i in found]))
+                ne = np.concatenate([self._corners_ne[i] for i in found])
+                if self._r_nc is None:
+                    c = pad_centre_bearing(rays, ne)
+                else:
+                    level = pad_centre_bearing_level(rays @ self._r_nc.T, ne)
+                    c = None if level is None else self._r_nc.T @ level
             self.centre_cam = c
             if c is not None:
                 self._last_centre_cam = c
