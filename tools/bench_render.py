@@ -1,11 +1,12 @@
 """Benchmark the mock's renderer: ms per frame (median, p95) at 320×240 with three spheres, on one core.
 
-    python tools/bench_render.py [--frames N] [--camera NAME ...] [--marker-size-m M] [--json OUT]
+    python tools/bench_render.py [--frames N] [--camera NAME ...] [--marker-size-m M | --layout NAME] [--json OUT]
 
 Each camera renders the same landing-like sequence: a descent from 20 m to 0.2 m over the marker with the
 attitude swinging up to ±20° and the yaw turning, three spheres around the path (so they are in view for part
 of it, as in a cluttered scenario). ``--marker-size-m 4`` renders camera mode's 4 m pad (default 0.5 m, the
-renderer's default), which near touchdown fills a fisheye's view. One core: OpenBLAS and OpenCV are held to
+renderer's default), which near touchdown fills a fisheye's view; ``--layout board-4m`` renders a pad layout of
+configs/pads/ instead (the board: seven markers). One core: OpenBLAS and OpenCV are held to
 one thread and the process is pinned to one CPU where the OS allows it. The machine is named in the output.
 Wall-clock figures include time the process waited for the CPU, so on a shared machine they overstate; the
 thread CPU time beside them does not count waiting (but still pays for caches shared with the other load).
@@ -34,7 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from sitl_mock.camera_model import load_camera
 from sitl_mock.geometry import quat_from_euler
-from sitl_mock.render import Renderer, RenderSettings, Scene
+from sitl_mock.pad_layout import load_pad_layout
+from sitl_mock.render import Renderer, RenderSettings, Scene, ScenePad
 from sitl_mock.vehicle import VehicleState
 from sitl_mock.world import Sphere
 
@@ -70,10 +72,12 @@ def machine() -> str:
     ).replace("  ", " ")
 
 
-def bench(camera: str, frames: int, warmup: int = 10, marker_size_m: float = 0.5) -> dict[str, float]:
+def bench(camera: str, frames: int, warmup: int = 10, marker_size_m: float = 0.5,
+          layout: str | None = None) -> dict[str, float]:
     """Render the first frames to warm up, then time every frame of the sequence."""
     cam = load_camera(camera)
-    renderer = Renderer(cam, Scene(TARGET, SPHERES), RenderSettings(marker_size_m=marker_size_m))
+    pads = () if layout is None else (ScenePad(TARGET, load_pad_layout(layout)),)
+    renderer = Renderer(cam, Scene(TARGET, SPHERES, pads), RenderSettings(marker_size_m=marker_size_m))
     seq = poses(frames)
     for s in seq[:warmup]:
         renderer.render(s)
@@ -101,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--camera", action="append", help="camera names (default: pinhole-320 and fisheye-320)")
     ap.add_argument("--marker-size-m", type=float, default=0.5, help="side of the marker (m; camera mode: 4)")
+    ap.add_argument("--layout", help="a pad layout of configs/pads/ instead of the single marker")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
@@ -116,10 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     results = {}
     for camera in args.camera or ["pinhole-320", "fisheye-320"]:
-        r = bench(camera, args.frames, marker_size_m=args.marker_size_m)
+        r = bench(camera, args.frames, marker_size_m=args.marker_size_m, layout=args.layout)
         results[camera] = r
+        pad = f"pad {args.layout}" if args.layout else f"{args.marker_size_m:g} m marker"
         print(
-            f"{camera}: {int(r['width'])}x{int(r['height'])}, 3 spheres, {args.marker_size_m:g} m marker, "
+            f"{camera}: {int(r['width'])}x{int(r['height'])}, 3 spheres, {pad}, "
             f"{int(r['frames'])} frames: "
             f"median {r['median_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms, max {r['max_ms']:.2f} ms per frame "
             f"(target: median <= 5 ms); thread CPU time median {r['cpu_median_ms']:.2f} ms"

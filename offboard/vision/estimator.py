@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -127,6 +127,14 @@ class Estimator:
         self._obstacle_discs = np.zeros((0, 4))  # last frame's obstacles: bearing (NED), cos(radius + margin)
         self._last_dt: float | None = None
         self._w_window: deque[FloatArray] = deque(maxlen=max(1, self.config.w_median_frames))
+
+    def set_target(self, target: TargetConfig) -> None:
+        """Look for another pad from the next frame on (a mission's next landing): the detector and the
+        target's hold state start afresh; tracks, w and obstacles carry on."""
+        self.config = replace(self.config, target=target)
+        self._marker = MarkerDetector(target, self.camera)
+        t = target
+        self._target = TargetTracker(t.hold_s, t.propagate_s, t.propagate_max_s, t.flow_error, t.max_error)
 
     def reset(self) -> None:
         """Forget everything (tracks, target, obstacle ids)."""

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from offboard.camera_model import load_camera as load_client_camera
-from offboard.vision.attitude import matrix
+from offboard.vision.attitude import AttitudeHistory, matrix
+from offboard.vision.estimator import Estimator, EstimatorConfig
 from offboard.vision.target import MarkerDetector, pad_centre_bearing, target_config_for
 from sitl_mock.camera_model import load_camera
 from sitl_mock.geometry import quat_from_euler
@@ -106,3 +107,27 @@ def test_that_another_pads_board_is_not_taken_for_the_one_looked_for():
     det = MarkerDetector(target_config_for("board-4m"), load_client_camera("fisheye-320"))
     for h in (0.3, 1.0, 6.0):
         assert det.detect(r.render(_state((0.0, 0.0, -h)))) is None
+
+
+def test_that_the_estimator_switches_to_the_next_pad():
+    # Two boards 12 m apart, the camera 3 m above the middle: looking for pad 1, the bearing points at pad 1;
+    # after set_target(pad 2's), at pad 2.
+    second = (CENTRE[0], CENTRE[1] + 12.0, 0.0)
+    board = load_pad_layout("board-4m")
+    ids2 = (130, 131, 6, 7, 8, 9, 10)
+    r = Renderer(load_camera("fisheye-320"), Scene(CENTRE, (), (ScenePad(CENTRE, board),
+                                                                 ScenePad(second, board.with_ids(ids2)))),
+                 RenderSettings())
+    est = Estimator(load_client_camera("fisheye-320"), EstimatorConfig(target=target_config_for("board-4m")))
+    hist = AttitudeHistory()
+    pos = np.array((CENTRE[0], CENTRE[1] + 6.0, -8.0))
+    for k, pad, target in [(0, None, CENTRE), (1, target_config_for("board-4m", ids2), second)]:
+        if pad is not None:
+            est.set_target(pad)
+        t = 0.1 * k
+        state = VehicleState(t, tuple(pos), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, False)
+        hist.add(t, state.attitude_q, (0.0, 0.0, 0.0))
+        meas, _ = est.process(r.render(state), t, hist)
+        assert meas.target_bearing_ned is not None, k
+        to = np.array(target) - pos
+        assert math.degrees(math.acos(float(np.dot(meas.target_bearing_ned, to / np.linalg.norm(to))))) < 0.5
