@@ -36,16 +36,18 @@ from sitl_mock.vehicle import VehicleState
 CAMERA_RATE_HZ = 30.0
 """The rate the lockstep simulator runs this source at (the default camera files' frame rate)."""
 
-# The camera section a scenario starts from (~200° fisheye, 4 m pad) is the mock's own default, so that the
-# lockstep simulator's camera mode, the mock's camera stream and the client's configs/client.yaml agree: at
-# 320×240 the fisheye decodes a marker down to a side of about 15–20 px, a 4 m pad from about 20 m, which the
-# bundled starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a 3 m pad spans 12 px);
-# near touchdown the pad outgrows the view and the bearing is carried by the ground flow (offboard/vision/target.py).
+# The camera section a scenario starts from (~200° fisheye, 4 m pad for a scenario whose render section sets the
+# marker) is the mock's own default, so that the lockstep simulator's camera mode, the mock's camera stream and
+# the client's configs/client.yaml agree.
 DEFAULT_SECTION = DEFAULT_CAMERA_SECTION
 
-DEFAULT_PAD_LAYOUT = "single-4m"
+DEFAULT_PAD_LAYOUT = "board-4m"
 """The layout a scenario's ``target:`` is printed with in camera mode (configs/pads/), unless the scenario's
-``camera.render`` sets the marker (marker_dictionary, marker_id or marker_size_m)."""
+``camera.render`` sets the marker (marker_dictionary, marker_id or marker_size_m). At 320×240 the fisheye
+decodes a marker down to a side of about 15–20 px: the board's 4 m marker from about 20 m, which the bundled
+starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a 3 m pad spans 12 px and is never
+decoded); its nested markers take over as it outgrows the view, so the bearing is measured down to touchdown
+(with ``single-4m``, the former pad, it was carried by the ground flow below ≈ 1.7 m)."""
 _MARKER_KEYS = frozenset({"marker_dictionary", "marker_id", "marker_size_m"})
 
 

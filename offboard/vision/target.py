@@ -7,11 +7,13 @@ is computed on the sphere, which is exact for any central camera (distortion inc
 planar square is where its diagonals cross, and a 3-D line through the camera's centre of projection images
 as a great circle, so with the four corner bearings c0..c3 (NED) the centre is the direction of
 (c0 × c2) × (c1 × c3), signed towards the corners. For a board, the pad centre's bearing comes from any
-visible subset of its markers (one is enough): their corners' bearings (undistorted by the lens model) are
-put on a virtual image plane facing them, the plane-to-plane homography from the pad's own coordinates to
-that plane is fitted to every visible corner, and the pad centre is mapped through it. A projective map of a
-plane is exact for a central camera, so the centre is measured even when it is hidden, out of view or
-between markers; the attitude is not needed (the estimator rotates the bearing to NED).
+visible subset of its markers (one is enough), so it is measured even when the centre is hidden, out of
+view or between markers: the corners' bearings (undistorted by the lens model) are rotated to NED with the
+frame's attitude, and the camera's position relative to the pad centre is solved by linear least squares
+from where each corner lies on the pad (three unknowns: pad_centre_bearing_level). Without the attitude,
+the homography from the pad's plane to a virtual image plane facing the corners is fitted instead and the
+centre mapped through it (eight unknowns: pad_centre_bearing; measured 0.2–0.8° where the first gives
+0.03–0.2° from two small markers 0.33 m from the centre).
 
 When the marker is not detected (out of view, too close to fit in the image near touchdown, too small far
 away, blurred), the last bearing is carried forward: moved with each frame's ground-flow fit while it is
