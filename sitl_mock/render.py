@@ -169,14 +169,17 @@ class Renderer:
         self.patches: list[MarkerPatch] = []  # every marker of every pad, in drawing order (each layout's)
         for pad in self.pads:
             pn, pe = float(pad.center_ned_m[0]), float(pad.center_ned_m[1])
+            first = len(self.patches)
             for m in pad.layout.markers:
                 key = (pad.layout.dictionary, m.id)
                 if key not in prints:
                     prints[key] = marker_print(key[0], m.id, s.marker_black_dn, s.marker_white_dn)
-                self.patches.append(MarkerPatch(
+                patch = MarkerPatch(
                     prints[key], m.size_m, (pn + m.center_ne_m[0], pe + m.center_ne_m[1]), (pn, pe),
                     s.marker_white_dn, pa_max, self.ground_texture if s.marker_texture_dn > 0.0 else None,
-                    print_octaves))
+                    print_octaves)
+                patch.parent = _printed_in(self.patches[first:], patch, first)
+                self.patches.append(patch)
         self.spheres = Spheres(scene.obstacles, rng, self._rays_body.T.reshape(h, w, 3).astype(np.float64),
                                pa.astype(np.float32), s.sphere_contrast_dn)
 
@@ -201,11 +204,19 @@ class Renderer:
         f = self._frame(state)
         s = self.settings
         layers: list[Layer] = []
+        boxes: list[tuple[slice, slice] | None] = []  # per patch, its layer's box (None: not in view)
         for p in self.patches:
-            layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
+            if p.parent is None:
+                layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
+            else:
+                # A nested marker can only be seen where the one it is printed in is.
+                outer = boxes[p.parent]
+                layer = None if outer is None else p.layer_within(outer, f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
+            boxes.append(None if layer is None else layer[0])
             if layer is not None:
                 layers.append(layer)
-        covered = any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne) for p in self.patches)
+        # A nested marker covers the frame only if the one it is printed in does.
+        covered = any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne) for p in self.patches if p.parent is None)
         # From here on the ground texture's copy of the ground points: rays whose footprint is too large for any
         # octave to count (dz below dz_dead) have their points clipped to the square that every other point
         # lies in (|g| ≤ h/dz_dead; their weights are 0 anyway), so the coordinates stay bounded and most octaves
@@ -258,6 +269,18 @@ class Renderer:
         gn = np.asarray(cv2.divide(d_img[0], dz_c, scale=h_pos), np.float32)
         ge = np.asarray(cv2.divide(d_img[1], dz_c, scale=h_pos), np.float32)
         return _Frame(d, d_img, dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])), height, r_nb)
+
+
+def _printed_in(earlier: list[MarkerPatch], patch: MarkerPatch, offset: int) -> int | None:
+    """The index (``offset`` + position in ``earlier``, a pad's markers so far) of the last marker whose black
+    square holds ``patch`` wholly (the marker it is printed in), or None."""
+    for k in range(len(earlier) - 1, -1, -1):
+        o = earlier[k]
+        inner = 0.5 * o.size_m - patch.patch_half_m + 1e-9
+        if (abs(o.center_ne_m[0] - patch.center_ne_m[0]) <= inner
+                and abs(o.center_ne_m[1] - patch.center_ne_m[1]) <= inner):
+            return offset + k
+    return None
 
 
 def scene_for_scenario(scenario: Scenario, default_layout: PadLayout | None = None) -> Scene:

@@ -51,7 +51,9 @@ class MarkerPatch:
 
     def __init__(self, pyramid: MarkerPyramid, size_m: float, center_ne_m: tuple[float, float],
                  pad_center_ne_m: tuple[float, float], white_dn: float, pa_max: float,
-                 print_texture: GroundTexture | None, print_octaves: list[Octave]) -> None:
+                 print_texture: GroundTexture | None, print_octaves: list[Octave], parent: int | None = None
+                 ) -> None:
+        self.parent = parent
         self.levels = pyramid.levels
         self.atlas = pyramid.atlas
         self.size_m = size_m
@@ -80,6 +82,18 @@ class MarkerPatch:
         n_lo, n_hi, _, _ = cv2.minMaxLoc(gn)
         e_lo, e_hi, _, _ = cv2.minMaxLoc(ge)
         return bool(max(abs(n_lo + dn), abs(n_hi + dn)) < reach and max(abs(e_lo + de), abs(e_hi + de)) < reach)
+
+    def layer_within(self, box: tuple[slice, slice], gn: F32, ge: F32, q: F32, ground: npt.NDArray[np.bool_],
+                     o_ne: tuple[float, float], height: float) -> Layer | None:
+        """``layer`` computed on an image box only: for a marker nested in another, whose layer's box holds
+        every pixel whose footprint reaches the outer patch, hence the inner one (the box comes back in image
+        coordinates)."""
+        out = self.layer(gn[box], ge[box], q[box], ground[box], o_ne, height)
+        if out is None:
+            return None
+        (rows, cols), lum, keep = out
+        r0, c0 = box[0].start, box[1].start
+        return (slice(rows.start + r0, rows.stop + r0), slice(cols.start + c0, cols.stop + c0)), lum, keep
 
     def layer(
         self,

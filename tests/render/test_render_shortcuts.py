@@ -10,7 +10,8 @@ import pytest
 
 from sitl_mock import render_ground
 from sitl_mock.camera_model import load_camera
-from sitl_mock.render import Renderer, RenderSettings, Scene
+from sitl_mock.pad_layout import load_pad_layout
+from sitl_mock.render import Renderer, RenderSettings, Scene, ScenePad
 from sitl_mock.world import Sphere
 from tests.render.helpers import state_at
 
@@ -128,3 +129,17 @@ def test_that_the_atlas_reads_each_level_as_clamping_to_its_border_would():
         want[sel] = (lower + frac * (upper - lower))[sel]
     np.testing.assert_allclose(got, want, atol=1e-3)
     assert np.ptp(want) > 100.0  # the samples span ink and paper, not just the white outside
+
+
+@pytest.mark.parametrize("camera", ["fisheye-320", "pinhole-320"])
+def test_that_drawing_nested_markers_only_within_their_outer_markers_box_changes_nothing(camera, monkeypatch):
+    pad = ScenePad((0.3, -0.2, 0.0), load_pad_layout("board-4m"))
+    r = Renderer(load_camera(camera), Scene((0.3, -0.2, 0.0), (), (pad,)), RenderSettings())
+    assert [p.parent for p in r.patches] == [None, 0, 1, 0, 0, 0, 0]
+    states = [state_at((0.3, -0.2, -h), 3.0, -2.0, 25.0) for h in (0.16, 0.4, 1.5, 6.0, 18.0)]
+    states.append(state_at((-4.0, 3.0, -5.0), 10.0, 5.0, 100.0))
+    fast = [r.render(s) for s in states]
+    for p in r.patches:
+        monkeypatch.setattr(p, "parent", None)  # every marker searched for on the whole image
+    for s, frame in zip(states, fast, strict=True):
+        np.testing.assert_array_equal(frame, r.render(s))
