@@ -282,7 +282,6 @@ def _pads(raw: _ScenarioFile, source: str) -> tuple[Pad, ...]:
     return tuple(pads)
 
 
-
 def _check_geometry(s: Scenario) -> None:
     src = s.source
     if abs(s.target_ned_m[2]) > 1e-6:
@@ -312,8 +311,9 @@ def _check_geometry(s: Scenario) -> None:
             raise ConfigError(f"{src}: vehicle.position_ned_m: the start is inside obstacle {i}")
         for p in s.pads:
             if surface_distance_m(p.position_ned_m, o) <= s.vehicle.radius_m:
-                key = "target.position_ned_m" if p.layout is None else f"pads.{p.number - 1}.position_ned_m"
-                raise ConfigError(f"{src}: {key}: the target is under obstacle {i}")
+                if p.layout is None:
+                    raise ConfigError(f"{src}: target.position_ned_m: the target is under obstacle {i}")
+                raise ConfigError(f"{src}: pads.{p.number - 1}.position_ned_m: pad {p.number} is under obstacle {i}")
 
 
 def load_scenario(path: Path, vehicle_defaults: dict[str, Any] | None = None) -> Scenario:

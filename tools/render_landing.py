@@ -57,8 +57,8 @@ def draw(frame: np.ndarray, diag: Diagnostics, state: VehicleState, source: Came
     cam = source.estimator.camera
     r_nc = matrix(state.attitude_q) @ cam.body_from_camera
     if diag.target_corners_px is not None:
-        pts = np.round(diag.target_corners_px * s).astype(np.int32)
-        cv2.polylines(img, [pts.reshape(-1, 1, 2)], True, (255, 0, 255), 1, cv2.LINE_AA)
+        pts = np.round(diag.target_corners_px * s).astype(np.int32)  # 4 corners per detected marker
+        cv2.polylines(img, list(pts.reshape(-1, 4, 1, 2)), True, (255, 0, 255), 1, cv2.LINE_AA)
     if target_bearing is not None:
         px, ok = cam.project(np.array(target_bearing) @ r_nc)
         if ok[0]:

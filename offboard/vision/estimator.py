@@ -93,7 +93,7 @@ class Diagnostics:
     obstacle_of_track: IntArray  # obstacle id of each track, −1 for none
     ground: GroundFit | None
     target_source: TargetSource
-    target_corners_px: FloatArray | None
+    target_corners_px: FloatArray | None  # 4 corners per detected marker (4k×2 px)
     target_age_s: float
     obstacles: tuple[ObstacleEstimate, ...]
     detected: int

@@ -70,7 +70,7 @@ BAD = [
     ({"target": {"position_ned_m": [0.0, 0.0, 0.0]}}, "pads: give either target or pads, not both"),
     ({"pads": KeyError}, "target: missing key"),
     ({"obstacles": [{"center_ned_m": [12.0, -3.0, -0.5], "radius_m": 0.4}]},
-     "pads.1.position_ned_m: the target is under obstacle 0"),
+     "pads.1.position_ned_m: pad 2 is under obstacle 0"),
 ]
 
 
