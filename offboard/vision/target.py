@@ -173,8 +173,8 @@ def pad_centre_bearing_level(corner_rays_ned: FloatArray, corners_ne_m: FloatArr
 
 @dataclass(frozen=True)
 class TargetEstimate:
-    """This frame's target: bearing (NED unit) or None, its source, the detected corners (pixels, 4k×2: 4 per marker) when
-    detected, and the age (s) of the detection it rests on."""
+    """This frame's target: bearing (NED unit) or None, its source, the detected corners (pixels, 4k×2: 4 per
+    marker) when detected, and the age (s) of the detection it rests on."""
 
     bearing_ned: tuple[float, float, float] | None
     source: TargetSource
