@@ -47,7 +47,9 @@ class MarkerPatch:
 
     ``center_ne_m``: the marker's centre (north, east; m); ``pad_center_ne_m``: its pad's centre, the origin of
     the print texture (``print_texture`` with ``print_octaves``; None: flat cells); ``pa_max``: the camera's
-    largest pixel angle (rad), which bounds footprints (see reach)."""
+    largest pixel angle (rad), which bounds footprints (see reach); ``parent``: the index, among the
+    renderer's patches, of the marker this one is printed in (None: printed on the ground), within whose
+    layer's box it is computed."""
 
     def __init__(self, pyramid: MarkerPyramid, size_m: float, center_ne_m: tuple[float, float],
                  pad_center_ne_m: tuple[float, float], white_dn: float, pa_max: float,
