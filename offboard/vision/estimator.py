@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -93,7 +93,7 @@ class Diagnostics:
     obstacle_of_track: IntArray  # obstacle id of each track, −1 for none
     ground: GroundFit | None
     target_source: TargetSource
-    target_corners_px: FloatArray | None
+    target_corners_px: FloatArray | None  # 4 corners per detected marker (4k×2 px)
     target_age_s: float
     obstacles: tuple[ObstacleEstimate, ...]
     detected: int
@@ -127,6 +127,14 @@ class Estimator:
         self._obstacle_discs = np.zeros((0, 4))  # last frame's obstacles: bearing (NED), cos(radius + margin)
         self._last_dt: float | None = None
         self._w_window: deque[FloatArray] = deque(maxlen=max(1, self.config.w_median_frames))
+
+    def set_target(self, target: TargetConfig) -> None:
+        """Look for another pad from the next frame on (a mission's next landing): the detector and the
+        target's hold state start afresh; tracks, w and obstacles carry on."""
+        self.config = replace(self.config, target=target)
+        self._marker = MarkerDetector(target, self.camera)
+        t = target
+        self._target = TargetTracker(t.hold_s, t.propagate_s, t.propagate_max_s, t.flow_error, t.max_error)
 
     def reset(self) -> None:
         """Forget everything (tracks, target, obstacle ids)."""
@@ -209,9 +217,9 @@ class Estimator:
         self._obstacle_discs = np.array([(*o.bearing_ned, math.cos(min(math.pi, o.angular_radius_rad + margin)))
                                          for o in obstacles]).reshape(-1, 4)
 
-        corners = self._marker.detect(frame)
-        # The detector has the lens and computed the centre bearing (camera frame); rotating it is exact, as
-        # the centre construction commutes with rotation.
+        corners = self._marker.detect(frame, r_nc)
+        # The detector has the lens and computed the centre bearing (camera frame; a board's with the attitude);
+        # rotating it is exact, as the centre construction commutes with rotation.
         c_cam = self._marker.centre_cam if corners is not None else None
         detected_ned = None if c_cam is None else c_cam @ r_nc.T
         bearing, source, age = self._target.update(time_s, detected_ned, self._last_u)
