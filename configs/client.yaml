@@ -4,11 +4,14 @@ law: product                    # law preset: configs/law/NAME.yaml, or a path
 camera: fisheye-320             # the camera model: configs/camera/NAME.yaml, or a path (its calibration)
 camera_url: udp://0.0.0.0:5600  # frames: udp://HOST:PORT (the mock's / side-car's stream) or cv:INDEX|PATH|URL
 connect_url: udpin://0.0.0.0:14540   # the autopilot (PX4 SITL's offboard-API port); udpout://, tcpout://, serial://
-# The landing pads the client knows, by number (pad 1 first). A pad is an ArUco marker: dictionary and id.
+# The landing pads the client knows, by number (pad 1 first): a pad layout (configs/pads/NAME.yaml, or a path)
+# printed with the layout's ids or with marker_ids of its own (one per marker, in the layout's order) — or a
+# single ArUco marker, {dictionary: DICT_4X4_50, marker_id: 0}. Pad 1 is what the mock and the side-car print
+# for a scenario's target by default; pads 2 and 3 use other ids of board-4m's (see configs/pads/board-4m.yaml).
 pads:
-  - {dictionary: DICT_4X4_50, marker_id: 0}
-  - {dictionary: DICT_4X4_50, marker_id: 1}
-  - {dictionary: DICT_4X4_50, marker_id: 2}
+  - {layout: board-4m}
+  - {layout: board-4m, marker_ids: [130, 131, 6, 7, 8, 9, 10]}
+  - {layout: board-4m, marker_ids: [59, 138, 11, 12, 13, 14, 15]}
 setpoint_rate_hz: 50.0          # our own setpoint stream (PX4 needs >= 2 Hz; MAVSDK re-sends at 20 Hz besides)
 hover_estimation: true          # estimate hover thrust in flight from the IMU (seeded from MPC_THR_HOVER)
 timeouts:

@@ -16,6 +16,7 @@ import cv2
 
 from offboard.camera_model import CameraModel, load_camera
 from offboard.config import STRICT, ConfigError, LawConfig, config_dir, load_law, read_yaml, validate_as
+from offboard.vision.target import TargetConfig, target_config_for
 
 DEFAULT_CLIENT_CONFIG = "client.yaml"
 
@@ -29,11 +30,24 @@ class FailsafeAction(StrEnum):
 
 @dataclass(frozen=True)
 class PadConfig:
-    """A landing pad the client can look for: an ArUco marker by dictionary and id."""
+    """A landing pad the client can look for: a pad layout (configs/pads/NAME.yaml or a path, optionally
+    printed with other ``marker_ids``, one per marker of the layout) — or a single ArUco marker by
+    ``dictionary`` and ``marker_id``."""
 
     __pydantic_config__ = STRICT
-    dictionary: str
-    marker_id: int
+    layout: str | None = None
+    marker_ids: tuple[int, ...] | None = None
+    dictionary: str | None = None
+    marker_id: int | None = None
+
+    def target(self, base: TargetConfig) -> TargetConfig:
+        """``base`` set to look for this pad (ConfigError/ValueError for a layout or ids that do not fit)."""
+        if self.layout is not None:
+            fields_ = {f.name: getattr(base, f.name) for f in fields(TargetConfig)
+                       if f.name not in ("layout", "dictionary", "marker_id")}
+            return target_config_for(self.layout, self.marker_ids, **fields_)
+        assert self.dictionary is not None and self.marker_id is not None  # checked when the file was read
+        return replace(base, layout=None, dictionary=self.dictionary, marker_id=self.marker_id)
 
 
 @dataclass(frozen=True)
@@ -104,14 +118,32 @@ def _check(raw: _ClientFile, source: str) -> None:
         raise ConfigError(f"{source}: setpoint_rate_hz: must be in 2..500 (PX4 needs at least 2 Hz)")
     if not raw.pads:
         raise ConfigError(f"{source}: pads: at least one pad")
+    seen: dict[tuple[str, int], int] = {}
     for i, pad in enumerate(raw.pads):
-        if not pad.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, pad.dictionary):
-            raise ConfigError(f"{source}: pads.{i}.dictionary: not a cv2.aruco dictionary: {pad.dictionary}")
-        n = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, pad.dictionary)).bytesList.shape[0]
-        if not 0 <= pad.marker_id < n:
-            raise ConfigError(f"{source}: pads.{i}.marker_id: must be in 0..{n - 1}")
-    if len({(p.dictionary, p.marker_id) for p in raw.pads}) != len(raw.pads):
-        raise ConfigError(f"{source}: pads: two pads with the same marker")
+        where = f"{source}: pads.{i}"
+        if pad.layout is not None:
+            if pad.dictionary is not None or pad.marker_id is not None:
+                raise ConfigError(f"{where}: a layout, or a dictionary and marker_id, not both")
+            try:
+                target = pad.target(TargetConfig())
+            except (ConfigError, ValueError) as exc:
+                raise ConfigError(f"{where}.layout: {exc}") from None
+            assert target.layout is not None
+            ids = [(target.layout.dictionary, k) for k in target.layout.ids]
+        else:
+            if pad.dictionary is None or pad.marker_id is None or pad.marker_ids is not None:
+                raise ConfigError(f"{where}: needs a layout (with optional marker_ids), or a dictionary and "
+                                  "a marker_id")
+            if not pad.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, pad.dictionary):
+                raise ConfigError(f"{where}.dictionary: not a cv2.aruco dictionary: {pad.dictionary}")
+            n = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, pad.dictionary)).bytesList.shape[0]
+            if not 0 <= pad.marker_id < n:
+                raise ConfigError(f"{where}.marker_id: must be in 0..{n - 1}")
+            ids = [(pad.dictionary, pad.marker_id)]
+        for marker in ids:
+            if marker in seen:
+                raise ConfigError(f"{where}: marker {marker[1]} of {marker[0]} is also on pad {seen[marker] + 1}")
+            seen[marker] = i
     if raw.offboard_loss_action not in (1, 2, 3, 4, 5, 6, 7):
         raise ConfigError(f"{source}: offboard_loss_action: a COM_OBL_RC_ACT value the client may rely on "
                           "(1..7; 0 means Position, which needs a position estimate)")

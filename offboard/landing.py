@@ -141,10 +141,8 @@ class _State:
 
 def make_estimator(config: ClientConfig, pad: int) -> Estimator:
     """The vision estimator for the configuration's camera, looking for pad ``pad``."""
-    p = config.pad(pad)
     base = EstimatorConfig()
-    return Estimator(config.camera, replace(base, target=replace(base.target, dictionary=p.dictionary,
-                                                                   marker_id=p.marker_id)))
+    return Estimator(config.camera, replace(base, target=config.pad(pad).target(base.target)))
 
 
 async def _failsafe(link: Link, action: FailsafeAction) -> str:

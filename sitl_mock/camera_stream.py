@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from sitl_mock.render import renderer_for_scenario
+from sitl_mock.camera_model import camera_from_section
+from sitl_mock.pad_layout import load_pad_layout
+from sitl_mock.render import Renderer, render_settings_from_section, scene_for_scenario
 from sitl_mock.scenario import Scenario
 from sitl_mock.vehicle import VehicleState
 
@@ -235,19 +237,45 @@ class CameraStreamer:
 
 
 DEFAULT_CAMERA_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 4.0}}
-"""What a scenario's ``camera:`` section starts from: the ~200° fisheye and a 4 m pad, the same defaults as the
-client's (configs/client.yaml) and the lockstep simulator's camera mode, so that the defaults fly together
-(tests/test_camera_contract.py pins the two copies). The section's own keys, and its ``render`` keys one by
-one, replace these."""
+"""What a scenario's ``camera:`` section starts from: the ~200° fisheye (and a 4 m marker, for a scenario that
+prints the single marker), the same defaults as the client's (configs/client.yaml) and the lockstep
+simulator's camera mode, so that the defaults fly together. The section's own keys, and its ``render`` keys
+one by one, replace these."""
+
+DEFAULT_PAD_LAYOUT = "board-4m"
+"""The layout (configs/pads/) a scenario's ``target:`` is printed with, unless the scenario's ``camera.render``
+sets the marker itself (MARKER_KEYS): the 4 m marker for range with nested small ones, so that the pad is
+measured down to touchdown. The client's configs/client.yaml looks for the same pad by default."""
+
+MARKER_KEYS = frozenset({"marker_dictionary", "marker_id", "marker_size_m"})
 
 
-def camera_section(scenario: Scenario) -> dict[str, Any]:
-    """The scenario's camera section over DEFAULT_CAMERA_SECTION (``render`` merged key by key)."""
+def camera_section(scenario: Scenario, camera_file: str | None = None) -> dict[str, Any]:
+    """The scenario's camera section over DEFAULT_CAMERA_SECTION (``render`` merged key by key);
+    ``camera_file`` (a name or path) replaces the ``file``."""
     own = dict(scenario.camera)
     render = own.pop("render", {})
     if isinstance(render, dict):  # anything else is left for the renderer's loader to refuse
         render = {**DEFAULT_CAMERA_SECTION["render"], **render}
-    return {**DEFAULT_CAMERA_SECTION, **own, "render": render}
+    section = {**DEFAULT_CAMERA_SECTION, **own, "render": render}
+    if camera_file is not None:
+        section["file"] = camera_file
+    return section
+
+
+def default_pad_layout_name(scenario: Scenario) -> str | None:
+    """DEFAULT_PAD_LAYOUT, or None when the scenario's render section sets the single marker itself."""
+    own = scenario.camera.get("render", {})
+    return None if isinstance(own, dict) and MARKER_KEYS & set(own) else DEFAULT_PAD_LAYOUT
+
+
+def stream_renderer(scenario: Scenario, section: dict[str, Any]) -> Renderer:
+    """The renderer of a scenario's camera stream (the mock's, the side-car's): its camera and render settings
+    from ``section``, its pads — a ``target:`` printed with ``default_pad_layout_name`` — and obstacles."""
+    camera = camera_from_section(section, scenario.source)
+    settings = render_settings_from_section(section, scenario.source)
+    name = default_pad_layout_name(scenario)
+    return Renderer(camera, scene_for_scenario(scenario, None if name is None else load_pad_layout(name)), settings)
 
 
 def streamer_for_scenario(
@@ -259,10 +287,7 @@ def streamer_for_scenario(
     """The stream of a scenario's camera: its ``camera:`` section over DEFAULT_CAMERA_SECTION (or
     ``camera_file``, a name or path, which replaces the section's ``file``), rendered with the section's
     ``render`` settings at the camera's rate."""
-    section = camera_section(scenario)
-    if camera_file is not None:
-        section["file"] = camera_file
-    renderer = renderer_for_scenario(scenario, section)
+    renderer = stream_renderer(scenario, camera_section(scenario, camera_file))
     return CameraStreamer(renderer.render, address, renderer.camera.frame_rate_hz, threaded=threaded)
 
 

@@ -74,7 +74,8 @@ class LandingMonitor:
     """Watches one flight's true states and decides when and how it ended.
 
     ``divergence_radius_m``: leaving this distance from the target counts as diverged, as does any
-    non-finite state.
+    non-finite state. ``pads_ned_m``: every landing pad of a scenario with several (a mission's): a touchdown's
+    error is then from the nearest, and the result's ``extra["pad"]`` says which (1-based).
     """
 
     scenario: str
@@ -83,6 +84,7 @@ class LandingMonitor:
     vehicle_radius_m: float
     divergence_radius_m: float
     start_time_s: float = 0.0
+    pads_ned_m: tuple[Vec3, ...] = ()
     min_clearance_m: float | None = None
     result: LandingResult | None = None
 
@@ -102,9 +104,14 @@ class LandingMonitor:
         if event is not None:
             v = event.touchdown_velocity_ned_m_s
             err = math.hypot(p[0] - self.target_ned_m[0], p[1] - self.target_ned_m[1])
+            extra: dict[str, Any] = {}
+            if len(self.pads_ned_m) > 1:
+                errs = [math.hypot(p[0] - q[0], p[1] - q[1]) for q in self.pads_ned_m]
+                k = min(range(len(errs)), key=errs.__getitem__)
+                err, extra = errs[k], {"pad": k + 1}
             speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
             self.result = LandingResult(self.scenario, True, False, err, speed, v[2], t, self.min_clearance_m,
-                                        EndReason.LANDED)
+                                        EndReason.LANDED, extra=extra)
             return self.result
         tg = self.target_ned_m
         d = math.sqrt((p[0] - tg[0]) ** 2 + (p[1] - tg[1]) ** 2 + (p[2] - tg[2]) ** 2)

@@ -465,7 +465,8 @@ class MockRuntime:
         v = self.scenario.vehicle
         # No divergence radius: a live vehicle may fly anywhere, and its touchdown there is still a result.
         return LandingMonitor(self.scenario.name, self.scenario.target_ned_m, self.scenario.obstacles,
-                              v.radius_m, math.inf, start_time_s=self.state.time_s)
+                              v.radius_m, math.inf, start_time_s=self.state.time_s,
+                              pads_ned_m=tuple(p.position_ned_m for p in self.scenario.pads))
 
     def _judge(self, was_on_ground: bool, event: StepEvent | None) -> None:
         if self._monitor is None and was_on_ground and not self.state.on_ground:

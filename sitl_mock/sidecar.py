@@ -32,11 +32,9 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
-from sitl_mock.camera_stream import CameraStreamer, FrameSchedule
+from sitl_mock.camera_stream import CameraStreamer, FrameSchedule, camera_section, stream_renderer
 from sitl_mock.mavlink_io import Address, Codec, UdpLink, open_link, parse_link_url
-from sitl_mock.render import renderer_for_scenario
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
 from sitl_mock.telemetry import OutMsg
@@ -71,26 +69,8 @@ IDLE_POLL_S = 0.02  # frame loop's sleep while it has nothing to stream
 LATENCY_SAMPLES = 2000
 SOURCE = "sitl-camera"
 
-# The camera section a scenario's own ``camera:`` keys are merged over: offboard/sim/camera_source.py's
-# DEFAULT_SECTION (camera mode), repeated here because sitl_mock never imports offboard: the ~200° fisheye
-# and a 4 m landing pad.
-DEFAULT_CAMERA_SECTION: dict[str, Any] = {"file": "fisheye-320", "render": {"marker_size_m": 4.0}}
-
 _HIL, _ATT_Q, _LPOS, _HOME = 115, 31, 32, 242
 _MSG_IDS = {HilStateQuaternion: _HIL, AttitudeQuaternion: _ATT_Q, LocalPositionNed: _LPOS, HomePosition: _HOME}
-
-
-def camera_section(scenario: Scenario, camera_file: str | None = None) -> dict[str, Any]:
-    """The scenario's ``camera:`` section over ``DEFAULT_CAMERA_SECTION`` (``render`` merged key by key);
-    ``camera_file`` replaces the ``file``."""
-    own = dict(scenario.camera)
-    render = own.pop("render", {})
-    if isinstance(render, dict):  # anything else is left for the renderer's loader to refuse
-        render = {**DEFAULT_CAMERA_SECTION["render"], **render}
-    section = {**DEFAULT_CAMERA_SECTION, **own, "render": render}
-    if camera_file is not None:
-        section["file"] = camera_file
-    return section
 
 
 @dataclass
@@ -134,7 +114,7 @@ class CameraSidecar:
     ) -> None:
         self.scenario = scenario
         self.spec = parse_link_url(connect)
-        self.renderer = renderer_for_scenario(scenario, camera_section(scenario, camera_file))
+        self.renderer = stream_renderer(scenario, camera_section(scenario, camera_file))
         self.frame_rate_hz = self.renderer.camera.frame_rate_hz
         self.streamer = CameraStreamer(self.renderer.render, camera_address, self.frame_rate_hz, threaded=True)
         self.reconstructor = StateReconstructor(WorldPlacement.for_scenario(scenario))
@@ -254,7 +234,8 @@ class CameraSidecar:
         if self._monitor is None and lifted:
             v = self.scenario.vehicle
             self._monitor = LandingMonitor(self.scenario.name, self.scenario.target_ned_m, self.scenario.obstacles,
-                                           v.radius_m, math.inf, start_time_s=state.time_s)
+                                           v.radius_m, math.inf, start_time_s=state.time_s,
+                                           pads_ned_m=tuple(p.position_ned_m for p in self.scenario.pads))
         if self._monitor is None:
             return
         result = self._monitor.observe(state, event)

@@ -8,7 +8,7 @@ camera last went down through ``--below-m`` (camera height above the ground, m);
 it flown on a dead-reckoned bearing (the estimator's target source "propagated" or "held", or none at all),
 weighted by the height descended in each frame, and by frames, with the landing's error. ``--layout`` prints
 the scenarios' targets with that pad layout (configs/pads/; default: camera mode's, DEFAULT_PAD_LAYOUT in
-offboard/sim/camera_source.py). Flights run in a process pool (one per core).
+sitl_mock/camera_stream.py). Flights run in a process pool (one per core).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import offboard.sim.camera_source as camera_source
+import sitl_mock.camera_stream as camera_stream
 from offboard.config import load_law
 from offboard.measurements import Measurements
 from offboard.sim.camera_source import CAMERA_RATE_HZ, CameraSource, make_camera_source
@@ -66,7 +66,7 @@ class Row:
 def _fly(args: tuple[str, str, str | None, float]) -> Row:
     path, law, layout, below = args
     if layout is not None:
-        camera_source.DEFAULT_PAD_LAYOUT = layout
+        camera_stream.DEFAULT_PAD_LAYOUT = layout  # what a target: is printed with (and looked for)
     scenario: Scenario = load_scenario(Path(path))
     log: list[tuple[float, str]] = []
     flight = fly(scenario, load_law(law), lambda s: _Recording(make_camera_source(s), log),
@@ -104,7 +104,7 @@ def main() -> int:
     jobs = [(str(f), a.law, a.layout, a.below_m) for f in files]
     with multiprocessing.get_context("spawn").Pool(max(1, min(a.workers, len(jobs)))) as pool:
         rows = pool.map(_fly, jobs, chunksize=1)
-    layout = a.layout or camera_source.DEFAULT_PAD_LAYOUT
+    layout = a.layout or camera_stream.DEFAULT_PAD_LAYOUT
     if a.verbose:
         for r in rows:
             print(f"{r.name:24s} {'landed' if r.landed else 'NOT LANDED':10s} error {100 * r.error_m:5.1f} cm  "

@@ -10,9 +10,10 @@ clock.
 
 The scenario's ``camera:`` section picks the camera file and its overrides (both sides read it, each with
 its own loader) and the renderer's ``render:`` settings. The pads drawn are the scenario's (``pads:``, or its
-``target:`` printed with DEFAULT_PAD_LAYOUT unless its ``render:`` section sets the marker itself), and the
-pad the estimator looks for is one of them, pad 1 by default, loaded by the client's own layout loader (on a
-real vehicle it comes from the client's configuration).
+``target:`` printed with sitl_mock.camera_stream.DEFAULT_PAD_LAYOUT unless its ``render:`` section sets the
+marker itself), as the mock's camera stream draws them, and the pad the estimator looks for is one of them,
+pad 1 by default, loaded by the client's own layout loader (on a real vehicle it comes from the client's
+configuration).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
 from offboard.vision.pad_layout import load_pad_layout as client_pad_layout
 from offboard.vision.target import TargetConfig
 from sitl_mock.camera_model import camera_from_section as mock_camera
-from sitl_mock.camera_stream import DEFAULT_CAMERA_SECTION, camera_section
+from sitl_mock.camera_stream import DEFAULT_CAMERA_SECTION, camera_section, default_pad_layout_name
 from sitl_mock.pad_layout import load_pad_layout as mock_pad_layout
 from sitl_mock.render import Renderer, RenderSettings, render_settings_from_section, scene_for_scenario
 from sitl_mock.scenario import Scenario
@@ -41,14 +42,6 @@ CAMERA_RATE_HZ = 30.0
 # the client's configs/client.yaml agree.
 DEFAULT_SECTION = DEFAULT_CAMERA_SECTION
 
-DEFAULT_PAD_LAYOUT = "board-4m"
-"""The layout a scenario's ``target:`` is printed with in camera mode (configs/pads/), unless the scenario's
-``camera.render`` sets the marker (marker_dictionary, marker_id or marker_size_m). At 320×240 the fisheye
-decodes a marker down to a side of about 15–20 px: the board's 4 m marker from about 20 m, which the bundled
-starts need (fig2-start3 sees its pad past a sphere only from 20 m up, where a 3 m pad spans 12 px and is never
-decoded); its nested markers take over as it outgrows the view, so the bearing is measured down to touchdown
-(with ``single-4m``, the former pad, it was carried by the ground flow below ≈ 1.7 m)."""
-_MARKER_KEYS = frozenset({"marker_dictionary", "marker_id", "marker_size_m"})
 
 
 @dataclass
@@ -83,9 +76,7 @@ def make_camera_source(scenario: Scenario, settings: RenderSettings | None = Non
     mock_cam = mock_camera(section, scenario.source)
     cam = client_camera(section, scenario.source)
     rs = settings if settings is not None else render_settings_from_section(section, scenario.source)
-    own_render = scenario.camera.get("render", {})
-    sets_marker = settings is not None or (isinstance(own_render, dict) and bool(_MARKER_KEYS & set(own_render)))
-    default_name = None if sets_marker else DEFAULT_PAD_LAYOUT
+    default_name = None if settings is not None else default_pad_layout_name(scenario)
     scene = scene_for_scenario(scenario, None if default_name is None else mock_pad_layout(default_name))
     renderer = Renderer(mock_cam, scene, rs)
     cfg = config or EstimatorConfig()

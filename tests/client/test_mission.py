@@ -51,35 +51,35 @@ def test_that_an_unreadable_or_invalid_yaml_mission_is_refused(tmp_path):
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_that_a_mission_takes_off_flies_to_the_start_and_lands_visually_twice(tmp_path):
-    # Ground start under fig1-v1-x-5-h7's start (5 m south of the pad): take off, go up to 7 m, land on the
-    # pad, take off again, fly 6 m past the pad, land on it again from there.
-    mission = parse_mission({"name": "twice", "steps": [
-        "arm", {"takeoff": {"altitude_m": 7.0}}, {"land": {"pad": 1}}, {"wait": {"seconds": 1.0}},
-        "arm", {"takeoff": {"altitude_m": 6.0}}, {"goto": {"north_m": 11.0, "east_m": 0.0, "up_m": 6.0}},
-        {"land": {"pad": 1}}]}, "twice")
+def test_that_a_mission_lands_visually_on_pad_1_then_on_pad_2(tmp_path):
+    # configs/missions/two-pads.yaml on its world: ground start, arm, take off, visual landing on pad 1,
+    # take off again, fly to 5 m short of pad 2, visual landing on pad 2; both judged by the mock's truth.
+    mission = load_mission(REPO / "configs" / "missions" / "two-pads.yaml")
     cfg = load_client_config()
 
     async def run():
         frames = UdpFrameSource("127.0.0.1", 0)
         await frames.start()
         try:
-            mock = MockProcess(REPO / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml", frames.local_port,
+            mock = MockProcess(REPO / "configs" / "missions" / "two-pads-world.yaml", frames.local_port,
                                tmp_path / "report.json", spawn="ground")
             async with mock:
                 link = await Link.connect(f"udpout://127.0.0.1:{mock.port}", 10.0)
                 try:
                     await link.wait_for(lambda t: t.attitude is not None and t.health_ok, 10.0, "healthy")
-                    rep = await run_mission(link, frames, cfg, mission)
+                    rep = await run_mission(link, frames, cfg, mission, log_dir=tmp_path)
                 finally:
                     await link.close()
             return rep, mock.results()
         finally:
             frames.close()
 
-    rep, truth = asyncio.run(asyncio.wait_for(run(), 240.0))
+    rep, truth = asyncio.run(asyncio.wait_for(run(), 300.0))
     assert rep.ok, rep
+    assert [r.pad for r in rep.landings] == [1, 2]
     landed = [r for r in truth if r["landed"] and r["time_s"] > 1.0]  # hops after a thrust cut are short
     assert len(landed) == 2, truth
-    for r in landed:
+    for r, pad in zip(landed, (1, 2), strict=True):
+        assert r["extra"]["pad"] == pad, r  # the mock judges each touchdown from the nearest pad
         assert r["touchdown_error_m"] < 0.10 and abs(r["touchdown_vertical_speed_m_s"]) < 0.3, r
+    assert (tmp_path / "landing-2-pad-2.csv").exists()
