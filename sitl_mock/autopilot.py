@@ -932,12 +932,8 @@ class Autopilot:
             tko = self.params.get("MPC_TKO_SPEED")
             target = PosTarget(position_ned_m=self._takeoff_target, yaw_rad=self._hold_yaw,
                                max_speed_up_m_s=tko)
-            if abs(v.position_ned_m[2] - self._takeoff_target[2]) < TAKEOFF_ACCEPT_M:
-                # Reached (at once when the target was not above the vehicle): PX4's navigator reports the
-                # mode complete and commander switches to Hold; a vehicle still on the ground idles there.
-                self._hold_target = self._takeoff_target
-                self._hold_speed_m_s = None
-                self._set_mode(FlightMode.HOLD, "takeoff complete", user=True)
+            if self._takeoff_reached(v):
+                self._complete_takeoff()
                 if stage is LandStage.LANDED:
                     return self._idle(yaw)
             return self._run_pos(v, target, dt_s, allow_idle=False)
@@ -960,6 +956,17 @@ class Autopilot:
                                velocity_ned_m_s=(None, None, t.velocity), acceleration_ned_m_s2=(0.0, 0.0, 0.0),
                                yaw_rad=self._hold_yaw, max_speed_xy_m_s=speed)
         return self._run_pos(v, target, dt_s, allow_idle=False)
+
+    def _takeoff_reached(self, v: VehicleState) -> bool:
+        """Takeoff is complete within TAKEOFF_ACCEPT_M of its target height — at once, on the ground too, when
+        the target was clamped to the vehicle's height (PX4's navigator then reports the mode complete)."""
+        return abs(v.position_ned_m[2] - self._takeoff_target[2]) < TAKEOFF_ACCEPT_M
+
+    def _complete_takeoff(self) -> None:
+        """PX4's commander switches to Hold at the takeoff target when the navigator reports Takeoff done."""
+        self._hold_target = self._takeoff_target
+        self._hold_speed_m_s = None
+        self._set_mode(FlightMode.HOLD, "takeoff complete", user=True)
 
     def _idle(self, yaw: float) -> VehicleCommand:
         """Armed on the ground, not asked to climb: motors at idle (zero thrust)."""
@@ -1026,6 +1033,12 @@ class Autopilot:
                                          g("MPC_Z_VEL_P_ACC"), self.config.vehicle.gravity_m_s2)
         armed_s = (self._now_us - (self._armed_us if self._armed_us is not None else self._now_us)) / 1e6
         yaw = self._hold_yaw if self._hold_yaw is not None else euler_from_quat(v.attitude_q)[2]
+        if self._takeoff_reached(v) and self._detector.stage is LandStage.LANDED:
+            # The target was clamped to the landed vehicle ("Already higher than takeoff altitude"): complete
+            # at once, before any spool-up or ramp, and the vehicle idles on the ground in Hold.
+            self._complete_takeoff()
+            self._ztraj = None
+            return self._idle(yaw)
         if v.on_ground and armed_s < tp.spoolup_s:
             self._pc = PosControlState((0.0, 0.0, 0.0), yaw)
             self._climb_rate_control = True
@@ -1049,10 +1062,8 @@ class Autopilot:
         t = self._ztraj
         if v.on_ground:  # no integrator windup before liftoff (PX4 resets it until the ramp lifts the vehicle)
             self._pc = PosControlState((0.0, 0.0, 0.0), yaw)
-        if abs(v.position_ned_m[2] - tgt[2]) < TAKEOFF_ACCEPT_M and not v.on_ground:
-            self._hold_target = tgt
-            self._hold_speed_m_s = None
-            self._set_mode(FlightMode.HOLD, "takeoff complete", user=True)
+        if self._takeoff_reached(v):
+            self._complete_takeoff()
             self._profile_mode = FlightMode.TAKEOFF  # so the Hold that follows keeps the trajectory
         target = PosTarget(position_ned_m=(tgt[0], tgt[1], t.position), velocity_ned_m_s=(None, None, t.velocity),
                            yaw_rad=self._hold_yaw, max_speed_up_m_s=up)

@@ -1,7 +1,10 @@
 """The camera side-car against our mock over loopback UDP (ports from the OS, bounded waits, all stopped).
 
-The mock is held to the fallback path (ATTITUDE_QUATERNION + LOCAL_POSITION_NED): its SET_MESSAGE_INTERVAL for
-HIL_STATE_QUATERNION is dropped on the way in, so these tests keep testing that path once the mock offers HIL.
+The mock offers HIL_STATE_QUATERNION on request, as PX4 SIH does, and the side-car takes the state from it (the
+true state at either fidelity). The fallback-path tests (ATTITUDE_QUATERNION + LOCAL_POSITION_NED) drop the
+side-car's SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION on the way in and run the mock at fidelity ``ideal``:
+at ``px4`` LOCAL_POSITION_NED is the estimate, carrying the estimator's error as PX4's does, so the fallback
+path then films (and judges) the estimate, not the true state these tests compare with.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from sitl_mock.mavlink_io import Codec, InCommand
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
 from sitl_mock.sidecar import CameraSidecar
-from sitl_mock.telemetry import MSG_IDS, OutMsg
+from sitl_mock.telemetry import OutMsg
 from sitl_mock.truth import predict
 
 pytestmark = pytest.mark.integration
@@ -64,7 +67,7 @@ def test_that_the_fallback_path_films_the_mock_on_its_boot_clock(tmp_path: Path)
         source = UdpFrameSource("127.0.0.1", 0)
         await source.start()
         try:
-            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air") as mock:
+            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air", fidelity="ideal") as mock:
                 mock.input_filter = no_hil
                 async with CameraSidecar(sc, f"udpout://127.0.0.1:{mock.port}",
                                          ("127.0.0.1", source.local_port)) as car:
@@ -90,17 +93,18 @@ def test_that_the_fallback_path_films_the_mock_on_its_boot_clock(tmp_path: Path)
     asyncio.run(run())
 
 
-@pytest.mark.skipif("HIL_STATE_QUATERNION" not in MSG_IDS, reason="the mock does not offer HIL_STATE_QUATERNION yet")
 def test_that_the_hil_path_rebuilds_the_mocks_true_state():
     async def run():
         sc = scenario()
         source = UdpFrameSource("127.0.0.1", 0)
         await source.start()
         try:
-            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air") as mock, \
+            # At fidelity px4 (LOCAL_POSITION_NED carries the estimator's error): the state is still the truth.
+            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air", fidelity="px4") as mock, \
                     CameraSidecar(sc, f"udpout://127.0.0.1:{mock.port}", ("127.0.0.1", source.local_port)) as car:
                 await frames_for(source, 1.0)
                 assert car.reconstructor.source == "hil"
+                assert car.reconstructor.stats.states_hil > 0
                 assert car.latest is not None
                 assert car.latest.position_ned_m == pytest.approx(mock.state.position_ned_m, abs=0.02)
                 assert car.latest.time_s == pytest.approx(mock.time_us * 1e-6, abs=0.2)
@@ -109,7 +113,10 @@ def test_that_the_hil_path_rebuilds_the_mocks_true_state():
     asyncio.run(run())
 
 
-def test_that_a_landing_on_the_mock_is_judged_like_the_mock_judges_it(tmp_path: Path):
+@pytest.mark.parametrize(("fidelity", "path"), [("px4", "hil"), ("ideal", "local")])
+def test_that_a_landing_on_the_mock_is_judged_like_the_mock_judges_it(tmp_path: Path, fidelity: str, path: str):
+    """On HIL_STATE_QUATERNION (as on PX4) at fidelity px4; on the fallback path at ideal, where the mock's
+    LOCAL_POSITION_NED is the truth."""
     report = tmp_path / "report.json"
 
     async def run():
@@ -117,8 +124,9 @@ def test_that_a_landing_on_the_mock_is_judged_like_the_mock_judges_it(tmp_path: 
         source = UdpFrameSource("127.0.0.1", 0)
         await source.start()
         try:
-            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air") as mock:
-                mock.input_filter = no_hil
+            async with MockRuntime(sc, links=["udpin://127.0.0.1:0"], spawn="air", fidelity=fidelity) as mock:
+                if path == "local":
+                    mock.input_filter = no_hil
                 async with CameraSidecar(sc, f"udpout://127.0.0.1:{mock.port}", ("127.0.0.1", source.local_port),
                                          report_path=report) as car:
                     assert await source.read(FRAME_TIMEOUT_S) is not None
@@ -127,6 +135,7 @@ def test_that_a_landing_on_the_mock_is_judged_like_the_mock_judges_it(tmp_path: 
                     deadline = time.monotonic() + 5.0
                     while not car.results and time.monotonic() < deadline:
                         await asyncio.sleep(0.05)
+                    assert car.reconstructor.source == path
                     return mock.results[0], list(car.results)
         finally:
             source.close()
