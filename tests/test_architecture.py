@@ -53,7 +53,9 @@ def test_that_the_pure_core_has_no_sockets_or_clocks():
             "sitl_mock/vehicle.py", "sitl_mock/world.py", "sitl_mock/geometry.py", "sitl_mock/result.py",
             "sitl_mock/autopilot.py", "sitl_mock/setpoints.py", "sitl_mock/land_detector.py",
             "sitl_mock/poscontrol.py", "sitl_mock/px4_params.py", "sitl_mock/telemetry.py", "sitl_mock/geodesy.py",
-            "sitl_mock/render.py", "sitl_mock/camera_model.py", "sitl_mock/truth.py"]
+            "sitl_mock/render.py", "sitl_mock/camera_model.py", "sitl_mock/truth.py",
+            "sitl_mock/auto_profiles.py", "sitl_mock/estimator_model.py", "sitl_mock/fidelity.py",
+            "sitl_mock/mission.py", "sitl_mock/ftp.py"]
     pure += [p.relative_to(REPO).as_posix() for p in sorted((REPO / "offboard" / "vision").glob("*.py"))]
     for m in pure:
         names = top(imports(REPO / m))

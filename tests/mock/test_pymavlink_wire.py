@@ -220,6 +220,7 @@ async def services() -> None:
             assert (await gcs.command_long(512, 148)).result == 0
             ver = await gcs.wait_for("AUTOPILOT_VERSION")
             assert ver.capabilities & mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            assert ver.capabilities & mavutil.mavlink.MAV_PROTOCOL_CAPABILITY_FTP  # PX4 sets it; the mock answers FTP
             # COMMAND_INT DO_REPOSITION (what MAVSDK's goto_location sends): fly 3 m north, stay at 10 m AMSL+.
             lat, lon, alt = mock.config.origin.to_global((3.0, 0.0, -10.0))
             t = time.monotonic()
