@@ -63,7 +63,8 @@ def test_that_fidelity_ideal_keeps_the_exact_old_behaviour():
     last = h.local()[-1][1]
     assert last.z == pytest.approx(st.position_ned_m[2] - h.rt.home_ned_m[2], abs=2e-3)  # the truth (a tick ago)
     # STATUSTEXT and MISSION_CURRENT (the mission protocol's 1 Hz status, sent at both fidelities) are not streams.
-    assert {m.get_type() for _, m in h.received} <= set(h.rt.config.ideal_telemetry_rates_hz) | {"STATUSTEXT", "MISSION_CURRENT"}
+    not_streams = {"STATUSTEXT", "MISSION_CURRENT"}
+    assert {m.get_type() for _, m in h.received} <= set(h.rt.config.ideal_telemetry_rates_hz) | not_streams
     land = TOOL.land_profile(Fidelity.IDEAL, 1)
     assert land["land_speed_crawl_m_s"] == pytest.approx(0.7, abs=0.05)  # no crawl: MPC_LAND_SPEED to the end
     tko = TOOL.takeoff_profile(Fidelity.IDEAL, 1)
