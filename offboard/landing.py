@@ -261,9 +261,10 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
         watchdog.start()
         mode_deadline = clock() + t.mode_confirm_s
         last_status = 0.0
-        frame: Frame | None = first
+        # The precondition frame waited through the parameter reads and the pre-stream: start on a fresh one.
+        frame: Frame | None = await _next_frame(frames, t.frames_s, watchdog)
         while True:
-            watchdog.kick()
+            watchdog.kick("the checks of a frame")
             if frame is None:
                 raise _StopError(Outcome.STALE, f"no camera frame for {t.frames_s:g} s")
             now = clock()
@@ -286,6 +287,7 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
             # 4. One frame through the pipeline.
             frame_time = frame.timestamp_s if autopilot_stamped else clock_map.to_autopilot(frame.arrival_s)
             if frame_time is not None:
+                watchdog.kick("the pipeline")
                 tick = pipeline.on_frame(frame.pixels, frame_time)
                 stream.set(tick.setpoint, frame.arrival_s)
                 handed = clock()
@@ -293,6 +295,7 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
                 latency_ms = (handed - frame.arrival_s) * 1e3 if math.isfinite(frame.arrival_s) else math.nan
                 ap_now = clock_map.to_autopilot(handed)
                 age_ms = (ap_now - frame_time) * 1e3 if ap_now is not None else math.nan
+                watchdog.kick("the log and the status")
                 info = TickInfo(time.time(), tel.flight_mode, latency_ms, age_ms)
                 if flight_log is not None:
                     flight_log.write(tick_record(tick, info.wall_time_s, latency_ms, age_ms, hover))
@@ -311,7 +314,7 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
         # 5. Thrust is cut: wait for the autopilot's land detector to disarm.
         deadline = clock() + t.disarm_s
         while tel.armed is not False:
-            watchdog.kick()
+            watchdog.kick("waiting for the disarm")
             if st.takeover_mode is not None and tel.armed is not False and tel.flight_mode not in ("LAND", "OFFBOARD"):
                 raise _StopError(Outcome.TAKEOVER, f"flight mode changed to {st.takeover_mode} after the thrust cut")
             if clock() > deadline:
@@ -356,7 +359,7 @@ async def _next_frame(frames: FrameSource, timeout_s: float, watchdog: Watchdog)
     is alive (the frame timeout handles a stalled camera); only a loop that cannot run lets the watchdog fire."""
     deadline = time.monotonic() + timeout_s
     while True:
-        watchdog.kick()
+        watchdog.kick("waiting for a frame")
         left = deadline - time.monotonic()
         if left <= 0.0:
             return None

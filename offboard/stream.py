@@ -174,12 +174,14 @@ class Watchdog:
         self.fired_reason: str | None = None
         self.fired_at_s: float | None = None
         self._last_kick = clock()
+        self._last_where = "start"
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def kick(self) -> None:
-        """The control loop is alive."""
+    def kick(self, where: str = "") -> None:
+        """The control loop is alive; ``where`` (what it is about to do) goes into the reason if it stalls."""
         self._last_kick = self.clock()
+        self._last_where = where
 
     def start(self) -> None:
         """Start watching (counts from now)."""
@@ -203,7 +205,8 @@ class Watchdog:
         while not self._stop.wait(self.period_s):
             silent = self.clock() - self._last_kick
             if silent > self.timeout_s:
-                self.fired_reason = f"control loop silent for {silent:.2f} s (watchdog timeout {self.timeout_s:g} s)"
+                self.fired_reason = (f"control loop silent for {silent:.2f} s (watchdog timeout {self.timeout_s:g} s)"
+                                     + (f", last alive before {self._last_where}" if self._last_where else ""))
                 self.fired_at_s = self.clock()
                 log.error("watchdog: %s: leaving offboard", self.fired_reason)
                 try:
