@@ -56,6 +56,7 @@ PRESTREAM_S = 0.3  # level hover setpoints streamed before OFFBOARD is asked for
 STATUS_PERIOD_S = 0.5
 DISARM_POLL_S = 0.05
 FRAME_WAIT_SLICE_S = 0.05  # the watchdog is kicked at least this often while waiting for a frame
+HANG_MARGIN_S = 10.0  # beyond timeouts.landing_s + disarm_s the whole landing is cut short (a net, not a plan)
 
 
 class Outcome(StrEnum):
@@ -253,75 +254,76 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
     # 3. Pre-stream, OFFBOARD, confirmation by the heartbeat.
     failsafe_note = ""
     try:
-        stream.set(level_setpoint(yaw_deg, seed))
-        stream.start()
-        await asyncio.sleep(PRESTREAM_S)
-        st.offboard_asked = True
-        await link.start_offboard()
-        watchdog.start()
-        mode_deadline = clock() + t.mode_confirm_s
-        last_status = 0.0
-        # The precondition frame waited through the parameter reads and the pre-stream: start on a fresh one.
-        frame: Frame | None = await _next_frame(frames, t.frames_s, watchdog)
-        while True:
-            watchdog.kick("the checks of a frame")
-            if frame is None:
-                raise _StopError(Outcome.STALE, f"no camera frame for {t.frames_s:g} s")
-            now = clock()
-            if watchdog.fired:
-                raise _StopError(Outcome.WATCHDOG, watchdog.fired_reason or "watchdog")
-            if st.takeover_mode is not None:
-                raise _StopError(Outcome.TAKEOVER, f"flight mode changed to {st.takeover_mode} by someone else")
-            if not st.offboard_confirmed:
-                if tel.flight_mode == "OFFBOARD":
-                    st.offboard_confirmed = True
-                    log.info("OFFBOARD confirmed by the heartbeat %.2f s after the request",
-                             t.mode_confirm_s - (mode_deadline - now))
-                elif now > mode_deadline:
-                    raise _StopError(Outcome.REFUSED, f"OFFBOARD not confirmed by the heartbeat within "
-                                                 f"{t.mode_confirm_s:g} s (mode {tel.flight_mode})")
-            if tel.age_s("attitude", now) > t.telemetry_s:
-                raise _StopError(Outcome.STALE, f"no attitude telemetry for {tel.age_s('attitude', now):.2f} s")
-            if now - started > t.landing_s:
-                raise _StopError(Outcome.GAVE_UP, f"not landed within {t.landing_s:g} s")
-            # 4. One frame through the pipeline.
-            frame_time = frame.timestamp_s if autopilot_stamped else clock_map.to_autopilot(frame.arrival_s)
-            if frame_time is not None:
-                watchdog.kick("the pipeline")
-                tick = pipeline.on_frame(frame.pixels, frame_time)
-                stream.set(tick.setpoint, frame.arrival_s)
-                handed = clock()
-                st.frames += 1
-                latency_ms = (handed - frame.arrival_s) * 1e3 if math.isfinite(frame.arrival_s) else math.nan
-                ap_now = clock_map.to_autopilot(handed)
-                age_ms = (ap_now - frame_time) * 1e3 if ap_now is not None else math.nan
-                watchdog.kick("the log and the status")
-                info = TickInfo(time.time(), tel.flight_mode, latency_ms, age_ms)
-                if flight_log is not None:
-                    flight_log.write(tick_record(tick, info.wall_time_s, latency_ms, age_ms, hover))
-                if on_tick is not None:
-                    on_tick(tick, info)
-                _watch_target(st, tick, t.acquire_s, t.lost_s)
-                if block_hook is not None:
-                    block_hook(tick)
-                if status is not None and handed - last_status >= STATUS_PERIOD_S:
-                    last_status = handed
-                    status(_status_line(tel.flight_mode, tick, st.frames / max(1e-9, handed - started),
-                                        tel.age_s("attitude", handed)))
-                if tick.phase is Phase.LANDED:
-                    break
-            frame = await _next_frame(frames, t.frames_s, watchdog)
-        # 5. Thrust is cut: wait for the autopilot's land detector to disarm.
-        deadline = clock() + t.disarm_s
-        while tel.armed is not False:
-            watchdog.kick("waiting for the disarm")
-            if st.takeover_mode is not None and tel.armed is not False and tel.flight_mode not in ("LAND", "OFFBOARD"):
-                raise _StopError(Outcome.TAKEOVER, f"flight mode changed to {st.takeover_mode} after the thrust cut")
-            if clock() > deadline:
-                raise _StopError(Outcome.GAVE_UP, f"still armed {t.disarm_s:g} s after the thrust cut")
-            await asyncio.sleep(DISARM_POLL_S)
-        await stream.stop()
-        return report(Outcome.LANDED, "touched down and disarmed", stream, pipeline, seed)
+        async with asyncio.timeout(t.landing_s + t.disarm_s + HANG_MARGIN_S):
+            stream.set(level_setpoint(yaw_deg, seed))
+            stream.start()
+            await asyncio.sleep(PRESTREAM_S)
+            st.offboard_asked = True
+            await link.start_offboard()
+            watchdog.start()
+            mode_deadline = clock() + t.mode_confirm_s
+            last_status = 0.0
+            # The precondition frame waited through the parameter reads and the pre-stream: start on a fresh one.
+            frame: Frame | None = await _next_frame(frames, t.frames_s, watchdog)
+            while True:
+                watchdog.kick("the checks of a frame")
+                if frame is None:
+                    raise _StopError(Outcome.STALE, f"no camera frame for {t.frames_s:g} s")
+                now = clock()
+                if watchdog.fired:
+                    raise _StopError(Outcome.WATCHDOG, watchdog.fired_reason or "watchdog")
+                if st.takeover_mode is not None:
+                    raise _StopError(Outcome.TAKEOVER, f"flight mode changed to {st.takeover_mode} by someone else")
+                if not st.offboard_confirmed:
+                    if tel.flight_mode == "OFFBOARD":
+                        st.offboard_confirmed = True
+                        log.info("OFFBOARD confirmed by the heartbeat %.2f s after the request",
+                                 t.mode_confirm_s - (mode_deadline - now))
+                    elif now > mode_deadline:
+                        raise _StopError(Outcome.REFUSED, f"OFFBOARD not confirmed by the heartbeat within "
+                                                     f"{t.mode_confirm_s:g} s (mode {tel.flight_mode})")
+                if tel.age_s("attitude", now) > t.telemetry_s:
+                    raise _StopError(Outcome.STALE, f"no attitude telemetry for {tel.age_s('attitude', now):.2f} s")
+                if now - started > t.landing_s:
+                    raise _StopError(Outcome.GAVE_UP, f"not landed within {t.landing_s:g} s")
+                # 4. One frame through the pipeline.
+                frame_time = frame.timestamp_s if autopilot_stamped else clock_map.to_autopilot(frame.arrival_s)
+                if frame_time is not None:
+                    watchdog.kick("the pipeline")
+                    tick = pipeline.on_frame(frame.pixels, frame_time)
+                    stream.set(tick.setpoint, frame.arrival_s)
+                    handed = clock()
+                    st.frames += 1
+                    latency_ms = (handed - frame.arrival_s) * 1e3 if math.isfinite(frame.arrival_s) else math.nan
+                    ap_now = clock_map.to_autopilot(handed)
+                    age_ms = (ap_now - frame_time) * 1e3 if ap_now is not None else math.nan
+                    watchdog.kick("the log and the status")
+                    info = TickInfo(time.time(), tel.flight_mode, latency_ms, age_ms)
+                    if flight_log is not None:
+                        flight_log.write(tick_record(tick, info.wall_time_s, latency_ms, age_ms, hover))
+                    if on_tick is not None:
+                        on_tick(tick, info)
+                    _watch_target(st, tick, t.acquire_s, t.lost_s)
+                    if block_hook is not None:
+                        block_hook(tick)
+                    if status is not None and handed - last_status >= STATUS_PERIOD_S:
+                        last_status = handed
+                        status(_status_line(tel.flight_mode, tick, st.frames / max(1e-9, handed - started),
+                                            tel.age_s("attitude", handed)))
+                    if tick.phase is Phase.LANDED:
+                        break
+                frame = await _next_frame(frames, t.frames_s, watchdog)
+            # 5. Thrust is cut: wait for the autopilot's land detector to disarm.
+            deadline = clock() + t.disarm_s
+            while tel.armed is not False:
+                watchdog.kick("waiting for the disarm")
+                if st.takeover_mode is not None:
+                    raise _StopError(Outcome.TAKEOVER, f"mode changed to {st.takeover_mode} after the thrust cut")
+                if clock() > deadline:
+                    raise _StopError(Outcome.GAVE_UP, f"still armed {t.disarm_s:g} s after the thrust cut")
+                await asyncio.sleep(DISARM_POLL_S)
+            await stream.stop()
+            return report(Outcome.LANDED, "touched down and disarmed", stream, pipeline, seed)
     except _StopError as stop:
         await stream.stop()
         watchdog.stop()
@@ -338,6 +340,14 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
         watchdog.stop()
         failsafe_note = await _failsafe(link, fail) if st.offboard_asked else ""
         return report(Outcome.ERROR, f"link: {exc}", stream, pipeline, seed, failsafe_note)
+    except TimeoutError:
+        # Every wait inside is bounded; this is the net under them: an await that never returned.
+        await stream.stop()
+        watchdog.stop()
+        failsafe_note = await _failsafe(link, fail)
+        limit = t.landing_s + t.disarm_s + HANG_MARGIN_S
+        return report(Outcome.ERROR, f"the landing task made no progress within {limit:g} s", stream, pipeline,
+                      seed, failsafe_note)
     except asyncio.CancelledError:
         await stream.stop()
         watchdog.stop()
