@@ -32,6 +32,7 @@ from offboard.sim.sweep import run_sweep
 from sitl_mock.scenario import scenario_files
 
 REPO = Path(__file__).resolve().parents[1]
+FLIGHT_TIMEOUT_S = 300.0  # one live flight, start to stop of the mock
 
 
 def _fmt(x: Any, spec: str = ".3f") -> str:
@@ -43,7 +44,8 @@ async def _live(paths: list[Path], speed: float) -> list[dict[str, Any]]:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, path in enumerate(paths):
-            r = await fly_against_mock(cfg, path, Path(tmp) / f"r{i}.json", None, speed=speed)
+            r = await asyncio.wait_for(fly_against_mock(cfg, path, Path(tmp) / f"r{i}.json", None, speed=speed),
+                                       FLIGHT_TIMEOUT_S)
             t = r.touchdown or {}
             rows.append({"scenario": path.stem, "ok": r.ok, "outcome": r.landing.outcome.value,
                          "detail": r.landing.detail, "error_m": t.get("touchdown_error_m"),
