@@ -71,16 +71,17 @@ class TouchdownConfig:
     is below ``max_w_z_1_s`` (the vehicle no longer comes down, whatever its height); the law commands at
     least ``min_command_down_m_s2`` downward; and the IMU's vertical acceleration is, either way, below
     ``max_accel_ratio`` times that command (the ground holds the vehicle still). A free-flying vehicle follows
-    a downward command within the motor lag, so the last two together are the ground's signature. When the
-    bearing is not measured in the frame (dead-reckoned or held: near the ground its direction can be tens of
-    degrees off), the bearing test is dropped and the rest must hold for ``unmeasured_contact_time_s``. While
+    a downward command within the motor lag, so the last two together are the ground's signature. Held for
+    ``slow_contact_time_s``, they are taken as contact without the bearing test: the bearing may be
+    dead-reckoned (near the ground its direction can be tens of degrees off) or rightly measured beside the
+    vehicle (a touchdown 12 cm from the centre sees it 39° off at gear height). While
     the evidence holds at all (``suspected``), the hover-thrust estimator does not learn: on the ground the
     IMU shows no acceleration whatever the thrust, and learning there would drive the estimate down.
     """
 
     enabled: bool = True
     contact_time_s: float = 0.3
-    unmeasured_contact_time_s: float = 1.0  # the same evidence, with a dead-reckoned bearing, for this long
+    slow_contact_time_s: float = 1.0  # the same evidence without the bearing test, for this long
     max_bearing_tilt_deg: float = 25.0
     max_w_z_1_s: float = 0.15
     min_command_down_m_s2: float = 0.5
@@ -91,7 +92,7 @@ class TouchdownConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad threshold."""
-        for name in ("contact_time_s", "unmeasured_contact_time_s", "max_w_z_1_s", "min_command_down_m_s2",
+        for name in ("contact_time_s", "slow_contact_time_s", "max_w_z_1_s", "min_command_down_m_s2",
                      "max_accel_ratio", "accel_filter_s", "cut_ramp_s", "fall_accel_m_s2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
@@ -112,11 +113,15 @@ class TouchdownDetector:
         """Forget a contact in progress."""
         self._since_s = None
 
+    @property
+    def suspected(self) -> bool:
+        """The stillness evidence holds now (contact not yet declared, or not declarable)."""
+        return self._since_s is not None
+
     def update(self, m: Measurements, out: LawOutput, accel_down_m_s2: float | None,
                bearing_measured: bool = True) -> bool:
-        """True once contact has held for ``contact_time_s`` — or, when the bearing is not measured this frame
-        (dead-reckoned or held: its direction may be off by tens of degrees near the ground), for
-        ``unmeasured_contact_time_s`` without the bearing test."""
+        """True once the stillness has held for ``contact_time_s`` with the pad measured below, or for
+        ``slow_contact_time_s`` whatever the bearing (``bearing_measured`` False: it is dead-reckoned)."""
         c = self.config
         w = m.w_ned_1_s
         cmd_down = out.accel_ned_m_s2[2]
@@ -132,10 +137,10 @@ class TouchdownDetector:
         if self._since_s is None:
             self._since_s = m.time_s
         held = m.time_s - self._since_s
-        if not bearing_measured:
-            return held >= c.unmeasured_contact_time_s
+        if held >= c.slow_contact_time_s:
+            return True  # still this long: the ground, wherever the pad is (a touchdown beside it, say)
         b = m.target_bearing_ned
-        below = b is not None and b[2] >= math.cos(math.radians(c.max_bearing_tilt_deg))
+        below = bearing_measured and b is not None and b[2] >= math.cos(math.radians(c.max_bearing_tilt_deg))
         return below and held >= c.contact_time_s
 
 
@@ -218,12 +223,13 @@ class Pipeline:
         if self.hover is not None and sp is not None and self.phase is Phase.FLY:
             # Vertical part of the thrust vector: the commanded thrust acts along the body's −z at the attitude
             # the vehicle has (this sample's), whose NED z component is R[2, 2] (positive up once negated).
-            # Fed in every FLY tick, a suspected contact included: a vehicle lighter than believed climbs
-            # against the law's downward command and looks like one (the detector's signature) until the
-            # estimate is right, which takes ~0.2 s of learning; a real contact ends in the cut, after which
-            # nothing is fed, and the estimate no longer matters.
+            # Not fed while the ground's stillness is suspected: on the ground the IMU shows no acceleration
+            # whatever the thrust, and learning there drives the estimate (and the thrust) down to its floor —
+            # measured live, on a touchdown 12 cm beside the pad centre, where the measured bearing (39° off)
+            # kept the contact from being declared. A vehicle lighter than believed, climbing against the
+            # law's downward command, is not still (|a| is large) and keeps learning.
             rz = float(r[2, 2])
-            self.hover.update(time_s, sp.thrust * rz, f_ned)
+            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=not self.touchdown.suspected)
 
     # -- the two halves ---------------------------------------------------------------------------------------
 

@@ -56,9 +56,8 @@ def test_the_pipeline_feeds_the_estimator_with_the_vertical_thrust_at_the_sample
     p = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
     p.add_imu(0.0, (0.0, 0.0, -G), (1.0, 0.0, 0.0, 0.0))
     assert est.fused == 0 and not est.skipped  # no setpoint yet: nothing to pair the sample with
-    # The pad 45° off the vertical: the touchdown detector cannot suspect contact (straight down it would, for a
-    # vehicle that does not follow a downward command — and the estimator would then not learn, see below).
-    tick = p.control(Measurements(0.0, (math.sqrt(0.5), 0.0, math.sqrt(0.5)), (0.0, 0.0, 0.0)))
+    # Coming down slowly (w_z 0.2 /s): not the ground's stillness, which would stop the learning (see below).
+    tick = p.control(Measurements(0.0, (math.sqrt(0.5), 0.0, math.sqrt(0.5)), (0.0, 0.0, 0.2)))
     thrust = tick.setpoint.thrust
     tilted = quat_from_euler(math.radians(20.0), 0.0, 0.0)
     # The vehicle tilted 20°, its thrust (at the true hover 0.6) exactly holding it: a_z = 0 only if

@@ -70,7 +70,7 @@ def test_that_no_contact_is_declared_without_the_imu_or_with_the_pad_off_to_the_
         assert p.control(Measurements(k / 50.0, DOWN, (0.0, 0.0, 0.0))).phase is Phase.FLY
     q = _pipeline()
     side = (math.sin(math.radians(40)), 0.0, math.cos(math.radians(40)))
-    for k in range(100):
+    for k in range(45):  # the quick contact needs the pad below; the slow one (1 s) would come later
         t = k / 50.0
         q.add_imu(t, (0.0, 0.0, -G), LEVEL_Q)
         assert q.control(Measurements(t, side, (0.0, 0.0, 0.0))).phase is Phase.FLY
@@ -109,9 +109,9 @@ def test_that_a_vehicle_climbing_against_a_downward_command_is_not_on_the_ground
         assert p.control(Measurements(t, DOWN, (0.0, 0.0, -0.05))).phase is Phase.FLY
 
 
-def test_that_contact_with_a_dead_reckoned_bearing_off_to_the_side_needs_a_longer_stillness():
-    # Near the ground the pad outgrows the view and the bearing is dead-reckoned, possibly tens of degrees off
-    # (measured 53° on PX4 SITL): the bearing test is dropped, the stillness must last 1 s.
+def test_that_contact_with_the_bearing_off_to_the_side_needs_a_longer_stillness():
+    # Near the ground the bearing may be dead-reckoned, tens of degrees off (measured 53° on PX4 SITL), or
+    # rightly measured beside a vehicle that touched down next to the centre: the stillness must last 1 s.
     from types import SimpleNamespace
 
     from offboard.vision.target import TargetSource
@@ -126,10 +126,12 @@ def test_that_contact_with_a_dead_reckoned_bearing_off_to_the_side_needs_a_longe
         phases.append(p.control(Measurements(t, side, (0.0, 0.0, 0.0)), diag).phase)
     assert Phase.CUT in phases
     assert 0.98 <= phases.index(Phase.CUT) / 50.0 <= 1.06
-    # measured off to the side: no contact (the pad is not below)
+    # measured off to the side: the quick (0.3 s) contact needs the pad below; the slow one does not
     q = _pipeline()
     detected = SimpleNamespace(target_source=TargetSource.DETECTED)
+    phases = []
     for k in range(100):
         t = k / 50.0
         q.add_imu(t, (0.0, 0.0, -G), LEVEL_Q)
-        assert q.control(Measurements(t, side, (0.0, 0.0, 0.0)), detected).phase is Phase.FLY
+        phases.append(q.control(Measurements(t, side, (0.0, 0.0, 0.0)), detected).phase)
+    assert 0.98 <= phases.index(Phase.CUT) / 50.0 <= 1.06
