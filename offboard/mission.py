@@ -46,7 +46,10 @@ from offboard.pipeline import HoverEstimator
 
 log = logging.getLogger(__name__)
 
-DEFAULT_TIMEOUTS_S = {"arm": 5.0, "disarm": 5.0, "takeoff": 40.0, "goto": 60.0, "land": 150.0,
+# A visual landing ends by itself within configs/client.yaml's timeouts (landing_s + disarm_s, 160 s by default):
+# its step's own default bound lies beyond that, so that the landing's outcome, not the step's timeout, says how
+# it ended.
+DEFAULT_TIMEOUTS_S = {"arm": 5.0, "disarm": 5.0, "takeoff": 40.0, "goto": 60.0, "land": 240.0,
                       "autopilot_land": 90.0, "hold": 5.0, "wait": 3600.0}
 GOTO_TOLERANCE_M = 0.5
 GOTO_SPEED_M_S = 0.3
@@ -207,7 +210,7 @@ async def run_mission(link: Link, frames: FrameSource, config: ClientConfig, mis
             await asyncio.wait_for(_run_step(link, frames, config, step, report, make_hover, status, log_dir),
                                    step.timeout_s)
         except TimeoutError as exc:
-            report.error = f"{mission.source}: {step}: {exc or f'not done within {step.timeout_s:g} s'}"
+            report.error = f"{mission.source}: {step}: {str(exc) or f'not done within {step.timeout_s:g} s'}"
         except (LinkError, MissionError) as exc:
             report.error = f"{mission.source}: {step}: {exc}"
         if report.error:

@@ -86,14 +86,17 @@ class TouchdownConfig:
     max_w_z_1_s: float = 0.15
     min_command_down_m_s2: float = 0.5
     max_accel_ratio: float = 0.3
-    accel_filter_s: float = 0.05  # low-pass time constant of the IMU's vertical acceleration
+    accel_filter_s: float = 0.05  # low-pass time constant of the IMU's vertical acceleration for the fall check
+    # ... and for the stillness test, longer: an IMU's noise on the ground (PX4 SIH's) must not break the
+    # stillness of a landed vehicle again and again (measured: no contact declared in 140 s on PX4 SITL).
+    still_filter_s: float = 0.25
     cut_ramp_s: float = 0.5  # thrust ramps from its last value to zero over this
     fall_accel_m_s2: float = 3.0  # during the cut, a downward acceleration beyond this means "in the air"
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad threshold."""
         for name in ("contact_time_s", "slow_contact_time_s", "max_w_z_1_s", "min_command_down_m_s2",
-                     "max_accel_ratio", "accel_filter_s", "cut_ramp_s", "fall_accel_m_s2"):
+                     "max_accel_ratio", "accel_filter_s", "still_filter_s", "cut_ramp_s", "fall_accel_m_s2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"touchdown.{name} must be a finite number > 0, got {v}")
@@ -190,7 +193,8 @@ class Pipeline:
         self.phase = Phase.FLY
         self.last_setpoint: AttitudeSetpoint | None = None
         self._cut_start: tuple[float, float] | None = None  # (time_s, thrust) when the cut began
-        self._accel_down: float | None = None  # filtered vertical acceleration, NED, m/s²
+        self._accel_down: float | None = None  # filtered vertical acceleration, NED, m/s² (fall check)
+        self._accel_down_slow: float | None = None  # the same, filtered longer (stillness test)
         self._accel_time_s: float | None = None
 
     # -- inputs ---------------------------------------------------------------------------------------------
@@ -213,12 +217,14 @@ class Pipeline:
         f = r @ np.asarray(accel_body_frd_m_s2, dtype=float)
         f_ned: Vec3 = (float(f[0]), float(f[1]), float(f[2]))
         a_down = f_ned[2] + self.config.gravity_m_s2
-        if self._accel_down is None or self._accel_time_s is None or time_s <= self._accel_time_s:
-            self._accel_down = a_down if self._accel_down is None else self._accel_down
-        else:
-            alpha = 1.0 - math.exp(-(time_s - self._accel_time_s) / self.config.touchdown.accel_filter_s)
-            self._accel_down += alpha * (a_down - self._accel_down)
-        self._accel_time_s = time_s
+        if self._accel_down is None or self._accel_down_slow is None or self._accel_time_s is None:
+            self._accel_down = self._accel_down_slow = a_down
+        elif time_s > self._accel_time_s:
+            dt = time_s - self._accel_time_s
+            td = self.config.touchdown
+            self._accel_down += (1.0 - math.exp(-dt / td.accel_filter_s)) * (a_down - self._accel_down)
+            self._accel_down_slow += (1.0 - math.exp(-dt / td.still_filter_s)) * (a_down - self._accel_down_slow)
+        self._accel_time_s = time_s if self._accel_time_s is None else max(self._accel_time_s, time_s)
         sp = self.last_setpoint
         if self.hover is not None and sp is not None and self.phase is Phase.FLY:
             # Vertical part of the thrust vector: the commanded thrust acts along the body's −z at the attitude
@@ -265,7 +271,7 @@ class Pipeline:
             hover = self.config.hover_thrust
         sp = acceleration_to_setpoint(out.accel_ned_m_s2, self.config.yaw_deg, limits)
         measured = diagnostics is None or diagnostics.target_source is TargetSource.DETECTED
-        if self.touchdown.update(m, out, self._accel_down, measured):
+        if self.touchdown.update(m, out, self._accel_down_slow, measured):
             self.phase = Phase.CUT
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)
