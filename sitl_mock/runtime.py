@@ -114,6 +114,11 @@ HEARTBEAT_WALL_PERIOD_S = 1.0  # longest wall-time gap between heartbeats (MAVSD
 HEARTBEAT_ON_CHANGE = False
 MISSION_CURRENT_PERIOD_S = 1.0  # PX4's mission manager repeats MISSION_CURRENT at 1 Hz (and sends it on change)
 MISSION_REACHED_REPEATS = 10  # ... and the last MISSION_ITEM_REACHED with it this many more times
+# Streams PX4 sends only when their content changes, whatever their configured rate: GPS_GLOBAL_ORIGIN goes out
+# when the EKF origin is set or moves (mavlink's GPS_GLOBAL_ORIGIN stream), in SITL once at boot, before any
+# client listens (tests/px4/test_px4_differential.py saw none in a whole flight). The mock's origin never
+# moves: at Fidelity.PX4 it sends these once, then on request only.
+ON_CHANGE_STREAMS = frozenset({"GPS_GLOBAL_ORIGIN"})
 MAV_CMD_MISSION_START = 300
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 UID = 0x4D4F434B  # "MOCK", AUTOPILOT_VERSION.uid
@@ -441,6 +446,8 @@ class MockRuntime:
         self._flush_events()
         for name in self.schedule.due(t_us):
             self._broadcast(self._build(name))
+            if name in ON_CHANGE_STREAMS and self.fidelity is Fidelity.PX4:
+                self.schedule.set_interval(MSG_IDS[name], -1.0)
         if t_us >= self._next_mission_current_us:
             self._next_mission_current_us = t_us + round(MISSION_CURRENT_PERIOD_S * 1e6)
             self._broadcast(self._mission_current())

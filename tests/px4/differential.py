@@ -14,8 +14,14 @@ the stream stops right after a heartbeat (so both sides are seen at the same hea
 offboard-loss failsafe lands the vehicle; the script waits for the auto-disarm.
 
 ``compare`` turns two traces into rows (name, PX4, mock, verdict): the same mode sequence, the same ACK
-results, timings and speeds within ``TOLERANCE`` (relative), the rates of ``KEY_MESSAGES`` within it, and
-every message type seen by either side (side by side, not judged).
+results, timings and speeds within ``TOLERANCE`` (relative; ``ROW_TOLERANCE`` where PX4's own spread over
+repeated runs is wider), the rates of ``KEY_MESSAGES`` within it, and every message type seen by either side
+(side by side, not judged). Differences measured and documented in docs/mock.md are ``KNOWN_DIFFERENCES``,
+held within ``KNOWN_TOLERANCE`` so that they cannot grow unnoticed. Figures that depend on the 1 Hz heartbeat's
+phase (a mode seen 0-1 s after it changed) are printed, not judged, except where the script fixes the phase
+(the stream stops half-way between two heartbeats). Vertical figures of the landing and the offboard climb
+come from HIL_STATE_QUATERNION (SIH's truth, requested at 50 Hz after the rate window), the takeoff's also
+from LOCAL_POSITION_NED (the estimate, which PX4's controller flies).
 """
 
 from __future__ import annotations
@@ -43,8 +49,14 @@ KNOWN_DIFFERENCES = {
     "takeoff: climb starts": "the mock's estimate leaves the ground 0.8 s before its truth (PX4's 0.3 s)",
     "takeoff: 95 %": "PX4 lifts off ~0.8 s later and climbs at 1.2 m/s, not 1.4, with a slow last 0.5 m",
     "takeoff (truth): 95 %": "as above",
+    "offboard (truth): climb": "PX4 climbs at 0.18 m/s at thrust 0.5 (hover ≈ 0.491), the mock at 0.25 (0.4873)",
 }
 KNOWN_TOLERANCE = 0.40
+# Rows where PX4's own spread over repeated runs (docs/mock.md, four runs) is wider than TOLERANCE: its range.
+ROW_TOLERANCE = {
+    "land: descent 0.25-0.5": 0.70,  # PX4 0.22-0.37 m/s (the crawl as its estimate sees the ground)
+    "land: touchdown -> ON_GROUND": 0.30,  # PX4 3.0-3.8 s
+}
 PARAMS: dict[str, float] = {"MIS_TAKEOFF_ALT": 5.0, "COM_OBL_RC_ACT": 4}
 KEY_MESSAGES = ("ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
                 "EXTENDED_SYS_STATE", "HEARTBEAT", "SYS_STATUS", "GPS_RAW_INT", "VFR_HUD")
@@ -382,7 +394,8 @@ class Row:
                 return False
             if math.isnan(self.px4) or math.isnan(self.mock):
                 return False
-            bound = TOLERANCE if self.kind == "rel" else KNOWN_TOLERANCE
+            bound = KNOWN_TOLERANCE if self.kind == "known" else next(
+                (v for k, v in ROW_TOLERANCE.items() if self.name.startswith(k)), TOLERANCE)
             return abs(self.mock - self.px4) <= bound * abs(self.px4)
         return True
 
@@ -512,7 +525,8 @@ def table(rows: list[Row]) -> str:
     """The side-by-side table, Markdown."""
     out = ["| item | PX4 SITL | mock (px4) | check |", "| --- | --- | --- | --- |"]
     for r in rows:
-        check = {"equal": "same", "rel": f"±{TOLERANCE:.0%}", "known": f"known, ±{KNOWN_TOLERANCE:.0%}",
+        rel = next((v for k, v in ROW_TOLERANCE.items() if r.name.startswith(k)), TOLERANCE)
+        check = {"equal": "same", "rel": f"±{rel:.0%}", "known": f"known, ±{KNOWN_TOLERANCE:.0%}",
                  "info": "-"}[r.kind]
         if r.kind != "info":
             check += " ok" if r.ok else " **DIFFERS**"
