@@ -17,7 +17,7 @@ offboard-loss failsafe lands the vehicle; the script waits for the auto-disarm.
 results, timings and speeds within ``TOLERANCE`` (relative; ``ROW_TOLERANCE`` where PX4's own spread over
 repeated runs is wider), the rates of ``KEY_MESSAGES`` within it, and every message type seen by either side
 (side by side, not judged). Differences measured and documented in docs/mock.md are ``KNOWN_DIFFERENCES``,
-held within ``KNOWN_TOLERANCE`` so that they cannot grow unnoticed. Figures that depend on the 1 Hz heartbeat's
+held within their own bound so that they cannot grow unnoticed. Figures that depend on the 1 Hz heartbeat's
 phase (a mode seen 0-1 s after it changed) are printed, not judged, except where the script fixes the phase
 (the stream stops half-way between two heartbeats). Vertical figures of the landing and the offboard climb
 come from HIL_STATE_QUATERNION (SIH's truth, requested at 50 Hz after the rate window), the takeoff's also
@@ -42,20 +42,22 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2
 
-TOLERANCE = 0.20  # PX4's own run-to-run spread on these figures is within this (docs/mock.md)
-# Differences measured and documented in docs/mock.md ("What it does not model"): judged with this wider
-# bound so that they cannot grow unnoticed. Name prefix -> why.
-KNOWN_DIFFERENCES = {
-    "takeoff: climb starts": "the mock's estimate leaves the ground 0.8 s before its truth (PX4's 0.3 s)",
-    "takeoff: 95 %": "PX4 lifts off ~0.8 s later and climbs at 1.2 m/s, not 1.4, with a slow last 0.5 m",
-    "takeoff (truth): 95 %": "as above",
-    "offboard (truth): climb": "PX4 climbs at 0.18 m/s at thrust 0.5 (hover ≈ 0.491), the mock at 0.25 (0.4873)",
+TOLERANCE = 0.20  # PX4's own run-to-run spread on most figures is within this (docs/mock.md, five runs)
+# Differences measured and documented in docs/mock.md ("What it does not model"), judged with a wider bound
+# so that they cannot grow unnoticed. Name prefix -> (what differs, bound).
+KNOWN_DIFFERENCES: dict[str, tuple[str, float]] = {
+    "takeoff: climb starts": ("the mock's estimate leaves the ground 0.8 s before its truth (PX4's 0.1-0.4 s)",
+                              0.40),
+    "takeoff: 95 %": ("PX4 lifts off ~0.7 s later, climbs at 1.2 m/s, not 1.4, and creeps over the last 0.5 m",
+                      0.40),
+    "takeoff (truth): 95 %": ("as above", 0.40),
+    "offboard (truth): climb": ("PX4 climbs 0.31-0.40 m (0.18 m/s at thrust 0.5), the mock 0.52 m (0.25 m/s)",
+                                1.0),
 }
-KNOWN_TOLERANCE = 0.40
-# Rows where PX4's own spread over repeated runs (docs/mock.md, four runs) is wider than TOLERANCE: its range.
+# Rows where PX4's own spread over repeated runs (docs/mock.md, five runs) is wider than TOLERANCE: its range.
 ROW_TOLERANCE = {
     "land: descent 0.25-0.5": 0.70,  # PX4 0.22-0.37 m/s (the crawl as its estimate sees the ground)
-    "land: touchdown -> ON_GROUND": 0.30,  # PX4 3.0-3.8 s
+    "land: touchdown -> ON_GROUND": 0.60,  # PX4 2.4-3.8 s
 }
 PARAMS: dict[str, float] = {"MIS_TAKEOFF_ALT": 5.0, "COM_OBL_RC_ACT": 4}
 KEY_MESSAGES = ("ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
@@ -375,10 +377,18 @@ def run_mock(seed: int = 1) -> Iterator[int]:
 
 
 # ---------------------------------------------------------------------- figures
+def tolerance(name: str) -> float:
+    """The relative bound of a judged row: a known difference's, PX4's own spread, or TOLERANCE."""
+    for prefix, (_, bound) in KNOWN_DIFFERENCES.items():
+        if name.startswith(prefix):
+            return bound
+    return next((v for k, v in ROW_TOLERANCE.items() if name.startswith(k)), TOLERANCE)
+
+
 @dataclass(frozen=True)
 class Row:
-    """One compared item: ``kind`` "equal" (must match), "rel" (within TOLERANCE), "known" (a documented
-    difference: within KNOWN_TOLERANCE), "info" (not judged)."""
+    """One compared item: ``kind`` "equal" (must match), "rel" (within ``tolerance(name)``), "known" (a
+    documented difference, within its bound), "info" (not judged)."""
 
     name: str
     px4: Any
@@ -394,8 +404,7 @@ class Row:
                 return False
             if math.isnan(self.px4) or math.isnan(self.mock):
                 return False
-            bound = KNOWN_TOLERANCE if self.kind == "known" else next(
-                (v for k, v in ROW_TOLERANCE.items() if self.name.startswith(k)), TOLERANCE)
+            bound = tolerance(self.name)
             return abs(self.mock - self.px4) <= bound * abs(self.px4)
         return True
 
@@ -525,9 +534,8 @@ def table(rows: list[Row]) -> str:
     """The side-by-side table, Markdown."""
     out = ["| item | PX4 SITL | mock (px4) | check |", "| --- | --- | --- | --- |"]
     for r in rows:
-        rel = next((v for k, v in ROW_TOLERANCE.items() if r.name.startswith(k)), TOLERANCE)
-        check = {"equal": "same", "rel": f"±{rel:.0%}", "known": f"known, ±{KNOWN_TOLERANCE:.0%}",
-                 "info": "-"}[r.kind]
+        check = {"equal": "same", "rel": f"±{tolerance(r.name):.0%}",
+                 "known": f"known, ±{tolerance(r.name):.0%}", "info": "-"}[r.kind]
         if r.kind != "info":
             check += " ok" if r.ok else " **DIFFERS**"
         out.append(f"| {r.name} | {_fmt(r.px4)} | {_fmt(r.mock)} | {check} |")
