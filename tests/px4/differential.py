@@ -10,8 +10,8 @@ The flight: 8 s on the ground counting messages by type; arm; NAV_TAKEOFF (to MI
 a 0.5 s burst of attitude setpoints, 2 s of silence, DO_SET_MODE Offboard (the stream is stale: PX4 ACKs it
 and stays in Hold); two requests PX4 refuses or ignores in the air (disarm; DO_SET_MODE Position without
 RC); attitude offboard, level at thrust 0.5 (about SIH's hover thrust) at 20 Hz, DO_SET_MODE Offboard, 3 s;
-the stream stops right after a heartbeat (so both sides are seen at the same heartbeat phase); the
-offboard-loss failsafe lands the vehicle; the script waits for the auto-disarm.
+the stream stops half-way between two heartbeats (so that both switches are seen at the same heartbeat);
+the offboard-loss failsafe lands the vehicle; the script waits for the auto-disarm. Every wait is bounded.
 
 ``compare`` turns two traces into rows (name, PX4, mock, verdict): the same mode sequence, the same ACK
 results, timings and speeds within ``TOLERANCE`` (relative; ``ROW_TOLERANCE`` where PX4's own spread over
@@ -313,7 +313,7 @@ def fly(endpoint: Endpoint, label: str) -> Trace:
         p.set_mode("position without RC", MAIN_POSCTL)
         p.pump(1.5)
         trace.events["mode after position"] = time.monotonic()
-        # Attitude offboard, then the stream stops just after a heartbeat.
+        # Attitude offboard for OFFBOARD_S from the request, then the stream stops.
         p.stream(1e9)
         p.pump(0.5)
         p.set_mode("offboard", MAIN_OFFBOARD)
