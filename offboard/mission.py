@@ -51,7 +51,9 @@ log = logging.getLogger(__name__)
 # it ended.
 DEFAULT_TIMEOUTS_S = {"arm": 5.0, "disarm": 5.0, "takeoff": 40.0, "goto": 60.0, "land": 240.0,
                       "autopilot_land": 90.0, "hold": 5.0, "wait": 3600.0}
-GOTO_TOLERANCE_M = 0.5
+# A goto is done when the autopilot's own estimate is this close and this slow: the estimate wanders by a few
+# decimetres in a hover (PX4 SITL: 0.3–0.45 m in 5 s), and PX4's own waypoint acceptance (NAV_ACC_RAD) is 2 m.
+GOTO_TOLERANCE_M = 1.0
 GOTO_SPEED_M_S = 0.3
 POLL_S = 0.05
 
