@@ -28,17 +28,21 @@ import argparse
 import json
 import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 DEFAULT_LAWS = ("product", "paper")
 DEMO_SCENARIO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml"
 
+T = TypeVar("T")
+
 if TYPE_CHECKING:
+    from offboard.camera_io import FrameSource
     from offboard.client_config import ClientConfig
     from offboard.landing import LandingReport
+    from offboard.link import Link
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -246,13 +250,42 @@ def _status_printer(quiet: bool) -> Callable[[str], None] | None:
     return show
 
 
+async def _on_link(prog: str, cfg: ClientConfig, frames: FrameSource, body: Callable[[Link], Awaitable[T]]
+                   ) -> T | None:
+    """Open the camera, connect to the autopilot, wait for its attitude and arming state, run ``body``; close
+    both whatever happens. None (after printing why) when the camera, the link or the autopilot fail."""
+    from offboard.camera_io import CameraSourceError
+    from offboard.link import Link, LinkError
+
+    try:
+        await frames.start()
+    except CameraSourceError as exc:
+        print(f"{prog}: camera {cfg.camera_url}: {exc}", file=sys.stderr)
+        return None
+    try:
+        link = await Link.connect(cfg.connect_url, cfg.timeouts.connect_s)
+    except LinkError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        frames.close()
+        return None
+    try:
+        await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
+                            "attitude and arming state")
+        return await body(link)
+    except LinkError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return None
+    finally:
+        await link.close()
+        frames.close()
+
+
 def _land(args: argparse.Namespace) -> int:
     import asyncio
 
     from offboard.camera_io import CameraSourceError, open_frame_source
     from offboard.config import ConfigError
     from offboard.landing import visual_landing
-    from offboard.link import Link, LinkError
 
     try:
         cfg = _client_config(args)
@@ -261,31 +294,11 @@ def _land(args: argparse.Namespace) -> int:
         print(f"offboard land: {exc}", file=sys.stderr)
         return 2
 
-    async def run() -> LandingReport | None:
-        try:
-            await frames.start()
-        except CameraSourceError as exc:
-            print(f"offboard land: camera {cfg.camera_url}: {exc}", file=sys.stderr)
-            return None
-        try:
-            link = await Link.connect(cfg.connect_url, cfg.timeouts.connect_s)
-        except LinkError as exc:
-            print(f"offboard land: {exc}", file=sys.stderr)
-            frames.close()
-            return None
-        try:
-            await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
-                                "attitude and arming state")
-            return await visual_landing(link, frames, cfg, args.pad, status=_status_printer(args.quiet),
-                                        log_path=args.log)
-        except LinkError as exc:
-            print(f"offboard land: {exc}", file=sys.stderr)
-            return None
-        finally:
-            await link.close()
-            frames.close()
+    async def body(link: Link) -> LandingReport:
+        return await visual_landing(link, frames, cfg, args.pad, status=_status_printer(args.quiet),
+                                    log_path=args.log)
 
-    rep = asyncio.run(run())
+    rep = asyncio.run(_on_link("offboard land", cfg, frames, body))
     if rep is None:
         return 2
     print()
@@ -298,7 +311,6 @@ def _mission(args: argparse.Namespace) -> int:
 
     from offboard.camera_io import CameraSourceError, open_frame_source
     from offboard.config import ConfigError
-    from offboard.link import Link, LinkError
     from offboard.mission import MissionError, MissionReport, load_mission, run_mission
 
     try:
@@ -315,31 +327,11 @@ def _mission(args: argparse.Namespace) -> int:
     if args.log_dir is not None:
         args.log_dir.mkdir(parents=True, exist_ok=True)
 
-    async def run() -> MissionReport | None:
-        try:
-            await frames.start()
-        except CameraSourceError as exc:
-            print(f"offboard mission: camera {cfg.camera_url}: {exc}", file=sys.stderr)
-            return None
-        try:
-            link = await Link.connect(cfg.connect_url, cfg.timeouts.connect_s)
-        except LinkError as exc:
-            print(f"offboard mission: {exc}", file=sys.stderr)
-            frames.close()
-            return None
-        try:
-            await link.wait_for(lambda t: t.attitude is not None and t.armed is not None, cfg.timeouts.connect_s,
-                                "attitude and arming state")
-            return await run_mission(link, frames, cfg, mission, status=_status_printer(args.quiet),
-                                     log_dir=args.log_dir)
-        except LinkError as exc:
-            print(f"offboard mission: {exc}", file=sys.stderr)
-            return None
-        finally:
-            await link.close()
-            frames.close()
+    async def body(link: Link) -> MissionReport:
+        return await run_mission(link, frames, cfg, mission, status=_status_printer(args.quiet),
+                                 log_dir=args.log_dir)
 
-    rep = asyncio.run(run())
+    rep = asyncio.run(_on_link("offboard mission", cfg, frames, body))
     if rep is None:
         return 2
     print()
