@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import math
 import random
@@ -84,6 +83,7 @@ from sitl_mock.mavlink_io import (
 from sitl_mock.mission import MissionProtocol, Reply
 from sitl_mock.mock_config import MockConfig, load_mock_config
 from sitl_mock.px4_params import ParamError, ParamStore, ParamType, spec
+from sitl_mock.report_file import write_results
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
 from sitl_mock.telemetry import (
@@ -499,14 +499,8 @@ class MockRuntime:
     def _write_report(self) -> None:
         if self._report_path is None:
             return
-        data = [r.to_json() for r in self.results]
-        tmp = self._report_path.with_suffix(self._report_path.suffix + ".tmp")
-        try:
-            tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-            tmp.replace(self._report_path)
-        except OSError as exc:  # a full disk must not stop the vehicle; say so and keep flying
+        if not write_results(self._report_path, self.results):
             self.stats.report_errors += 1
-            log.error("cannot write the report %s: %s", self._report_path, exc)
 
     # ----------------------------------------------------------------- sending
     def _snapshot(self, with_imu: bool, with_gps: bool = False) -> Snapshot:

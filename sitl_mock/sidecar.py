@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import math
 import time
@@ -35,6 +34,7 @@ from pathlib import Path
 
 from sitl_mock.camera_stream import CameraStreamer, FrameSchedule, camera_section, stream_renderer
 from sitl_mock.mavlink_io import Address, Codec, UdpLink, open_link, parse_link_url
+from sitl_mock.report_file import write_results
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
 from sitl_mock.telemetry import OutMsg
@@ -259,13 +259,7 @@ class CameraSidecar:
     def _write_report(self) -> None:
         if self._report_path is None:
             return
-        data = [r.to_json() for r in self.results]
-        tmp = self._report_path.with_suffix(self._report_path.suffix + ".tmp")
-        try:
-            tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-            tmp.replace(self._report_path)
-        except OSError as exc:  # a full disk must not stop the camera; say so and carry on
-            log.error("cannot write the report %s: %s", self._report_path, exc)
+        write_results(self._report_path, self.results)
 
     # ----------------------------------------------------------------- sending
     def _send(self, msg: OutMsg) -> None:
