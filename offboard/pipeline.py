@@ -189,6 +189,7 @@ class Pipeline:
         self.law = LandingLaw(config.law.gains)
         self.history = history if history is not None else AttitudeHistory()
         self.touchdown = TouchdownDetector(config.touchdown)
+        self._limits: tuple[float, ThrustLimits] | None = None
         self.limits(config.hover_thrust)  # refuses a hover thrust that does not fit the law's limits
         self.phase = Phase.FLY
         self.last_setpoint: AttitudeSetpoint | None = None
@@ -250,7 +251,14 @@ class Pipeline:
 
     def limits(self, hover_thrust: float) -> ThrustLimits:
         """The setpoint limits at a hover thrust (raises ValueError when it does not fit the law's)."""
-        return self.config.law.limits(hover_thrust, self.config.gravity_m_s2)
+        # The last limits built are kept: without a hover estimator they are the same every tick, and
+        # building and validating them was a tenth of the tick.
+        cached = self._limits
+        if cached is not None and cached[0] == hover_thrust:
+            return cached[1]
+        lim = self.config.law.limits(hover_thrust, self.config.gravity_m_s2)
+        self._limits = (hover_thrust, lim)
+        return lim
 
     def estimate(self, frame: NDArray[np.uint8], time_s: float) -> tuple[Measurements, Diagnostics]:
         """The estimator on one frame (needs ``estimator`` and the attitude history around ``time_s``)."""
