@@ -130,7 +130,87 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     """The attitude/thrust setpoint that produces (as nearly as the limits allow) a desired acceleration.
 
     ``accel_ned_m_s2`` excludes gravity (the law's a); ``yaw_deg`` is the heading to hold.
+
+    This runs every control tick of every flight, so it is ``acceleration_to_setpoint_reference`` (the
+    helpers: specific_force, attitude_from_body_z, euler_deg) with the helpers written out and the limits'
+    constants computed once per ``ThrustLimits``: the same floating-point operations in the same order
+    (tests/unit/test_setpoint.py checks the two bit for bit).
     """
+    a0, a1, a2 = accel_ned_m_s2
+    if not math.isfinite(a0 + a1 + a2 + yaw_deg):
+        # The sum is not finite for any NaN or ±inf, and (rarely) for finite values that overflow it.
+        return acceleration_to_setpoint_reference(accel_ned_m_s2, yaw_deg, limits)
+    k = _constants(limits)
+    g, f_min, f_max, f_max2, tan_tilt = k
+    # specific_force
+    fx, fy, fz = a0, a1, a2 - g
+    saturated = False
+    up = -fz
+    if up < f_min or up > f_max:
+        up = min(f_max, max(f_min, up))
+        saturated = True
+    horiz = math.hypot(fx, fy)
+    horiz_max = min(up * tan_tilt, math.sqrt(max(0.0, f_max2 - up**2)))
+    if horiz > horiz_max:
+        sc = horiz_max / horiz
+        fx, fy = fx * sc, fy * sc
+        saturated = True
+    fz = -up
+    mag = math.sqrt(fx * fx + fy * fy + fz * fz)
+    z0, z1, z2 = -fx / mag, -fy / mag, -fz / mag
+    # attitude_from_body_z
+    yaw_rad = math.radians(yaw_deg)
+    c0, c1 = -math.sin(yaw_rad), math.cos(yaw_rad)  # y_c = (c0, c1, 0)
+    x0, x1, x2 = c1 * z2 - 0.0 * z1, 0.0 * z0 - c0 * z2, c0 * z1 - c1 * z0
+    if math.hypot(x0, x1, x2) < 1e-9:
+        q = attitude_from_body_z((z0, z1, z2), yaw_rad)
+    else:
+        xn = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if not xn > 0.0:
+            raise ValueError("cannot normalize a zero or non-finite vector")
+        m00, m10, m20 = x0 / xn, x1 / xn, x2 / xn
+        m01, m11, m21 = z1 * m20 - z2 * m10, z2 * m00 - z0 * m20, z0 * m10 - z1 * m00
+        m02, m12, m22 = z0, z1, z2
+        tr = m00 + m11 + m22
+        if tr > 0.0:
+            s = 2.0 * math.sqrt(tr + 1.0)
+            q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+        elif m00 > m11 and m00 > m22:
+            s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+            q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+        elif m11 > m22:
+            s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+            q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+        else:
+            s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+            q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+        if q[0] < 0.0:
+            q = (-q[0], -q[1], -q[2], -q[3])
+    # euler_deg
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    thrust = mag * limits.hover_thrust / limits.gravity_m_s2
+    return AttitudeSetpoint(q, math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust, saturated)
+
+
+def _constants(limits: ThrustLimits) -> tuple[float, float, float, float, float]:
+    """(g, f_min, f_max, f_max², tan(max tilt)) of a ThrustLimits, as specific_force computes them; kept on
+    the (frozen) object after the first call."""
+    k: tuple[float, float, float, float, float] | None = limits.__dict__.get("_k")
+    if k is None:
+        g = limits.gravity_m_s2
+        f_per_thrust = g / limits.hover_thrust
+        f_min, f_max = limits.min_thrust * f_per_thrust, limits.max_thrust * f_per_thrust
+        k = (g, f_min, f_max, f_max**2, math.tan(math.radians(limits.max_tilt_deg)))
+        object.__setattr__(limits, "_k", k)
+    return k
+
+
+def acceleration_to_setpoint_reference(accel_ned_m_s2: Vec3, yaw_deg: float, limits: ThrustLimits
+                                       ) -> AttitudeSetpoint:
+    """``acceleration_to_setpoint`` with the helpers: the readable definition, and the one that raises."""
     if not (finite(accel_ned_m_s2) and math.isfinite(yaw_deg)):
         raise SetpointError(f"non-finite setpoint input: accel={accel_ned_m_s2}, yaw_deg={yaw_deg}")
     f, saturated = specific_force(accel_ned_m_s2, limits)

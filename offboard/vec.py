@@ -44,4 +44,7 @@ def unit(a: Vec3) -> Vec3:
 
 def finite(a: tuple[float, ...]) -> bool:
     """Every component finite."""
-    return all(math.isfinite(x) for x in a)
+    # A sum of finite floats is finite unless it overflows, and NaN or ±inf anywhere makes it non-finite: one
+    # C call for the common case (the law and the setpoint test every vector every tick), the element-wise
+    # look only when the sum is not finite.
+    return math.isfinite(sum(a)) or all(math.isfinite(x) for x in a)

@@ -98,7 +98,7 @@ class LandingMonitor:
             return self._end(t, EndReason.DIVERGED, "non-finite vehicle state")
         c = clearance_m(p, self.obstacles, self.vehicle_radius_m)
         if c is not None:
-            self.min_clearance_m = c if self.min_clearance_m is None else min(self.min_clearance_m, c)
+            self.note_clearance(c)
             if c < 0.0:
                 return self._end(t, EndReason.COLLIDED, f"hit an obstacle at {_fmt(p)}", collided=True)
         if event is not None:
@@ -118,6 +118,12 @@ class LandingMonitor:
         if d > self.divergence_radius_m:
             return self._end(t, EndReason.DIVERGED, f"{d:.1f} m from the target")
         return None
+
+    def note_clearance(self, clearance_m: float) -> None:
+        """Take a clearance (m) of a state observed elsewhere (the lockstep's vehicle kernel computes those of
+        the states it does not hand over, with ``clearance_m``'s operations) into ``min_clearance_m``."""
+        self.min_clearance_m = clearance_m if self.min_clearance_m is None else min(self.min_clearance_m,
+                                                                                   clearance_m)
 
     def end_without_landing(self, time_s: float, reason: EndReason, detail: str) -> LandingResult:
         """Close the flight from outside (time limit, shutdown)."""

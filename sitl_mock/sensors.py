@@ -19,8 +19,15 @@ from sitl_mock.vehicle import VehicleParams, VehicleState
 
 def gyro_body_rad_s(params: VehicleParams, state: VehicleState, rng: random.Random) -> Vec3:
     """A gyro sample (body FRD, rad/s): the true rate plus the constant bias and white noise."""
+    g = rng.gauss
+    return gyro_from_normals(params, state, g(), g(), g())
+
+
+def gyro_from_normals(params: VehicleParams, state: VehicleState, z0: float, z1: float, z2: float) -> Vec3:
+    """``gyro_body_rad_s`` given its three standard normal draws (the same numbers: ``gauss(0, s)`` is
+    ``0.0 + z * s``), for a caller that draws its normals in blocks."""
     r, b, s = state.rate_body_rad_s, params.gyro_bias_rad_s, params.gyro_noise_rad_s
-    return (r[0] + b[0] + rng.gauss(0.0, s), r[1] + b[1] + rng.gauss(0.0, s), r[2] + b[2] + rng.gauss(0.0, s))
+    return (r[0] + b[0] + (0.0 + z0 * s), r[1] + b[1] + (0.0 + z1 * s), r[2] + b[2] + (0.0 + z2 * s))
 
 
 def specific_force_body_frd_m_s2(params: VehicleParams, state: VehicleState,

@@ -29,10 +29,15 @@ class Wind:
         if self.gust_amplitude_m_s == 0.0:
             return self.velocity_ned_m_s
         vx, vy, vz = self.velocity_ned_m_s
-        n = math.sqrt(vx * vx + vy * vy + vz * vz)
-        ux, uy, uz = (vx / n, vy / n, vz / n) if n > 0.0 else (1.0, 0.0, 0.0)
+        ux, uy, uz = self.gust_direction()
         g = self.gust_amplitude_m_s * math.sin(2.0 * math.pi * time_s / self.gust_period_s)
         return (vx + g * ux, vy + g * uy, vz + g * uz)
+
+    def gust_direction(self) -> Vec3:
+        """Unit vector along which the gust blows: the steady wind's direction, north when calm."""
+        vx, vy, vz = self.velocity_ned_m_s
+        n = math.sqrt(vx * vx + vy * vy + vz * vz)
+        return (vx / n, vy / n, vz / n) if n > 0.0 else (1.0, 0.0, 0.0)
 
 
 def surface_distance_m(position_ned_m: Vec3, sphere: Sphere) -> float:

@@ -30,8 +30,8 @@ class NormalStream(random.Random):
 
     CPython's gauss is Box–Muller on two ``random()`` draws, returning the cosine branch and keeping the sine
     branch for the next call; ``_refill`` is that arithmetic, a block at a time (the ideal source draws a
-    dozen normals per measurement, the gyro three). Only ``gauss`` may be used on it: the other methods
-    would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
+    dozen normals per measurement, the gyro three). Only ``gauss`` and ``take`` may be used on it: the
+    other methods would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
     """
 
     def __init__(self, seed: int) -> None:
@@ -49,6 +49,21 @@ class NormalStream(random.Random):
             block.append(sin(x2pi) * g2rad)
         self._block, self._i = block, 0
 
+    def take(self, k: int) -> list[float]:
+        """The next k standard normals (what k calls of ``gauss()`` return), as a list."""
+        i, block = self._i, self._block
+        j = i + k
+        if j <= len(block):
+            self._i = j
+            return block[i:j]
+        out = block[i:]
+        while len(out) < k:
+            self._refill()
+            need = min(k - len(out), len(self._block))
+            out += self._block[:need]
+            self._i = need
+        return out
+
     def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
         """One sample of N(mu, sigma²), as ``random.Random.gauss(mu, sigma)`` computes it."""
         if self._i >= len(self._block):
@@ -62,8 +77,8 @@ def _perturb_direction(u: Vec3, sigma_rad: float, rng: NormalStream) -> Vec3:
     """Tilt a unit vector by a random tangent-plane error of σ radians per axis."""
     if sigma_rad <= 0.0:
         return u
-    g = rng.gauss
-    n0, n1, n2 = g(0.0, sigma_rad), g(0.0, sigma_rad), g(0.0, sigma_rad)
+    z0, z1, z2 = rng.take(3)
+    n0, n1, n2 = 0.0 + z0 * sigma_rad, 0.0 + z1 * sigma_rad, 0.0 + z2 * sigma_rad  # gauss(0, σ)'s arithmetic
     u0, u1, u2 = u
     # unit(u + (n − (n·u) u)), spelled out with the vec helpers' operation order.
     s = -(n0 * u0 + n1 * u1 + n2 * u2)
@@ -119,10 +134,11 @@ class IdealSource:
         w0, w1, w2 = inv_h * v[0], inv_h * v[1], inv_h * v[2]
         wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * n.w_relative
         wf = n.w_floor_1_s
+        z0, z1, z2, z3, z4, z5 = rng.take(6)
         w = (
-            w0 + gauss(0.0, wn) + gauss(0.0, wf),
-            w1 + gauss(0.0, wn) + gauss(0.0, wf),
-            w2 + gauss(0.0, wn) + gauss(0.0, wf),
+            w0 + (0.0 + z0 * wn) + (0.0 + z1 * wf),
+            w1 + (0.0 + z2 * wn) + (0.0 + z3 * wf),
+            w2 + (0.0 + z4 * wn) + (0.0 + z5 * wf),
         )
         obstacles: list[ObstacleMeasurement] = []
         for i, s in enumerate(self.scenario.obstacles):

@@ -26,15 +26,24 @@ from offboard.flightlog import FlightLogWriter, tick_record
 from offboard.hover import HoverConfig, HoverThrustEstimator
 from offboard.law import LawMode
 from offboard.measurements import Measurements
-from offboard.pipeline import Pipeline, PipelineConfig
-from offboard.setpoint import SetpointError
+from offboard.pipeline import Phase, Pipeline, PipelineConfig
+from offboard.setpoint import AttitudeSetpoint, SetpointError
 from offboard.sim.ideal import NormalStream
 from offboard.vec import Vec3
 from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
-from sitl_mock.sensors import accel_body_frd_m_s2, gyro_body_rad_s
-from sitl_mock.vehicle import VehicleCommand, VehicleState, initial_state, step
+from sitl_mock.sensors import accel_body_frd_m_s2, gyro_from_normals
+from sitl_mock.vehicle import VehicleCommand, VehicleState, _airborne_state, initial_state, step
+from sitl_mock.vehicle_kernel import (
+    CHECK,
+    DIVERGENCE_CHECK_FRACTION,
+    RAN,
+    advance,
+    kernel_constants,
+    obstacle_rows,
+    thrust_setpoint_n,
+)
 
 
 class MeasurementSource(Protocol):
@@ -89,6 +98,9 @@ class Flight:
 
 SourceFactory = Callable[[Scenario], MeasurementSource]
 
+# False: every physics step through ``step`` and ``observe`` (the reference the tests compare the kernel with).
+FAST_PHYSICS = True
+
 
 def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: SimConfig | None = None) -> Flight:
     """Fly one scenario to its end."""
@@ -125,8 +137,10 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     rec_every = None if cfg.record_every_s is None else max(1, round(cfg.record_every_s * cfg.physics_rate_hz))
     trajectory: list[TrajectorySample] = []
     latest: Measurements | None = None
-    command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
-    mode = LawMode.BLIND.value
+    first_command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
+    command: VehicleCommand | None = first_command
+    sp: AttitudeSetpoint | None = None
+    mode_of: LawMode | Phase = LawMode.BLIND
     result: LandingResult | None = None
     writer = FlightLogWriter(cfg.flight_log) if cfg.flight_log is not None else None
     # The loop runs ~5,000 times a flight: names bound once, the wind looked up only when it has gusts.
@@ -135,14 +149,33 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     steady_wind = wind_model.velocity_ned_m_s if wind_model.gust_amplitude_m_s == 0.0 else None
     diagnostics: Callable[[], Any] = ((lambda: getattr(source, "last_diagnostics", None)) if writer is not None
                                       else (lambda: None))
-    for i in range(n_steps):
-        wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
+    # Physics between two events (measurement, control tick, IMU sample, trajectory sample) runs in the
+    # vehicle kernel (sitl_mock/vehicle_kernel.py) when it can: several airborne steps in one call, with the
+    # monitor's tests; ``step`` and ``observe`` take the steps it hands back (ground contact, a possible end).
+    everies = [e for e in (ctrl_every, meas_every, imu_every, rec_every) if e is not None]
+    fast = FAST_PHYSICS
+    k = kernel_constants(params, dt)
+    target = scenario.target_ned_m
+    check_d2 = (monitor.divergence_radius_m * DIVERGENCE_CHECK_FRACTION) ** 2
+    obstacles = obstacle_rows(scenario.obstacles)
+    radius = params.radius_m
+    wv = wind_model.velocity_ned_m_s
+    wind_k = (wv[0], wv[1], wv[2], wind_model.gust_amplitude_m_s, wind_model.gust_period_s,
+              *wind_model.gust_direction())
+    cmd_k = (thrust_setpoint_n(params, first_command.thrust), *state.attitude_q)
+    kstate: tuple[float, ...] | None = None  # ``state`` as the kernel takes it, None when not yet built
+    chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
+    take3 = rng.take
+    i = 0
+    while i < n_steps:
         if imu_every is not None and i % imu_every == 0:
             # The accelerometer at this instant (the thrust and drag of the step that led here), before the
             # control tick: the estimator pairs it with the setpoint that was acting.
+            wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
             pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
         if i % meas_every == 0:
-            latest = measure(state, gyro_body_rad_s(params, state, rng))
+            z0, z1, z2 = take3(3)
+            latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
         if i % ctrl_every == 0 and latest is not None:
             try:
                 tick = control(latest, diagnostics())
@@ -152,14 +185,52 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
             if writer is not None:
                 writer.write(tick_record(tick, math.nan, math.nan, (state.time_s - latest.time_s) * 1e3,
                                          hover_estimator))
-            mode = tick.law.mode.value if tick.law is not None else tick.phase.value
+            mode_of = tick.law.mode if tick.law is not None else tick.phase
             sp = tick.setpoint
-            command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
+            command = None  # built when needed: ``step`` and the trajectory take it
+            cmd_k = (thrust_setpoint_n(params, sp.thrust), *sp.q_wxyz)
         if rec_every is not None and i % rec_every == 0:
+            if command is None and sp is not None:
+                command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
+            assert command is not None
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
-                                               command.thrust, mode))
-        state, event = step_fn(params, state, command, dt, wind)
-        result = observe(state, event)
+                                               command.thrust, mode_of.value))
+        next_event = (min(n_steps, i + chunk) if chunk is not None
+                      else min(n_steps, min((i // e + 1) * e for e in everies)))
+        while i < next_event:
+            if fast and not state.on_ground:
+                if kstate is None:
+                    p, v, q, r = state.position_ned_m, state.velocity_ned_m_s, state.attitude_q, state.rate_body_rad_s
+                    kstate = (state.time_s, p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], r[0], r[1],
+                              r[2], state.thrust_n)
+                out = advance(next_event - i, dt, k, kstate, cmd_k, wind_k, target, check_d2, obstacles, radius)
+                status, taken = out[0], out[1]
+                if out[2] != math.inf:
+                    monitor.note_clearance(out[2])
+                if taken:
+                    i += taken
+                    kstate = out[3:]
+                    state = _airborne_state(out[3], (out[4], out[5], out[6]), (out[7], out[8], out[9]),
+                                            (out[10], out[11], out[12], out[13]), (out[14], out[15], out[16]),
+                                            out[17])
+                if status == RAN:
+                    continue
+                if status == CHECK:
+                    result = observe(state, None)
+                    if result is not None:
+                        break
+                    continue
+                # NEEDS_STEP: the ground; ``step`` takes this one.
+            wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
+            if command is None and sp is not None:
+                command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
+            assert command is not None
+            state, event = step_fn(params, state, command, dt, wind)
+            kstate = None
+            i += 1
+            result = observe(state, event)
+            if result is not None:
+                break
         if result is not None:
             break
     if writer is not None:
@@ -167,7 +238,8 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     if result is None:
         result = monitor.end_without_landing(state.time_s, EndReason.TIMED_OUT,
                                              f"still flying after {scenario.time_limit_s:g} s")
-    trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, command.thrust,
-                                       mode))
+    thrust = command.thrust if command is not None else sp.thrust if sp is not None else hover
+    trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, thrust,
+                                       mode_of.value))
     result = replace(result, law=law.name, measurements=source.name, source=scenario.source)
     return Flight(result, tuple(trajectory))

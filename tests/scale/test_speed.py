@@ -3,23 +3,40 @@ the block-drawn normals against random.gauss, and whole flights flown both ways.
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+import offboard.pipeline as pipeline
 import offboard.sim.ideal as ideal
 import offboard.sim.lockstep as lockstep
 from offboard.config import load_law
+from offboard.setpoint import (
+    SetpointError,
+    ThrustLimits,
+    acceleration_to_setpoint,
+    acceleration_to_setpoint_reference,
+)
 from offboard.sim.ideal import NormalStream
 from offboard.sim.lockstep import SimConfig, fly
 from offboard.sim.sweep import source_factory
+from sitl_mock import vehicle_kernel as vk
 from sitl_mock.geometry import quat_from_euler
 from sitl_mock.scenario import load_scenario, load_vehicle_params
 from sitl_mock.vehicle import VehicleCommand, VehicleState, step, step_reference
+from sitl_mock.world import Sphere, Wind, clearance_m
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+class GaussOnly(random.Random):
+    """NormalStream's interface on random.Random's own gauss, one call per normal (the reference)."""
+
+    def take(self, k: int) -> list[float]:
+        return [self.gauss() for _ in range(k)]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 7, 12345])
@@ -73,7 +90,99 @@ def test_that_whole_flights_are_the_same_with_the_slow_helpers(path: str, monkey
     cfg = SimConfig(measurement_rate_hz=rate)
     fast = [fly(s, law, make, cfg) for s in (scenario, gusty)]
     monkeypatch.setattr(lockstep, "step", step_reference)
-    monkeypatch.setattr(lockstep, "NormalStream", random.Random)
-    monkeypatch.setattr(ideal, "NormalStream", random.Random)
+    monkeypatch.setattr(lockstep, "FAST_PHYSICS", False)
+    monkeypatch.setattr(lockstep, "NormalStream", GaussOnly)
+    monkeypatch.setattr(ideal, "NormalStream", GaussOnly)
+    monkeypatch.setattr(pipeline, "acceleration_to_setpoint", acceleration_to_setpoint_reference)
     slow = [fly(s, law, make, cfg) for s in (scenario, gusty)]
     assert fast == slow
+
+
+def _random_airborne(rng: random.Random, p):
+    q = quat_from_euler(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3))
+    st = VehicleState(rng.uniform(0, 10), (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-10, -0.2)),
+                      tuple(rng.uniform(-3, 3) for _ in range(3)), q, tuple(rng.uniform(-5, 5) for _ in range(3)),
+                      rng.uniform(0, 30), False)
+    cmd = VehicleCommand(rng.uniform(-0.2, 1.2), attitude_q=quat_from_euler(
+        rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)))
+    return st, cmd
+
+
+@pytest.mark.parametrize("kernel", ["python", "compiled"])
+def test_that_the_vehicle_kernel_is_step_bit_for_bit(kernel: str):
+    """advance's steps are step's, state by state, with steady and gusty wind, up to the ground."""
+    fn = vk.advance_py if kernel == "python" else vk.advance
+    if kernel == "compiled" and not vk.COMPILED:
+        pytest.skip("numba not installed (the fast extra)")
+    p = load_vehicle_params()
+    rng = random.Random(3)
+    for _ in range(300):
+        params = replace(p, drag_n_s_m=rng.uniform(0, 1)) if rng.random() < 0.3 else p
+        st, cmd = _random_airborne(rng, params)
+        wind = Wind((rng.uniform(-3, 3), rng.uniform(-3, 3), 0.0), rng.choice([0.0, 0.0, 1.5]), rng.uniform(1, 5))
+        dt = rng.choice([0.004, 0.02])
+        n = rng.randint(1, 12)
+        kst = (st.time_s, *st.position_ned_m, *st.velocity_ned_m_s, *st.attitude_q, *st.rate_body_rad_s, st.thrust_n)
+        out = fn(n, dt, vk.kernel_constants(params, dt), kst, (vk.thrust_setpoint_n(params, cmd.thrust),
+                                                              *cmd.attitude_q),
+                 (*wind.velocity_ned_m_s, wind.gust_amplitude_m_s, wind.gust_period_s, *wind.gust_direction()),
+                 (0.0, 0.0, 0.0), 1e12, vk.obstacle_rows(()), params.radius_m)
+        status, taken = out[0], out[1]
+        ref = st
+        for _ in range(taken):
+            ref, event = step(params, ref, cmd, dt, wind.at(ref.time_s))
+            assert event is None and not ref.on_ground
+        assert out[3:] == (ref.time_s, *ref.position_ned_m, *ref.velocity_ned_m_s, *ref.attitude_q,
+                           *ref.rate_body_rad_s, ref.thrust_n)
+        if status == vk.NEEDS_STEP:
+            nxt, _ = step(params, ref, cmd, dt, wind.at(ref.time_s))
+            assert nxt.on_ground  # it stops exactly before the ground
+        else:
+            assert status == vk.RAN and taken == n
+
+
+def test_that_the_compiled_kernel_is_the_python_one_with_obstacles():
+    if not vk.COMPILED:
+        pytest.skip("numba not installed (the fast extra)")
+    p = load_vehicle_params()
+    rng = random.Random(5)
+    spheres = tuple(Sphere((rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-8, -2)), rng.uniform(0.3, 1.5))
+                    for _ in range(4))
+    rows_py = tuple((*s.center_ned_m, s.radius_m) for s in spheres)
+    for _ in range(300):
+        st, cmd = _random_airborne(rng, p)
+        kst = (st.time_s, *st.position_ned_m, *st.velocity_ned_m_s, *st.attitude_q, *st.rate_body_rad_s, st.thrust_n)
+        args = (8, 0.004, vk.kernel_constants(p, 0.004), kst, (vk.thrust_setpoint_n(p, cmd.thrust), *cmd.attitude_q),
+                (1.0, 0.5, 0.0, 0.7, 3.0, *Wind((1.0, 0.5, 0.0)).gust_direction()), (0.0, 0.0, 0.0),
+                rng.uniform(1, 200), )
+        a = vk.advance_py(*args, rows_py, p.radius_m)
+        b = vk.advance(*args, vk.obstacle_rows(spheres), p.radius_m)
+        assert a == b
+        # The clearance is the monitor's, of the states taken.
+        if a[1] and a[2] != math.inf:
+            assert a[2] <= clearance_m((a[4], a[5], a[6]), spheres, p.radius_m)
+
+
+def test_that_take_gives_gauss_s_normals():
+    ref, fast = random.Random(9), NormalStream(9)
+    for i in range(2000):
+        k = (i * 7) % 13
+        assert fast.take(k) == [ref.gauss() for _ in range(k)]
+        assert fast.gauss(0.0, 0.3) == ref.gauss(0.0, 0.3)
+
+
+def test_that_the_written_out_setpoint_is_the_helper_one_bit_for_bit():
+    rng = random.Random(2)
+    for _ in range(20000):
+        lim = ThrustLimits(rng.uniform(0.2, 0.8), 0.08, 0.95, rng.choice([20.0, 35.0, 60.0]))
+        accel = tuple(rng.uniform(-30, 30) if rng.random() < 0.5 else rng.uniform(-2, 2) for _ in range(3))
+        yaw = rng.uniform(-360, 360)
+        assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
+    # Body z along the yaw's y axis (the fallback x axis), and inputs that are not finite.
+    lim = ThrustLimits()
+    with pytest.raises(SetpointError):
+        acceleration_to_setpoint((math.nan, 0.0, 0.0), 0.0, lim)
+    with pytest.raises(SetpointError):
+        acceleration_to_setpoint((0.0, 0.0, 0.0), math.inf, lim)
+    big = (1e308, 1e308, 0.0)  # the sum overflows, the values are finite
+    assert acceleration_to_setpoint(big, 10.0, lim) == acceleration_to_setpoint_reference(big, 10.0, lim)

@@ -1,0 +1,193 @@
+"""The lockstep simulator's inner loop: several airborne physics steps of sitl_mock.vehicle.step in one call,
+with the landing monitor's stop tests (sitl_mock.result.LandingMonitor) between them.
+
+Between two control ticks the command is held (zero-order hold), so the five 250 Hz physics steps of a 50 Hz
+tick need no Python object per step: ``advance`` takes the state as a tuple of floats, runs up to ``n`` steps
+and returns the new state as a tuple. It is ``step``'s airborne case with an attitude setpoint — the same
+floating-point operations in the same order, so the same numbers (tests/scale/test_speed.py checks it against
+``step`` bit for bit, state by state) — and it stops early, without taking the step:
+- ``NEEDS_STEP``: the next step is not a plain airborne one (it would touch the ground): the caller takes
+  that one with ``step``, which models the contact, and gives it to the monitor;
+and, after taking a step:
+- ``CHECK``: the flight may have ended there — a non-finite state, a collision (clearance < 0) or a distance
+  from the target near the divergence radius: the caller gives that state to ``LandingMonitor.observe``,
+  which decides (the test here is deliberately looser than the monitor's, so it never misses an end);
+- ``RAN``: all ``n`` steps taken, nothing to check.
+The smallest clearance over the steps taken is returned for the monitor's ``min_clearance_m`` (the same
+values it would have computed state by state: ``sitl_mock.world.surface_distance_m``'s operations).
+
+It is plain Python over floats and tuples, in the subset numba compiles: with numba installed (the ``fast``
+extra) and ``OFLOW_JIT`` not ``0``, ``advance`` is the compiled function (about ten times faster), otherwise
+this very function. Compiled or not it gives the same numbers: IEEE-754 +, −, ×, ÷ and sqrt are exact, and
+numba's sin/cos call the same C library CPython's math module calls (no fast-math, no fused multiply-add);
+tests/scale/test_speed.py checks both against ``step``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+RAN, NEEDS_STEP, CHECK = 0, 1, 2
+
+# A divergence radius is tested here at this fraction of itself, so that rounding (numba's x**2 is x*x,
+# CPython's is pow(x, 2)) can never hide a state the monitor would call diverged: it only adds a check.
+DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
+
+KernelState = tuple[float, float, float, float, float, float, float, float, float, float, float, float, float, float,
+                    float]
+
+
+def advance_py(n: int, dt: float, k: tuple[float, ...], s: KernelState, cmd: tuple[float, float, float, float, float],
+               wind: tuple[float, ...], target: tuple[float, float, float], check_d2: float,
+               obstacles: Any, vehicle_radius_m: float) -> tuple[Any, ...]:
+    """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, *state)``.
+
+    ``k``: (a_rate, a_motor, gain, gain_yaw, max_rate_roll_pitch, max_rate_yaw, mass_kg, drag_n_s_m,
+    gravity_m_s2, ground_z), as ``sitl_mock.vehicle._constants`` and the params give them.
+    ``s``: (time_s, position NED ×3, velocity NED ×3, attitude q w, x, y, z, body rate ×3, thrust_n).
+    ``cmd``: (thrust setpoint in N, clamped as ``step`` clamps it; attitude setpoint q w, x, y, z).
+    ``wind``: (steady NED ×3, gust amplitude, gust period, gust direction ×3) as ``Wind.at`` computes it.
+    ``check_d2``: the squared distance from ``target`` beyond which a state is handed to the monitor.
+    ``obstacles``: rows (centre NED ×3, radius); ``min_clearance`` is +inf without any.
+    """
+    a_rate, a_motor, gain_p, gain_yaw_p, rp, ry, m, c, g, ground_z = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], \
+        k[8], k[9]
+    t, px, py, pz, vx, vy, vz, w, x, y, z, r0, r1, r2, thrust_n = s
+    thrust_sp_n, bw, bx, by, bz = cmd
+    w0, w1, w2, gust, period, u0, u1, u2 = wind[0], wind[1], wind[2], wind[3], wind[4], wind[5], wind[6], wind[7]
+    t0, t1, t2 = target
+    n_obs = len(obstacles)
+    min_clear = math.inf
+    status = RAN
+    taken = 0
+    while taken < n:
+        if gust != 0.0:
+            gs = gust * math.sin(2.0 * math.pi * t / period)
+            wx, wy, wz = w0 + gs * u0, w1 + gs * u1, w2 + gs * u2
+        else:
+            wx, wy, wz = w0, w1, w2
+        # Proportional attitude loop: 2·sign(e_w)·vec(e)/τ with e = q⁻¹ ⊗ q_sp, clamped.
+        e0 = w * bw + x * bx + y * by + z * bz
+        if not e0 < 0.0:
+            gain, gain_yaw = gain_p, gain_yaw_p
+        else:
+            gain, gain_yaw = -gain_p, -gain_yaw_p
+        d0 = gain * (w * bx - x * bw - y * bz + z * by)
+        d1 = gain * (w * by + x * bz - y * bw - z * bx)
+        d2 = gain_yaw * (w * bz - x * by + y * bx - z * bw)
+        d0 = d0 if d0 < rp else rp
+        d0 = d0 if d0 > -rp else -rp
+        d1 = d1 if d1 < rp else rp
+        d1 = d1 if d1 > -rp else -rp
+        d2 = d2 if d2 < ry else ry
+        d2 = d2 if d2 > -ry else -ry
+        n0, n1, n2 = r0 + (d0 - r0) * a_rate, r1 + (d1 - r1) * a_rate, r2 + (d2 - r2) * a_rate
+        # Attitude: exact integration of a constant body rate over dt, then normalization (w ≥ 0).
+        angle = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2) * dt
+        if angle < 1e-12:
+            qw_, qx_, qy_, qz_ = w, x, y, z
+        else:
+            half = angle / 2.0
+            sa = math.sin(half) * dt / angle
+            qw, qx, qy, qz = math.cos(half), n0 * sa, n1 * sa, n2 * sa
+            nw = w * qw - x * qx - y * qy - z * qz
+            nx = w * qx + x * qw + y * qz - z * qy
+            ny = w * qy - x * qz + y * qw + z * qx
+            nz = w * qz + x * qy - y * qx + z * qw
+            nn = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            if nw < 0.0:
+                nn = -nn
+            qw_, qx_, qy_, qz_ = nw / nn, nx / nn, ny / nn, nz / nn
+        new_thrust = thrust_n + (thrust_sp_n - thrust_n) * a_motor
+        # Forces: thrust along −z_body, gravity, drag against the air; semi-implicit Euler.
+        zb0 = 2.0 * (qx_ * qz_ + qw_ * qy_)
+        zb1 = 2.0 * (qy_ * qz_ - qw_ * qx_)
+        zb2 = 1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)
+        ax = (-new_thrust * zb0 - c * (vx - wx)) / m
+        ay = (-new_thrust * zb1 - c * (vy - wy)) / m
+        az = (-new_thrust * zb2 - c * (vz - wz)) / m + g
+        nvx, nvy, nvz = vx + ax * dt, vy + ay * dt, vz + az * dt
+        npz = pz + nvz * dt
+        if npz >= ground_z:
+            status = NEEDS_STEP  # the ground: ``step`` takes this one
+            break
+        px, py, pz = px + nvx * dt, py + nvy * dt, npz
+        vx, vy, vz = nvx, nvy, nvz
+        w, x, y, z = qw_, qx_, qy_, qz_
+        r0, r1, r2 = n0, n1, n2
+        thrust_n = new_thrust
+        t = t + dt
+        taken += 1
+        # The monitor's tests, loosened (see the module's docstring).
+        if not math.isfinite(px + py + pz + vx + vy + vz + w + x + y + z):
+            status = CHECK
+            break
+        if n_obs > 0:
+            nearest = math.inf
+            for j in range(n_obs):
+                o = obstacles[j]
+                ox, oy, oz = o[0] - px, o[1] - py, o[2] - pz
+                dist = math.sqrt(ox * ox + oy * oy + oz * oz) - o[3]
+                if dist < nearest:
+                    nearest = dist
+            clear = nearest - vehicle_radius_m
+            if clear < min_clear:
+                min_clear = clear
+            if clear < 0.0:
+                status = CHECK
+                break
+        e_x, e_y, e_z = px - t0, py - t1, pz - t2
+        if e_x * e_x + e_y * e_y + e_z * e_z > check_d2:
+            status = CHECK
+            break
+    return (status, taken, min_clear, t, px, py, pz, vx, vy, vz, w, x, y, z, r0, r1, r2, thrust_n)
+
+
+def _compiled() -> tuple[Callable[..., tuple[Any, ...]], bool]:
+    """numba's compilation of ``advance_py`` when numba is installed and not switched off, else itself."""
+    if os.environ.get("OFLOW_JIT", "1") == "0":
+        return advance_py, False
+    try:
+        import numba
+    except ImportError:
+        return advance_py, False
+    try:
+        # cache=True: compiled once per machine into __pycache__, later processes load it (~0.1 s).
+        return numba.njit(cache=True, nogil=True, fastmath=False)(advance_py), True
+    except Exception as exc:
+        log.warning("numba could not compile the vehicle kernel (%s); using the pure-Python one", exc)
+        return advance_py, False
+
+
+advance, COMPILED = _compiled()
+
+
+def obstacle_rows(spheres: Sequence[Any]) -> Any:
+    """The obstacles as ``advance`` takes them: (cx, cy, cz, r) rows, a numpy array when compiled."""
+    rows = tuple((float(s.center_ned_m[0]), float(s.center_ned_m[1]), float(s.center_ned_m[2]), float(s.radius_m))
+                 for s in spheres)
+    if not COMPILED:
+        return rows
+    import numpy as np
+
+    return np.array(rows, dtype=np.float64).reshape(len(rows), 4)
+
+
+def kernel_constants(params: Any, dt_s: float) -> tuple[float, ...]:
+    """``advance``'s ``k`` for a vehicle and step: ``step``'s cached constants and the params it reads."""
+    from sitl_mock.vehicle import _constants
+
+    c = _constants(params, dt_s)
+    return (c.a_rate, c.a_motor, c.gain, c.gain_yaw, c.rp, c.ry, params.mass_kg, params.drag_n_s_m,
+            params.gravity_m_s2, -params.gear_height_m)
+
+
+def thrust_setpoint_n(params: Any, thrust: float) -> float:
+    """The motor lag's target for a normalized thrust command, as ``step`` computes it."""
+    return float(max(0.0, min(1.0, thrust)) * params.max_thrust_n)
