@@ -19,6 +19,7 @@ say (one marker).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -190,13 +191,30 @@ def load_vehicle_params() -> VehicleParams:
     return vehicle_params_from(default_vehicle_data(), str(config_dir() / "vehicle.yaml"))
 
 
+_noise_cache: dict[tuple[str, int, int], dict[str, Any]] = {}
+
+
 def default_noise_data() -> dict[str, Any]:
-    """configs/measurements/ideal.yaml: the noise a scenario's ``noise`` section is merged over."""
+    """configs/measurements/ideal.yaml: the noise a scenario's ``noise`` section is merged over.
+
+    Every scenario parse merges it, so the file is read and validated once per (path, mtime, size), not once
+    per flight (that YAML parse was most of a campaign flight's parse); a copy is returned."""
     path = config_dir() / "measurements" / "ideal.yaml"
+    try:
+        st = path.stat()
+        key: tuple[str, int, int] | None = (str(path), st.st_mtime_ns, st.st_size)
+    except OSError:
+        key = None  # read_yaml says why
+    cached = _noise_cache.get(key) if key is not None else None
+    if cached is not None:
+        return copy.deepcopy(cached)
     data = read_yaml(path)
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: (top level): expected a mapping")
     parse_as(MeasurementNoise, data, str(path))
+    if key is not None:
+        _noise_cache.clear()
+        _noise_cache[key] = copy.deepcopy(data)
     return data
 
 
