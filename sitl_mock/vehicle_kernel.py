@@ -17,21 +17,18 @@ The smallest clearance over the steps taken is returned for the monitor's ``min_
 values it would have computed state by state: ``sitl_mock.world.surface_distance_m``'s operations).
 
 It is plain Python over floats and tuples, in the subset numba compiles: with numba installed (the ``fast``
-extra) and ``OFLOW_JIT`` not ``0``, ``advance`` is the compiled function (about ten times faster), otherwise
-this very function. Compiled or not it gives the same numbers: IEEE-754 +, −, ×, ÷ and sqrt are exact, and
-numba's sin/cos call the same C library CPython's math module calls (no fast-math, no fused multiply-add);
-tests/scale/test_speed.py checks both against ``step``.
+extra) ``advance`` is the compiled function (about eight times faster), otherwise this very function, with
+the same numbers either way (sitl_mock/jit.py says why; tests/scale/test_speed.py checks both against
+``step``).
 """
 
 from __future__ import annotations
 
-import logging
 import math
-import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-log = logging.getLogger(__name__)
+from sitl_mock.jit import jit
 
 RAN, NEEDS_STEP, CHECK = 0, 1, 2
 
@@ -39,12 +36,9 @@ RAN, NEEDS_STEP, CHECK = 0, 1, 2
 # CPython's is pow(x, 2)) can never hide a state the monitor would call diverged: it only adds a check.
 DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
 
-KernelState = tuple[float, float, float, float, float, float, float, float, float, float, float, float, float, float,
-                    float]
 
-
-def advance_py(n: int, dt: float, k: tuple[float, ...], s: KernelState, cmd: tuple[float, float, float, float, float],
-               wind: tuple[float, ...], target: tuple[float, float, float], check_d2: float,
+def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[float, ...],
+               cmd: tuple[float, float, float, float, float], wind: tuple[float, ...], target: tuple[float, float, float], check_d2: float,
                obstacles: Any, vehicle_radius_m: float) -> tuple[Any, ...]:
     """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, *state)``.
 
@@ -149,23 +143,7 @@ def advance_py(n: int, dt: float, k: tuple[float, ...], s: KernelState, cmd: tup
     return (status, taken, min_clear, t, px, py, pz, vx, vy, vz, w, x, y, z, r0, r1, r2, thrust_n)
 
 
-def _compiled() -> tuple[Callable[..., tuple[Any, ...]], bool]:
-    """numba's compilation of ``advance_py`` when numba is installed and not switched off, else itself."""
-    if os.environ.get("OFLOW_JIT", "1") == "0":
-        return advance_py, False
-    try:
-        import numba
-    except ImportError:
-        return advance_py, False
-    try:
-        # cache=True: compiled once per machine into __pycache__, later processes load it (~0.1 s).
-        return numba.njit(cache=True, nogil=True, fastmath=False)(advance_py), True
-    except Exception as exc:
-        log.warning("numba could not compile the vehicle kernel (%s); using the pure-Python one", exc)
-        return advance_py, False
-
-
-advance, COMPILED = _compiled()
+advance, COMPILED = jit(advance_py)
 
 
 def obstacle_rows(spheres: Sequence[Any]) -> Any:

@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
+from typing import Any
 
 from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vec import Vec3, dot, length, scale
+from sitl_mock.jit import jit
 from sitl_mock.scenario import MeasurementNoise, Scenario
 from sitl_mock.vehicle import VehicleState
 
@@ -21,7 +23,20 @@ NO_NOISE = MeasurementNoise()
 
 
 TWO_PI = 2.0 * math.pi
-NORMAL_BLOCK = 64  # standard normals drawn at a time
+NORMAL_BLOCK = 64  # standard normals drawn at a time (plain Python)
+COMPILED_BLOCK = 1024  # ... with the compiled Box–Muller (its numpy draw has a fixed cost per call)
+
+
+def box_muller_py(u: Any, out: Any) -> None:
+    """CPython's gauss arithmetic on uniform pairs: out[2i], out[2i+1] = cos, sin branch of (u[2i], u[2i+1])."""
+    for i in range(len(u) // 2):
+        x2pi = u[2 * i] * TWO_PI
+        g2rad = math.sqrt(-2.0 * math.log(1.0 - u[2 * i + 1]))
+        out[2 * i] = math.cos(x2pi) * g2rad
+        out[2 * i + 1] = math.sin(x2pi) * g2rad
+
+
+box_muller, BOX_MULLER_COMPILED = jit(box_muller_py)
 
 
 class NormalStream(random.Random):
@@ -30,16 +45,30 @@ class NormalStream(random.Random):
 
     CPython's gauss is Box–Muller on two ``random()`` draws, returning the cosine branch and keeping the sine
     branch for the next call; ``_refill`` is that arithmetic, a block at a time (the ideal source draws a
-    dozen normals per measurement, the gyro three). Only ``gauss`` and ``take`` may be used on it: the
-    other methods would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
+    dozen normals per measurement, the gyro three). With numba (sitl_mock/jit.py) the uniforms come from
+    numpy's Mersenne Twister started in this generator's state (the same 53-bit doubles as ``random()``)
+    and the arithmetic is compiled. Only ``gauss`` and ``take`` may be used on it: the other methods would
+    consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
     """
 
     def __init__(self, seed: int) -> None:
         super().__init__(seed)
         self._block: list[float] = []
         self._i = 0
+        self._np: Any = None
+        if BOX_MULLER_COMPILED:
+            import numpy as np
+
+            keys = self.getstate()[1]
+            self._np = np.random.RandomState()
+            self._np.set_state(("MT19937", np.array(keys[:624], dtype=np.uint32), keys[624]))
+            self._out = np.empty(COMPILED_BLOCK)
 
     def _refill(self) -> None:
+        if self._np is not None:
+            box_muller(self._np.random_sample(COMPILED_BLOCK), self._out)
+            self._block, self._i = self._out.tolist(), 0
+            return
         r, cos, sin, sqrt, log = self.random, math.cos, math.sin, math.sqrt, math.log
         block: list[float] = []
         for _ in range(NORMAL_BLOCK // 2):
