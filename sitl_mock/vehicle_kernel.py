@@ -38,8 +38,9 @@ DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
 
 
 def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[float, ...],
-               cmd: tuple[float, float, float, float, float], wind: tuple[float, ...], target: tuple[float, float, float], check_d2: float,
-               obstacles: Any, vehicle_radius_m: float) -> tuple[Any, ...]:
+               cmd: tuple[float, float, float, float, float], wind: tuple[float, ...],
+               target: tuple[float, float, float], check_d2: float, obstacles: Any,
+               vehicle_radius_m: float) -> tuple[Any, ...]:
     """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, *state)``.
 
     ``k``: (a_rate, a_motor, gain, gain_yaw, max_rate_roll_pitch, max_rate_yaw, mass_kg, drag_n_s_m,
