@@ -37,15 +37,16 @@ RAN, NEEDS_STEP, CHECK = 0, 1, 2
 DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
 
 
-def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[float, ...],
+def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[Any, ...],
                cmd: tuple[float, float, float, float, float], wind: tuple[float, ...],
                target: tuple[float, float, float], check_d2: float, obstacles: Any,
                vehicle_radius_m: float) -> tuple[Any, ...]:
-    """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, *state)``.
+    """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, state)``.
 
     ``k``: (a_rate, a_motor, gain, gain_yaw, max_rate_roll_pitch, max_rate_yaw, mass_kg, drag_n_s_m,
     gravity_m_s2, ground_z), as ``sitl_mock.vehicle._constants`` and the params give them.
-    ``s``: (time_s, position NED ×3, velocity NED ×3, attitude q w, x, y, z, body rate ×3, thrust_n).
+    ``s`` (and the state returned): (time_s, position NED, velocity NED, attitude q (w, x, y, z), body rate,
+    thrust_n), the fields of a VehicleState in the air.
     ``cmd``: (thrust setpoint in N, clamped as ``step`` clamps it; attitude setpoint q w, x, y, z).
     ``wind``: (steady NED ×3, gust amplitude, gust period, gust direction ×3) as ``Wind.at`` computes it.
     ``check_d2``: the squared distance from ``target`` beyond which a state is handed to the monitor.
@@ -53,7 +54,7 @@ def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[float, ...],
     """
     a_rate, a_motor, gain_p, gain_yaw_p, rp, ry, m, c, g, ground_z = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], \
         k[8], k[9]
-    t, px, py, pz, vx, vy, vz, w, x, y, z, r0, r1, r2, thrust_n = s
+    t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n = s
     thrust_sp_n, bw, bx, by, bz = cmd
     w0, w1, w2, gust, period, u0, u1, u2 = wind[0], wind[1], wind[2], wind[3], wind[4], wind[5], wind[6], wind[7]
     t0, t1, t2 = target
@@ -141,7 +142,7 @@ def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[float, ...],
         if e_x * e_x + e_y * e_y + e_z * e_z > check_d2:
             status = CHECK
             break
-    return (status, taken, min_clear, t, px, py, pz, vx, vy, vz, w, x, y, z, r0, r1, r2, thrust_n)
+    return (status, taken, min_clear, (t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n))
 
 
 advance, COMPILED = jit(advance_py)

@@ -97,6 +97,7 @@ class Flight:
 
 
 SourceFactory = Callable[[Scenario], MeasurementSource]
+INF = math.inf
 
 # False: every physics step through ``step`` and ``observe`` (the reference the tests compare the kernel with).
 FAST_PHYSICS = True
@@ -163,7 +164,6 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     wind_k = (wv[0], wv[1], wv[2], wind_model.gust_amplitude_m_s, wind_model.gust_period_s,
               *wind_model.gust_direction())
     cmd_k = (thrust_setpoint_n(params, first_command.thrust), *state.attitude_q)
-    kstate: tuple[float, ...] | None = None  # ``state`` as the kernel takes it, None when not yet built
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
     take3 = rng.take
     i = 0
@@ -199,20 +199,15 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                       else min(n_steps, min((i // e + 1) * e for e in everies)))
         while i < next_event:
             if fast and not state.on_ground:
-                if kstate is None:
-                    p, v, q, r = state.position_ned_m, state.velocity_ned_m_s, state.attitude_q, state.rate_body_rad_s
-                    kstate = (state.time_s, p[0], p[1], p[2], v[0], v[1], v[2], q[0], q[1], q[2], q[3], r[0], r[1],
-                              r[2], state.thrust_n)
-                out = advance(next_event - i, dt, k, kstate, cmd_k, wind_k, target, check_d2, obstacles, radius)
-                status, taken = out[0], out[1]
-                if out[2] != math.inf:
-                    monitor.note_clearance(out[2])
+                out = advance(next_event - i, dt, k, (state.time_s, state.position_ned_m, state.velocity_ned_m_s,
+                                                      state.attitude_q, state.rate_body_rad_s, state.thrust_n),
+                              cmd_k, wind_k, target, check_d2, obstacles, radius)
+                status, taken, nearest, new = out
+                if nearest != INF:
+                    monitor.note_clearance(nearest)
                 if taken:
                     i += taken
-                    kstate = out[3:]
-                    state = _airborne_state(out[3], (out[4], out[5], out[6]), (out[7], out[8], out[9]),
-                                            (out[10], out[11], out[12], out[13]), (out[14], out[15], out[16]),
-                                            out[17])
+                    state = _airborne_state(*new)
                 if status == RAN:
                     continue
                 if status == CHECK:
@@ -226,7 +221,6 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                 command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
             assert command is not None
             state, event = step_fn(params, state, command, dt, wind)
-            kstate = None
             i += 1
             result = observe(state, event)
             if result is not None:

@@ -122,7 +122,7 @@ def test_that_the_vehicle_kernel_is_step_bit_for_bit(kernel: str):
         wind = Wind((rng.uniform(-3, 3), rng.uniform(-3, 3), 0.0), rng.choice([0.0, 0.0, 1.5]), rng.uniform(1, 5))
         dt = rng.choice([0.004, 0.02])
         n = rng.randint(1, 12)
-        kst = (st.time_s, *st.position_ned_m, *st.velocity_ned_m_s, *st.attitude_q, *st.rate_body_rad_s, st.thrust_n)
+        kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
         out = fn(n, dt, vk.kernel_constants(params, dt), kst, (vk.thrust_setpoint_n(params, cmd.thrust),
                                                               *cmd.attitude_q),
                  (*wind.velocity_ned_m_s, wind.gust_amplitude_m_s, wind.gust_period_s, *wind.gust_direction()),
@@ -132,8 +132,8 @@ def test_that_the_vehicle_kernel_is_step_bit_for_bit(kernel: str):
         for _ in range(taken):
             ref, event = step(params, ref, cmd, dt, wind.at(ref.time_s))
             assert event is None and not ref.on_ground
-        assert out[3:] == (ref.time_s, *ref.position_ned_m, *ref.velocity_ned_m_s, *ref.attitude_q,
-                           *ref.rate_body_rad_s, ref.thrust_n)
+        assert out[3] == (ref.time_s, ref.position_ned_m, ref.velocity_ned_m_s, ref.attitude_q,
+                          ref.rate_body_rad_s, ref.thrust_n)
         if status == vk.NEEDS_STEP:
             nxt, _ = step(params, ref, cmd, dt, wind.at(ref.time_s))
             assert nxt.on_ground  # it stops exactly before the ground
@@ -151,7 +151,7 @@ def test_that_the_compiled_kernel_is_the_python_one_with_obstacles():
     rows_py = tuple((*s.center_ned_m, s.radius_m) for s in spheres)
     for _ in range(300):
         st, cmd = _random_airborne(rng, p)
-        kst = (st.time_s, *st.position_ned_m, *st.velocity_ned_m_s, *st.attitude_q, *st.rate_body_rad_s, st.thrust_n)
+        kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
         args = (8, 0.004, vk.kernel_constants(p, 0.004), kst, (vk.thrust_setpoint_n(p, cmd.thrust), *cmd.attitude_q),
                 (1.0, 0.5, 0.0, 0.7, 3.0, *Wind((1.0, 0.5, 0.0)).gust_direction()), (0.0, 0.0, 0.0),
                 rng.uniform(1, 200), )
@@ -160,7 +160,7 @@ def test_that_the_compiled_kernel_is_the_python_one_with_obstacles():
         assert a == b
         # The clearance is the monitor's, of the states taken.
         if a[1] and a[2] != math.inf:
-            assert a[2] <= clearance_m((a[4], a[5], a[6]), spheres, p.radius_m)
+            assert a[2] <= clearance_m(a[3][1], spheres, p.radius_m)
 
 
 def test_that_take_gives_gauss_s_normals():
