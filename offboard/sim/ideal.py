@@ -125,6 +125,7 @@ class IdealSource:
     scenario: Scenario
     noise: MeasurementNoise
     name: str = "ideal"
+    uses_gyro: bool = False  # derotated: the lockstep need not draw the gyro's noise for it
 
     def __post_init__(self) -> None:
         self._rng = NormalStream(self.noise.seed)

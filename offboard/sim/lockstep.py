@@ -52,7 +52,12 @@ class MeasurementSource(Protocol):
     name: str
 
     def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
-        """Measurements at ``state.time_s``; the gyro sample is the one the IMU gives at that instant."""
+        """Measurements at ``state.time_s``; the gyro sample is the one the IMU gives at that instant.
+
+        A source with an attribute ``uses_gyro`` False declares that it ignores the sample: it is then given
+        the true body rate and the gyro's noise is not drawn (its random stream is the gyro's alone, so
+        nothing else changes).
+        """
         ...
 
 
@@ -166,6 +171,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     cmd_k = (thrust_setpoint_n(params, first_command.thrust), *state.attitude_q)
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
     take3 = rng.take
+    uses_gyro = getattr(source, "uses_gyro", True)
     i = 0
     while i < n_steps:
         if imu_every is not None and i % imu_every == 0:
@@ -174,8 +180,11 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
             wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
             pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
         if i % meas_every == 0:
-            z0, z1, z2 = take3(3)
-            latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
+            if uses_gyro:
+                z0, z1, z2 = take3(3)
+                latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
+            else:
+                latest = measure(state, state.rate_body_rad_s)
         if i % ctrl_every == 0 and latest is not None:
             try:
                 tick = control(latest, diagnostics())
