@@ -93,6 +93,20 @@ class NormalStream(random.Random):
             self._i = need
         return out
 
+    def peek(self, k: int) -> list[float]:
+        """The next k standard normals without consuming them (``skip`` consumes)."""
+        if self._i + k > len(self._block):
+            rest = self._block[self._i:]
+            while len(rest) < k:
+                self._refill()
+                rest += self._block
+            self._block, self._i = rest, 0
+        return self._block[self._i:self._i + k]
+
+    def skip(self, k: int) -> None:
+        """Consume k normals (at most as many as the last ``peek`` showed)."""
+        self._i += k
+
     def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
         """One sample of N(mu, sigma²), as ``random.Random.gauss(mu, sigma)`` computes it."""
         if self._i >= len(self._block):
@@ -107,15 +121,61 @@ def _perturb_direction(u: Vec3, sigma_rad: float, rng: NormalStream) -> Vec3:
     if sigma_rad <= 0.0:
         return u
     z0, z1, z2 = rng.take(3)
-    n0, n1, n2 = 0.0 + z0 * sigma_rad, 0.0 + z1 * sigma_rad, 0.0 + z2 * sigma_rad  # gauss(0, σ)'s arithmetic
-    u0, u1, u2 = u
-    # unit(u + (n − (n·u) u)), spelled out with the vec helpers' operation order.
+    ok, a0, a1, a2 = perturbed(u[0], u[1], u[2], sigma_rad, z0, z1, z2)
+    if not ok:
+        raise ValueError("cannot normalize a zero or non-finite vector")
+    return (a0, a1, a2)
+
+
+def perturbed_py(u0: float, u1: float, u2: float, sigma_rad: float, z0: float, z1: float, z2: float
+                 ) -> tuple[bool, float, float, float]:
+    """unit(u + (n − (n·u) u)) with n = σ z (gauss(0, σ)'s arithmetic: 0.0 + z σ), spelled out with the vec
+    helpers' operation order; (False, …) when the sum cannot be normalized."""
+    n0, n1, n2 = 0.0 + z0 * sigma_rad, 0.0 + z1 * sigma_rad, 0.0 + z2 * sigma_rad
     s = -(n0 * u0 + n1 * u1 + n2 * u2)
     a0, a1, a2 = u0 + (n0 + s * u0), u1 + (n1 + s * u1), u2 + (n2 + s * u2)
     norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
     if not norm > 0.0:
-        raise ValueError("cannot normalize a zero or non-finite vector")
-    return (a0 / norm, a1 / norm, a2 / norm)
+        return False, a0, a1, a2
+    return True, a0 / norm, a1 / norm, a2 / norm
+
+
+perturbed, _ = jit(perturbed_py)
+
+
+def target_and_flow_py(p: tuple[float, float, float], v: tuple[float, float, float],
+                       q: tuple[float, float, float, float], t: tuple[float, float, float], cos_half_fov: float,
+                       bearing_sigma_rad: float, w_relative: float, w_floor_1_s: float, z: Any
+                       ) -> tuple[int, int, float, float, float, float, float, float]:
+    """The bearing and flow part of ``IdealSource.measure`` on the next normals ``z`` (at least 9 of them):
+    (status, normals used, bearing, w). Status: 1 bearing seen, 0 out of view, −1 the camera at the target,
+    −2 a perturbed bearing that cannot be normalized (``measure`` raises ValueError for both)."""
+    p0, p1, p2 = p
+    qw, qx, qy, qz = q
+    a0, a1, a2 = 2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
+    d0, d1, d2 = t[0] - p0, t[1] - p1, t[2] - p2
+    dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if not dn > 0.0:
+        return -1, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    b0, b1, b2 = d0 / dn, d1 / dn, d2 / dn
+    status, used = 0, 0
+    if b0 * a0 + b1 * a1 + b2 * a2 >= cos_half_fov:
+        status = 1
+        if bearing_sigma_rad > 0.0:
+            ok, b0, b1, b2 = perturbed(b0, b1, b2, bearing_sigma_rad, z[0], z[1], z[2])
+            used = 3
+            if not ok:
+                return -2, used, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    inv_h = 1.0 / -p2
+    w0, w1, w2 = inv_h * v[0], inv_h * v[1], inv_h * v[2]
+    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * w_relative
+    wf = w_floor_1_s
+    z0, z1, z2, z3, z4, z5 = z[used], z[used + 1], z[used + 2], z[used + 3], z[used + 4], z[used + 5]
+    return (status, used + 6, b0, b1, b2, w0 + (0.0 + z0 * wn) + (0.0 + z1 * wf),
+            w1 + (0.0 + z2 * wn) + (0.0 + z3 * wf), w2 + (0.0 + z4 * wn) + (0.0 + z5 * wf))
+
+
+target_and_flow, _ = jit(target_and_flow_py)
 
 
 @dataclass
@@ -149,27 +209,19 @@ class IdealSource:
         p = state.position_ned_m
         p0, p1, p2 = p
         v = state.velocity_ned_m_s
-        qw, qx, qy, qz = state.attitude_q
-        axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
-        t = self.scenario.target_ned_m
-        d0, d1, d2 = t[0] - p0, t[1] - p1, t[2] - p2
-        dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        if not dn > 0.0:
+        q = state.attitude_q
+        status, used, b0, b1, b2, w0, w1, w2 = target_and_flow(
+            p, v, q, self.scenario.target_ned_m, self._cos_half_fov, self._bearing_sigma_rad, n.w_relative,
+            n.w_floor_1_s, tuple(rng.peek(9)))
+        rng.skip(used)
+        if status < 0:
             raise ValueError("cannot normalize a zero or non-finite vector")
-        b0, b1, b2 = d0 / dn, d1 / dn, d2 / dn
-        bearing: Vec3 | None = None
-        if b0 * axis[0] + b1 * axis[1] + b2 * axis[2] >= self._cos_half_fov:
-            bearing = _perturb_direction((b0, b1, b2), self._bearing_sigma_rad, rng)
-        inv_h = 1.0 / -p2
-        w0, w1, w2 = inv_h * v[0], inv_h * v[1], inv_h * v[2]
-        wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * n.w_relative
-        wf = n.w_floor_1_s
-        z0, z1, z2, z3, z4, z5 = rng.take(6)
-        w = (
-            w0 + (0.0 + z0 * wn) + (0.0 + z1 * wf),
-            w1 + (0.0 + z2 * wn) + (0.0 + z3 * wf),
-            w2 + (0.0 + z4 * wn) + (0.0 + z5 * wf),
-        )
+        bearing: Vec3 | None = (b0, b1, b2) if status == 1 else None
+        w = (w0, w1, w2)
+        if not self.scenario.obstacles:
+            return Measurements(state.time_s, bearing, w)
+        qw, qx, qy, qz = q
+        axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
         obstacles: list[ObstacleMeasurement] = []
         for i, s in enumerate(self.scenario.obstacles):
             c = s.center_ned_m

@@ -8,6 +8,7 @@ import random
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import offboard.pipeline as pipeline
@@ -35,8 +36,23 @@ REPO = Path(__file__).resolve().parents[2]
 class GaussOnly(random.Random):
     """NormalStream's interface on random.Random's own gauss, one call per normal (the reference)."""
 
+    def __init__(self, seed: int) -> None:
+        super().__init__(seed)
+        self._ahead: list[float] = []  # peeked, not yet consumed
+
     def take(self, k: int) -> list[float]:
-        return [self.gauss() for _ in range(k)]
+        return [self._ahead.pop(0) if self._ahead else super(GaussOnly, self).gauss() for _ in range(k)]
+
+    def peek(self, k: int) -> list[float]:
+        while len(self._ahead) < k:
+            self._ahead.append(super().gauss())
+        return self._ahead[:k]
+
+    def skip(self, k: int) -> None:
+        del self._ahead[:k]
+
+    def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
+        return mu + self.take(1)[0] * sigma
 
 
 @pytest.mark.parametrize("seed", [0, 1, 7, 12345])
@@ -186,3 +202,21 @@ def test_that_the_written_out_setpoint_is_the_helper_one_bit_for_bit():
         acceleration_to_setpoint((0.0, 0.0, 0.0), math.inf, lim)
     big = (1e308, 1e308, 0.0)  # the sum overflows, the values are finite
     assert acceleration_to_setpoint(big, 10.0, lim) == acceleration_to_setpoint_reference(big, 10.0, lim)
+
+
+def test_that_the_compiled_ideal_measurement_is_the_python_one():
+    if not ideal.BOX_MULLER_COMPILED:
+        pytest.skip("numba not installed (the fast extra)")
+    rng = random.Random(4)
+    for _ in range(3000):
+        q = quat_from_euler(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3))
+        args = ((rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(-20, -0.1)),
+                tuple(rng.uniform(-3, 3) for _ in range(3)), q, (rng.uniform(-1, 1), 0.0, 0.0),
+                rng.choice([-2.0, 0.5, 0.9]), rng.choice([0.0, 0.02]), 0.05, 0.01,
+                tuple(rng.gauss(0.0, 1.0) for _ in range(9)))
+        assert ideal.target_and_flow(*args) == ideal.target_and_flow_py(*args)
+    box = [rng.random() for _ in range(64)]
+    a, b = [0.0] * 64, np.zeros(64)
+    ideal.box_muller_py(box, a)
+    ideal.box_muller(np.array(box), b)
+    assert a == b.tolist()
