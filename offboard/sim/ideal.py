@@ -37,6 +37,7 @@ def box_muller_py(u: Any, out: Any) -> None:
 
 
 box_muller, BOX_MULLER_COMPILED = jit(box_muller_py)
+_SPARE_GENERATORS: list[Any] = []  # numpy RandomStates of streams that are gone, for the next ones
 
 
 class NormalStream(random.Random):
@@ -55,17 +56,17 @@ class NormalStream(random.Random):
         super().__init__(seed)
         self._block: list[float] = []
         self._i = 0
-        self._np: Any = None
-        if BOX_MULLER_COMPILED:
-            import numpy as np
-
-            keys = self.getstate()[1]
-            self._np = np.random.RandomState()
-            self._np.set_state(("MT19937", np.array(keys[:624], dtype=np.uint32), keys[624]))
-            self._out = np.empty(COMPILED_BLOCK)
+        self._np: Any = None  # numpy's generator, started at the first refill (a stream may never be drawn)
 
     def _refill(self) -> None:
-        if self._np is not None:
+        if BOX_MULLER_COMPILED:
+            if self._np is None:
+                import numpy as np
+
+                keys = self.getstate()[1]  # untouched so far: only gauss and take draw, from the blocks
+                self._np = _SPARE_GENERATORS.pop() if _SPARE_GENERATORS else np.random.RandomState(0)
+                self._np.set_state(("MT19937", np.array(keys[:624], dtype=np.uint32), keys[624]))
+                self._out = np.empty(COMPILED_BLOCK)
             box_muller(self._np.random_sample(COMPILED_BLOCK), self._out)
             self._block, self._i = self._out.tolist(), 0
             return
@@ -77,6 +78,12 @@ class NormalStream(random.Random):
             block.append(cos(x2pi) * g2rad)
             block.append(sin(x2pi) * g2rad)
         self._block, self._i = block, 0
+
+    def __del__(self) -> None:
+        # A numpy generator costs ~0.2 ms to make (its seeding), a flight's worth of arithmetic: the next
+        # stream reuses it (set_state replaces its whole state).
+        if self._np is not None and len(_SPARE_GENERATORS) < 8:
+            _SPARE_GENERATORS.append(self._np)
 
     def take(self, k: int) -> list[float]:
         """The next k standard normals (what k calls of ``gauss()`` return), as a list."""
