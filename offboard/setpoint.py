@@ -158,9 +158,16 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     fz = -up
     mag = math.sqrt(fx * fx + fy * fy + fz * fz)
     z0, z1, z2 = -fx / mag, -fy / mag, -fz / mag
-    # attitude_from_body_z
-    yaw_rad = math.radians(yaw_deg)
-    c0, c1 = -math.sin(yaw_rad), math.cos(yaw_rad)  # y_c = (c0, c1, 0)
+    # attitude_from_body_z (the yaw's trigonometry kept for the same float object — exactly the same value,
+    # signed zero included — since a pipeline passes its one heading every tick)
+    global _last_yaw
+    last = _last_yaw
+    if last[0] is yaw_deg:
+        _, yaw_rad, c0, c1 = last
+    else:
+        yaw_rad = math.radians(yaw_deg)
+        c0, c1 = -math.sin(yaw_rad), math.cos(yaw_rad)  # y_c = (c0, c1, 0)
+        _last_yaw = (yaw_deg, yaw_rad, c0, c1)
     x0, x1, x2 = c1 * z2 - 0.0 * z1, 0.0 * z0 - c0 * z2, c0 * z1 - c1 * z0
     if math.hypot(x0, x1, x2) < 1e-9:
         q = attitude_from_body_z((z0, z1, z2), yaw_rad)
@@ -192,7 +199,30 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     thrust = mag * limits.hover_thrust / limits.gravity_m_s2
-    return AttitudeSetpoint(q, math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust, saturated)
+    return _setpoint(q, math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust, saturated)
+
+
+_new = object.__new__
+_SET = tuple(AttitudeSetpoint.__dict__[f].__set__
+             for f in ("q_wxyz", "roll_deg", "pitch_deg", "yaw_deg", "thrust", "saturated"))
+
+
+def _setpoint(q: tuple[float, float, float, float], roll_deg: float, pitch_deg: float, yaw_deg: float,
+              thrust: float, saturated: bool) -> AttitudeSetpoint:
+    """AttitudeSetpoint(...) without the frozen dataclass's __init__ (its per-field object.__setattr__ is a
+    tenth of the conversion): the same object, field for field."""
+    sp = _new(AttitudeSetpoint)
+    s0, s1, s2, s3, s4, s5 = _SET
+    s0(sp, q)
+    s1(sp, roll_deg)
+    s2(sp, pitch_deg)
+    s3(sp, yaw_deg)
+    s4(sp, thrust)
+    s5(sp, saturated)
+    return sp
+
+
+_last_yaw: tuple[float, float, float, float] = (math.nan, math.nan, math.nan, math.nan)
 
 
 def _constants(limits: ThrustLimits) -> tuple[float, float, float, float, float]:

@@ -220,3 +220,12 @@ def test_that_the_compiled_ideal_measurement_is_the_python_one():
     ideal.box_muller_py(box, a)
     ideal.box_muller(np.array(box), b)
     assert a == b.tolist()
+
+
+def test_that_the_setpoint_keeps_the_sign_of_a_zero_heading():
+    lim = ThrustLimits()
+    for accel in [(0.0, 0.0, 0.0), (0.3, -0.2, 1.0), (-1.0, 0.0, -2.0)]:
+        for yaw in (0.0, -0.0, 180.0, -180.0, 0.0):
+            assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
+            assert str(acceleration_to_setpoint(accel, yaw, lim)) == str(acceleration_to_setpoint_reference(
+                accel, yaw, lim))
