@@ -225,16 +225,21 @@ def _setpoint(q: tuple[float, float, float, float], roll_deg: float, pitch_deg: 
 _last_yaw: tuple[float, float, float, float] = (math.nan, math.nan, math.nan, math.nan)
 
 
+_last_constants: tuple[ThrustLimits | None, tuple[float, float, float, float, float]] = (None, (0.0,) * 5)
+
+
 def _constants(limits: ThrustLimits) -> tuple[float, float, float, float, float]:
-    """(g, f_min, f_max, f_max², tan(max tilt)) of a ThrustLimits, as specific_force computes them; kept on
-    the (frozen) object after the first call."""
-    k: tuple[float, float, float, float, float] | None = limits.__dict__.get("_k")
-    if k is None:
-        g = limits.gravity_m_s2
-        f_per_thrust = g / limits.hover_thrust
-        f_min, f_max = limits.min_thrust * f_per_thrust, limits.max_thrust * f_per_thrust
-        k = (g, f_min, f_max, f_max**2, math.tan(math.radians(limits.max_tilt_deg)))
-        object.__setattr__(limits, "_k", k)
+    """(g, f_min, f_max, f_max², tan(max tilt)) of a ThrustLimits, as specific_force computes them; kept for
+    the last limits object (a pipeline passes the same one every tick)."""
+    global _last_constants
+    last, k = _last_constants
+    if last is limits:
+        return k
+    g = limits.gravity_m_s2
+    f_per_thrust = g / limits.hover_thrust
+    f_min, f_max = limits.min_thrust * f_per_thrust, limits.max_thrust * f_per_thrust
+    k = (g, f_min, f_max, f_max**2, math.tan(math.radians(limits.max_tilt_deg)))
+    _last_constants = (limits, k)
     return k
 
 

@@ -35,13 +35,21 @@ _NUMBA = _numba()
 ENABLED = _NUMBA is not None
 
 
-def jit(fn: F) -> tuple[F, bool]:
-    """(the compiled ``fn``, True) with numba, else (``fn``, False)."""
+def jit(fn: F, *example: Any) -> tuple[F, bool]:
+    """(the compiled ``fn``, True) with numba, else (``fn``, False).
+
+    ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
+    at import and checked against ``fn`` there; a numba that cannot compile it, or that computes anything
+    else, leaves ``fn`` (with a warning) instead of failing or differing in the middle of a flight.
+    """
     if _NUMBA is None:
         return fn, False
     try:
         # cache=True: compiled once per machine into __pycache__; later processes load it (~0.1 s).
-        return _NUMBA.njit(cache=True, nogil=True, fastmath=False)(fn), True
+        compiled = _NUMBA.njit(cache=True, nogil=True, fastmath=False)(fn)
+        if example and compiled(*example) != fn(*example):
+            raise ValueError("the compiled kernel computes other numbers")
     except Exception as exc:
         log.warning("numba could not compile %s (%s); using the Python one", fn.__name__, exc)
         return fn, False
+    return compiled, True

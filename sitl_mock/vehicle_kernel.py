@@ -145,7 +145,17 @@ def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[Any, ...],
     return (status, taken, min_clear, (t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n))
 
 
-advance, COMPILED = jit(advance_py)
+# A level hover for the import-time compile (jit's check).
+_EXAMPLE_STATE = (0.0, (0.0, 0.0, -5.0), (0.1, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 10.0)
+try:
+    import numpy as _np
+
+    _EXAMPLE_OBSTACLES: Any = _np.array([[3.0, 0.0, -4.0, 1.0]])
+except ImportError:  # numpy is a dependency; without it there is no numba either
+    _EXAMPLE_OBSTACLES = ((3.0, 0.0, -4.0, 1.0),)
+advance, COMPILED = jit(advance_py, 5, 0.004, (0.1, 0.2, 13.0, 6.0, 3.8, 1.0, 1.5, 0.1, 9.8, -0.1), _EXAMPLE_STATE,
+                        (14.0, 1.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 0.3, 4.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1e4,
+                        _EXAMPLE_OBSTACLES, 0.3)
 
 
 def obstacle_rows(spheres: Sequence[Any]) -> Any:

@@ -16,6 +16,7 @@ Prints the machine, then:
 - with --camera: one camera-mode landing (fig1-v1-x-5-h7), its real-time factor and the median and p90
   milliseconds per frame of the renderer and of the estimator, and the rest of the loop per frame.
 Targets (issue 11): ≥ 1000× for the single landing; 10⁴ landings (``--sweep-size 10000``) < 60 s on 2 cores.
+It says whether the kernels ran compiled (numba, the ``fast`` extra) or as plain Python (``OFLOW_JIT=0``).
 """
 
 from __future__ import annotations
@@ -45,6 +46,17 @@ from sitl_mock.scenario import load_scenario, parse_scenario
 LONG_START = {"name": "bench-20s", "vehicle": {"position_ned_m": [-35.0, 0.0, -20.0]},
               "target": {"position_ned_m": [0.0, 0.0, 0.0]}}
 CAMERA_SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenarios" / "fig1" / "fig1-v1-x-5-h7.yaml"
+
+
+def kernels() -> str:
+    """Whether the simulator's kernels run compiled (sitl_mock/jit.py) or as plain Python."""
+    from sitl_mock import jit
+
+    if not jit.ENABLED:
+        return "plain Python (numba not installed, or OFLOW_JIT=0)"
+    import numba
+
+    return f"compiled with numba {numba.__version__} (OFLOW_JIT=0 for plain Python)"
 
 
 def bench_single(repeat: int) -> tuple[float, float, float, float]:
@@ -161,6 +173,7 @@ def main() -> int:
     parser.add_argument("--skip-sweep", action="store_true")
     args = parser.parse_args()
     print(f"machine: {describe()}")
+    print(f"kernels: {kernels()}")
     best, median, best_cpu, sim_s = bench_single(args.repeat)
     print(f"single landing: {sim_s:.1f} s simulated, real-time factor best {best:.0f}x, median {median:.0f}x "
           f"of {args.repeat}, best per CPU second {best_cpu:.0f}x (one process; target >= 1000x)", flush=True)

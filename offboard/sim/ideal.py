@@ -8,10 +8,13 @@ paper's abstraction; it is never used by the flying client.
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vec import Vec3, dot, length, scale
@@ -36,7 +39,24 @@ def box_muller_py(u: Any, out: Any) -> None:
         out[2 * i + 1] = math.sin(x2pi) * g2rad
 
 
+def _box_muller_checked(u: Any) -> list[float]:
+    out = np.empty(len(u))
+    box_muller_py(u, out)
+    return out.tolist()
+
+
 box_muller, BOX_MULLER_COMPILED = jit(box_muller_py)
+if BOX_MULLER_COMPILED:
+    # jit's import-time check, by hand: box_muller writes into its second argument.
+    _u = np.array([0.25, 0.5, 0.75, 0.125])
+    _out = np.empty(4)
+    try:
+        box_muller(_u, _out)
+        if _out.tolist() != _box_muller_checked(_u):
+            raise ValueError("the compiled kernel computes other numbers")
+    except Exception as exc:
+        logging.getLogger(__name__).warning("numba could not compile box_muller (%s); using the Python one", exc)
+        box_muller, BOX_MULLER_COMPILED = box_muller_py, False
 _SPARE_GENERATORS: list[Any] = []  # numpy RandomStates of streams that are gone, for the next ones
 
 
@@ -61,8 +81,6 @@ class NormalStream(random.Random):
     def _refill(self) -> None:
         if BOX_MULLER_COMPILED:
             if self._np is None:
-                import numpy as np
-
                 keys = self.getstate()[1]  # untouched so far: only gauss and take draw, from the blocks
                 self._np = _SPARE_GENERATORS.pop() if _SPARE_GENERATORS else np.random.RandomState(0)
                 self._np.set_state(("MT19937", np.array(keys[:624], dtype=np.uint32), keys[624]))
@@ -147,7 +165,7 @@ def perturbed_py(u0: float, u1: float, u2: float, sigma_rad: float, z0: float, z
     return True, a0 / norm, a1 / norm, a2 / norm
 
 
-perturbed, _ = jit(perturbed_py)
+perturbed, _ = jit(perturbed_py, 0.0, 0.6, 0.8, 0.01, 0.5, -1.0, 2.0)
 
 
 def target_and_flow_py(p: tuple[float, float, float], v: tuple[float, float, float],
@@ -182,7 +200,8 @@ def target_and_flow_py(p: tuple[float, float, float], v: tuple[float, float, flo
             w1 + (0.0 + z2 * wn) + (0.0 + z3 * wf), w2 + (0.0 + z4 * wn) + (0.0 + z5 * wf))
 
 
-target_and_flow, _ = jit(target_and_flow_py)
+target_and_flow, _ = jit(target_and_flow_py, (1.0, 2.0, -5.0), (0.1, 0.0, 0.3), (1.0, 0.0, 0.0, 0.0),
+                         (0.0, 0.0, 0.0), -2.0, 0.01, 0.05, 0.01, (0.1, -0.2, 0.3, 1.0, -1.0, 0.5, 0.2, 0.0, 2.0))
 
 
 @dataclass
