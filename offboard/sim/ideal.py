@@ -204,6 +204,22 @@ target_and_flow, _ = jit(target_and_flow_py, (1.0, 2.0, -5.0), (0.1, 0.0, 0.3), 
                          (0.0, 0.0, 0.0), -2.0, 0.01, 0.05, 0.01, (0.1, -0.2, 0.3, 1.0, -1.0, 0.5, 0.2, 0.0, 2.0))
 
 
+_new = object.__new__
+_SET_M = tuple(Measurements.__dict__[f].__set__ for f in ("time_s", "target_bearing_ned", "w_ned_1_s", "obstacles"))
+
+
+def _measurements(time_s: float, bearing: Vec3 | None, w: Vec3) -> Measurements:
+    """Measurements(time_s, bearing, w) without the frozen dataclass's __init__ (built every tick): the same
+    object, field for field."""
+    m = _new(Measurements)
+    s0, s1, s2, s3 = _SET_M
+    s0(m, time_s)
+    s1(m, bearing)
+    s2(m, w)
+    s3(m, ())
+    return m
+
+
 @dataclass
 class IdealSource:
     """Measurements from the truth, with noise. ``measure`` is deterministic given the seed."""
@@ -245,7 +261,7 @@ class IdealSource:
         bearing: Vec3 | None = (b0, b1, b2) if status == 1 else None
         w = (w0, w1, w2)
         if not self.scenario.obstacles:
-            return Measurements(state.time_s, bearing, w)
+            return _measurements(state.time_s, bearing, w)
         qw, qx, qy, qz = q
         axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
         obstacles: list[ObstacleMeasurement] = []

@@ -169,6 +169,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     wind_k = (wv[0], wv[1], wv[2], wind_model.gust_amplitude_m_s, wind_model.gust_period_s,
               *wind_model.gust_direction())
     cmd_k = (thrust_setpoint_n(params, first_command.thrust), *state.attitude_q)
+    max_thrust_n = params.max_thrust_n
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
     take3 = rng.take
     uses_gyro = getattr(source, "uses_gyro", True)
@@ -197,7 +198,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
             mode_of = tick.law.mode if tick.law is not None else tick.phase
             sp = tick.setpoint
             command = None  # built when needed: ``step`` and the trajectory take it
-            cmd_k = (thrust_setpoint_n(params, sp.thrust), *sp.q_wxyz)
+            cmd_k = (max(0.0, min(1.0, sp.thrust)) * max_thrust_n, *sp.q_wxyz)  # thrust_setpoint_n, inline
         if rec_every is not None and i % rec_every == 0:
             if command is None and sp is not None:
                 command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
