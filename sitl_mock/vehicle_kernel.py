@@ -28,6 +28,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from sitl_mock.jit import jit
 
 RAN, NEEDS_STEP, CHECK = 0, 1, 2
@@ -37,27 +39,23 @@ RAN, NEEDS_STEP, CHECK = 0, 1, 2
 DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
 
 
-def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[Any, ...],
-               cmd: tuple[float, float, float, float, float], wind: tuple[float, ...],
-               target: tuple[float, float, float], check_d2: float, obstacles: Any,
-               vehicle_radius_m: float) -> tuple[Any, ...]:
+def advance_py(n: int, dt: float, s: tuple[Any, ...], cmd: tuple[float, float, float, float, float], c: Any,
+               obstacles: Any) -> tuple[Any, ...]:
     """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, state)``.
 
-    ``k``: (a_rate, a_motor, gain, gain_yaw, max_rate_roll_pitch, max_rate_yaw, mass_kg, drag_n_s_m,
-    gravity_m_s2, ground_z), as ``sitl_mock.vehicle._constants`` and the params give them.
     ``s`` (and the state returned): (time_s, position NED, velocity NED, attitude q (w, x, y, z), body rate,
     thrust_n), the fields of a VehicleState in the air.
     ``cmd``: (thrust setpoint in N, clamped as ``step`` clamps it; attitude setpoint q w, x, y, z).
-    ``wind``: (steady NED ×3, gust amplitude, gust period, gust direction ×3) as ``Wind.at`` computes it.
-    ``check_d2``: the squared distance from ``target`` beyond which a state is handed to the monitor.
+    ``c``: the flight's constants as ``flight_constants`` lays them out (a tuple, or a numpy array when
+    compiled: one argument to unbox instead of two dozen floats).
     ``obstacles``: rows (centre NED ×3, radius); ``min_clearance`` is +inf without any.
     """
-    a_rate, a_motor, gain_p, gain_yaw_p, rp, ry, m, c, g, ground_z = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], \
-        k[8], k[9]
+    a_rate, a_motor, gain_p, gain_yaw_p, rp, ry, m, drag, g, ground_z = c[0], c[1], c[2], c[3], c[4], c[5], c[6], \
+        c[7], c[8], c[9]
+    w0, w1, w2, gust, period, u0, u1, u2 = c[10], c[11], c[12], c[13], c[14], c[15], c[16], c[17]
+    t0, t1, t2, check_d2, vehicle_radius_m = c[18], c[19], c[20], c[21], c[22]
     t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n = s
     thrust_sp_n, bw, bx, by, bz = cmd
-    w0, w1, w2, gust, period, u0, u1, u2 = wind[0], wind[1], wind[2], wind[3], wind[4], wind[5], wind[6], wind[7]
-    t0, t1, t2 = target
     n_obs = len(obstacles)
     min_clear = math.inf
     status = RAN
@@ -105,9 +103,9 @@ def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[Any, ...],
         zb0 = 2.0 * (qx_ * qz_ + qw_ * qy_)
         zb1 = 2.0 * (qy_ * qz_ - qw_ * qx_)
         zb2 = 1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)
-        ax = (-new_thrust * zb0 - c * (vx - wx)) / m
-        ay = (-new_thrust * zb1 - c * (vy - wy)) / m
-        az = (-new_thrust * zb2 - c * (vz - wz)) / m + g
+        ax = (-new_thrust * zb0 - drag * (vx - wx)) / m
+        ay = (-new_thrust * zb1 - drag * (vy - wy)) / m
+        az = (-new_thrust * zb2 - drag * (vz - wz)) / m + g
         nvx, nvy, nvz = vx + ax * dt, vy + ay * dt, vz + az * dt
         npz = pz + nvz * dt
         if npz >= ground_z:
@@ -145,37 +143,41 @@ def advance_py(n: int, dt: float, k: tuple[float, ...], s: tuple[Any, ...],
     return (status, taken, min_clear, (t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n))
 
 
-# A level hover for the import-time compile (jit's check).
-_EXAMPLE_STATE = (0.0, (0.0, 0.0, -5.0), (0.1, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 10.0)
-try:
-    import numpy as _np
+def flight_constants(params: Any, dt_s: float, wind: Any, target_ned_m: tuple[float, float, float],
+                     check_radius_m: float, compiled: bool | None = None) -> Any:
+    """``advance``'s ``c``: ``step``'s cached constants and the params it reads (a_rate, a_motor, gain,
+    gain_yaw, max_rate_roll_pitch, max_rate_yaw, mass_kg, drag_n_s_m, gravity_m_s2, ground_z); the wind as
+    ``Wind.at`` computes it (steady NED ×3, gust amplitude, gust period, gust direction ×3); the target NED;
+    the squared distance from it beyond which a state is handed to the monitor; the vehicle's radius."""
+    from sitl_mock.vehicle import _constants
 
-    _EXAMPLE_OBSTACLES: Any = _np.array([[3.0, 0.0, -4.0, 1.0]])
-except ImportError:  # numpy is a dependency; without it there is no numba either
-    _EXAMPLE_OBSTACLES = ((3.0, 0.0, -4.0, 1.0),)
-advance, COMPILED = jit(advance_py, 5, 0.004, (0.1, 0.2, 13.0, 6.0, 3.8, 1.0, 1.5, 0.1, 9.8, -0.1), _EXAMPLE_STATE,
-                        (14.0, 1.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 0.3, 4.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1e4,
-                        _EXAMPLE_OBSTACLES, 0.3)
+    k = _constants(params, dt_s)
+    v = wind.velocity_ned_m_s
+    out = (k.a_rate, k.a_motor, k.gain, k.gain_yaw, k.rp, k.ry, params.mass_kg, params.drag_n_s_m,
+           params.gravity_m_s2, -params.gear_height_m,
+           v[0], v[1], v[2], wind.gust_amplitude_m_s, wind.gust_period_s, *wind.gust_direction(),
+           target_ned_m[0], target_ned_m[1], target_ned_m[2], check_radius_m * check_radius_m, params.radius_m)
+    if not (COMPILED if compiled is None else compiled):
+        return tuple(float(x) for x in out)
+    return np.array(out, dtype=np.float64)
 
 
-def obstacle_rows(spheres: Sequence[Any]) -> Any:
+def obstacle_rows(spheres: Sequence[Any], compiled: bool | None = None) -> Any:
     """The obstacles as ``advance`` takes them: (cx, cy, cz, r) rows, a numpy array when compiled."""
     rows = tuple((float(s.center_ned_m[0]), float(s.center_ned_m[1]), float(s.center_ned_m[2]), float(s.radius_m))
                  for s in spheres)
-    if not COMPILED:
+    if not (COMPILED if compiled is None else compiled):
         return rows
-    import numpy as np
-
     return np.array(rows, dtype=np.float64).reshape(len(rows), 4)
 
 
-def kernel_constants(params: Any, dt_s: float) -> tuple[float, ...]:
-    """``advance``'s ``k`` for a vehicle and step: ``step``'s cached constants and the params it reads."""
-    from sitl_mock.vehicle import _constants
-
-    c = _constants(params, dt_s)
-    return (c.a_rate, c.a_motor, c.gain, c.gain_yaw, c.rp, c.ry, params.mass_kg, params.drag_n_s_m,
-            params.gravity_m_s2, -params.gear_height_m)
+# The import-time compile and check (sitl_mock/jit.py): a level hover beside an obstacle, with a gust.
+_EXAMPLE = (5, 0.004, (0.0, (0.0, 0.0, -5.0), (0.1, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 10.0),
+            (14.0, 1.0, 0.0, 0.0, 0.0),
+            np.array([0.1, 0.2, 13.0, 6.0, 3.8, 1.0, 1.5, 0.1, 9.8, -0.1, 0.5, 0.0, 0.0, 0.3, 4.0, 1.0, 0.0, 0.0,
+                      0.0, 0.0, 0.0, 1e4, 0.3]),
+            np.array([[3.0, 0.0, -4.0, 1.0]]))
+advance, COMPILED = jit(advance_py, *_EXAMPLE)
 
 
 def thrust_setpoint_n(params: Any, thrust: float) -> float:

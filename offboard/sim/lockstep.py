@@ -40,7 +40,7 @@ from sitl_mock.vehicle_kernel import (
     DIVERGENCE_CHECK_FRACTION,
     RAN,
     advance,
-    kernel_constants,
+    flight_constants,
     obstacle_rows,
     thrust_setpoint_n,
 )
@@ -160,16 +160,12 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     # monitor's tests; ``step`` and ``observe`` take the steps it hands back (ground contact, a possible end).
     everies = [e for e in (ctrl_every, meas_every, imu_every, rec_every) if e is not None]
     fast = FAST_PHYSICS
-    k = kernel_constants(params, dt)
-    target = scenario.target_ned_m
-    check_d2 = (monitor.divergence_radius_m * DIVERGENCE_CHECK_FRACTION) ** 2
+    consts = flight_constants(params, dt, wind_model, scenario.target_ned_m,
+                              monitor.divergence_radius_m * DIVERGENCE_CHECK_FRACTION)
     obstacles = obstacle_rows(scenario.obstacles)
-    radius = params.radius_m
-    wv = wind_model.velocity_ned_m_s
-    wind_k = (wv[0], wv[1], wv[2], wind_model.gust_amplitude_m_s, wind_model.gust_period_s,
-              *wind_model.gust_direction())
     cmd_k = (thrust_setpoint_n(params, first_command.thrust), *state.attitude_q)
     max_thrust_n = params.max_thrust_n
+    kin: tuple[Any, ...] | None = None  # ``state`` as the kernel takes it (its last output), None: build it
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
     take3 = rng.take
     uses_gyro = getattr(source, "uses_gyro", True)
@@ -209,15 +205,16 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                       else min(n_steps, min((i // e + 1) * e for e in everies)))
         while i < next_event:
             if fast and not state.on_ground:
-                out = advance(next_event - i, dt, k, (state.time_s, state.position_ned_m, state.velocity_ned_m_s,
-                                                      state.attitude_q, state.rate_body_rad_s, state.thrust_n),
-                              cmd_k, wind_k, target, check_d2, obstacles, radius)
-                status, taken, nearest, new = out
+                if kin is None:
+                    kin = (state.time_s, state.position_ned_m, state.velocity_ned_m_s, state.attitude_q,
+                           state.rate_body_rad_s, state.thrust_n)
+                status, taken, nearest, new = advance(next_event - i, dt, kin, cmd_k, consts, obstacles)
                 if nearest != INF:
                     monitor.note_clearance(nearest)
                 if taken:
                     i += taken
                     state = _airborne_state(*new)
+                    kin = new
                 if status == RAN:
                     continue
                 if status == CHECK:
@@ -231,6 +228,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                 command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
             assert command is not None
             state, event = step_fn(params, state, command, dt, wind)
+            kin = None
             i += 1
             result = observe(state, event)
             if result is not None:

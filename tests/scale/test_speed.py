@@ -139,10 +139,9 @@ def test_that_the_vehicle_kernel_is_step_bit_for_bit(kernel: str):
         dt = rng.choice([0.004, 0.02])
         n = rng.randint(1, 12)
         kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
-        out = fn(n, dt, vk.kernel_constants(params, dt), kst, (vk.thrust_setpoint_n(params, cmd.thrust),
-                                                              *cmd.attitude_q),
-                 (*wind.velocity_ned_m_s, wind.gust_amplitude_m_s, wind.gust_period_s, *wind.gust_direction()),
-                 (0.0, 0.0, 0.0), 1e12, vk.obstacle_rows(()), params.radius_m)
+        compiled = kernel == "compiled"
+        out = fn(n, dt, kst, (vk.thrust_setpoint_n(params, cmd.thrust), *cmd.attitude_q),
+                 vk.flight_constants(params, dt, wind, (0.0, 0.0, 0.0), 1e6, compiled), vk.obstacle_rows((), compiled))
         status, taken = out[0], out[1]
         ref = st
         for _ in range(taken):
@@ -164,15 +163,16 @@ def test_that_the_compiled_kernel_is_the_python_one_with_obstacles():
     rng = random.Random(5)
     spheres = tuple(Sphere((rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-8, -2)), rng.uniform(0.3, 1.5))
                     for _ in range(4))
-    rows_py = tuple((*s.center_ned_m, s.radius_m) for s in spheres)
     for _ in range(300):
         st, cmd = _random_airborne(rng, p)
         kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
-        args = (8, 0.004, vk.kernel_constants(p, 0.004), kst, (vk.thrust_setpoint_n(p, cmd.thrust), *cmd.attitude_q),
-                (1.0, 0.5, 0.0, 0.7, 3.0, *Wind((1.0, 0.5, 0.0)).gust_direction()), (0.0, 0.0, 0.0),
-                rng.uniform(1, 200), )
-        a = vk.advance_py(*args, rows_py, p.radius_m)
-        b = vk.advance(*args, vk.obstacle_rows(spheres), p.radius_m)
+        wind = Wind((1.0, 0.5, 0.0), 0.7, 3.0)
+        check_m = rng.uniform(1, 15)
+        args = (8, 0.004, kst, (vk.thrust_setpoint_n(p, cmd.thrust), *cmd.attitude_q))
+        a = vk.advance_py(*args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, False),
+                          vk.obstacle_rows(spheres, False))
+        b = vk.advance(*args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, True),
+                       vk.obstacle_rows(spheres, True))
         assert a == b
         # The clearance is the monitor's, of the states taken.
         if a[1] and a[2] != math.inf:
