@@ -168,7 +168,7 @@ _SET_STATE = tuple(VehicleState.__dict__[f].__set__ for f in ("time_s", "positio
                                                                  "on_ground"))
 
 
-def _airborne_state(time_s: float, position_ned_m: Vec3, velocity_ned_m_s: Vec3, attitude_q: Quat,
+def airborne_state(time_s: float, position_ned_m: Vec3, velocity_ned_m_s: Vec3, attitude_q: Quat,
                     rate_body_rad_s: Vec3, thrust_n: float) -> VehicleState:
     """VehicleState(..., on_ground=False) without the frozen dataclass's __init__ (half its cost: this is
     built every physics step); the same object, field for field."""
@@ -315,7 +315,7 @@ def step(
         new = VehicleState(time_s, (px, py, ground_z), (0.0, 0.0, 0.0), quat_from_euler(0.0, 0.0, yaw),
                            (0.0, 0.0, 0.0), thrust_n, True)
         return new, event
-    return _airborne_state(time_s, (px, py, pz), (vx, vy, vz), q, rate, thrust_n), None
+    return airborne_state(time_s, (px, py, pz), (vx, vy, vz), q, rate, thrust_n), None
 
 
 def step_reference(
@@ -374,6 +374,7 @@ __all__ = [
     "VehicleCommand",
     "VehicleParams",
     "VehicleState",
+    "airborne_state",
     "initial_state",
     "step",
     "step_reference",

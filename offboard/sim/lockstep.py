@@ -34,7 +34,7 @@ from sitl_mock.config import ConfigError
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
 from sitl_mock.sensors import accel_body_frd_m_s2, gyro_from_normals
-from sitl_mock.vehicle import VehicleCommand, VehicleState, _airborne_state, initial_state, step
+from sitl_mock.vehicle import VehicleCommand, VehicleState, airborne_state, initial_state, step
 from sitl_mock.vehicle_kernel import (
     CHECK,
     DIVERGENCE_CHECK_FRACTION,
@@ -213,7 +213,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                     monitor.note_clearance(nearest)
                 if taken:
                     i += taken
-                    state = _airborne_state(*new)
+                    state = airborne_state(*new)
                     kin = new
                 if status == RAN:
                     continue
