@@ -91,19 +91,20 @@ def random_flights(n: int) -> list[FlightSpec]:
 
 
 def bench_sweep(n: int, executor_kind: str, address: str | None, workers: int | None
-                ) -> tuple[float, int, float, str, float]:
-    """(wall seconds, landed count, simulated seconds, executor, worker CPU seconds) of n random landings."""
+                ) -> tuple[float, int, float, str, float, float]:
+    """(wall seconds, landed count, simulated seconds, executor, worker CPU seconds, this process's CPU
+    seconds) of n random landings."""
     specs = random_flights(n)
     ex = make_executor(executor_kind, address, workers)
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         outcomes = list(run_flights(specs, ex))
-        wall = time.perf_counter() - t0
+        wall, driver_cpu = time.perf_counter() - t0, time.process_time() - c0
         desc = ex.describe()
     finally:
         close_executor(ex)
     return (wall, sum(o.flight.result.landed for o in outcomes), sum(o.flight.result.time_s for o in outcomes), desc,
-            sum(o.cpu_s for o in outcomes))
+            sum(o.cpu_s for o in outcomes), driver_cpu)
 
 
 class _Timed:
@@ -186,11 +187,13 @@ def main() -> int:
               f"{c['rest_ms']:.2f} ms per frame; CPU time per frame: render {c['render_cpu']:.2f} ms, estimate "
               f"{c['estimate_cpu']:.2f} ms, the rest {c['rest_cpu']:.2f} ms", flush=True)
     if not args.skip_sweep:
-        wall, landed, total, desc, cpu = bench_sweep(args.sweep_size, args.executor, args.address, args.workers)
+        wall, landed, total, desc, cpu, driver = bench_sweep(args.sweep_size, args.executor, args.address,
+                                                             args.workers)
         print(f"campaign: {args.sweep_size} landings in {wall:.1f} s wall on {desc} "
               f"({args.sweep_size / wall:.0f} flights/s), {landed} landed, {total:.0f} s simulated; the flights "
               f"took {cpu:.1f} CPU s in the workers ({1e3 * cpu / args.sweep_size:.1f} ms each, "
-              f"{total / cpu:.0f}x real time per core) (target: 10000 in < 60 s on 2 cores)")
+              f"{total / cpu:.0f}x real time per core), the driver {driver:.1f} CPU s "
+              f"(target: 10000 in < 60 s on 2 cores)")
     return 0
 
 
