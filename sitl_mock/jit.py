@@ -35,21 +35,32 @@ _NUMBA = _numba()
 ENABLED = _NUMBA is not None
 
 
-def jit(fn: F, *example: Any) -> tuple[F, bool]:
+def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
-    at import and checked against ``fn`` there; a numba that cannot compile it, or that computes anything
-    else, leaves ``fn`` (with a warning) instead of failing or differing in the middle of a flight.
+    at import and checked against ``fn`` there (``same(compiled_call, python_call)``, each a function of no
+    argument returning the result to compare; by default the two results must be equal); a numba that
+    cannot compile it, or that computes anything else, leaves ``fn`` (with a warning) instead of failing or
+    differing in the middle of a flight.
     """
     if _NUMBA is None:
         return fn, False
-    try:
-        # cache=True: compiled once per machine into __pycache__; later processes load it (~0.1 s).
-        compiled = _NUMBA.njit(cache=True, nogil=True, fastmath=False)(fn)
-        if example and compiled(*example) != fn(*example):
-            raise ValueError("the compiled kernel computes other numbers")
-    except Exception as exc:
-        log.warning("numba could not compile %s (%s); using the Python one", fn.__name__, exc)
-        return fn, False
-    return compiled, True
+    failure: Exception | None = None
+    # cache=True: compiled once per machine into __pycache__, later processes load it (~0.1 s); where that
+    # cannot be written (a read-only install), compiled in every process instead.
+    for cache in (True, False):
+        try:
+            compiled = _NUMBA.njit(cache=cache, nogil=True, fastmath=False)(fn)
+            if same is not None:
+                agrees = same(lambda c=compiled: c(*example), lambda: fn(*example))
+            else:
+                agrees = not example or compiled(*example) == fn(*example)
+            if not agrees:
+                log.warning("numba's %s computes other numbers than Python's; using the Python one", fn.__name__)
+                return fn, False
+            return compiled, True
+        except Exception as exc:  # any failure to compile leaves the Python kernel
+            failure = exc
+    log.warning("numba could not compile %s (%s); using the Python one", fn.__name__, failure)
+    return fn, False

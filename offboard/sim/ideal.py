@@ -8,9 +8,9 @@ paper's abstraction; it is never used by the flying client.
 
 from __future__ import annotations
 
-import logging
 import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,24 +39,18 @@ def box_muller_py(u: Any, out: Any) -> None:
         out[2 * i + 1] = math.sin(x2pi) * g2rad
 
 
-def _box_muller_checked(u: Any) -> list[float]:
-    out = np.empty(len(u))
-    box_muller_py(u, out)
-    return out.tolist()
+def _same_normals(compiled: Callable[[], Any], python: Callable[[], Any]) -> bool:
+    """jit's check for box_muller, which writes into its second argument."""
+    out = _EXAMPLE_OUT
+    compiled()
+    a = out.tolist()
+    python()
+    return a == out.tolist()
 
 
-box_muller, BOX_MULLER_COMPILED = jit(box_muller_py)
-if BOX_MULLER_COMPILED:
-    # jit's import-time check, by hand: box_muller writes into its second argument.
-    _u = np.array([0.25, 0.5, 0.75, 0.125])
-    _out = np.empty(4)
-    try:
-        box_muller(_u, _out)
-        if _out.tolist() != _box_muller_checked(_u):
-            raise ValueError("the compiled kernel computes other numbers")
-    except Exception as exc:
-        logging.getLogger(__name__).warning("numba could not compile box_muller (%s); using the Python one", exc)
-        box_muller, BOX_MULLER_COMPILED = box_muller_py, False
+_EXAMPLE_OUT = np.empty(4)
+box_muller, BOX_MULLER_COMPILED = jit(box_muller_py, np.array([0.25, 0.5, 0.75, 0.125]), _EXAMPLE_OUT,
+                                      same=_same_normals)
 _SPARE_GENERATORS: list[Any] = []  # numpy RandomStates of streams that are gone, for the next ones
 
 

@@ -229,3 +229,16 @@ def test_that_the_setpoint_keeps_the_sign_of_a_zero_heading():
             assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
             assert str(acceleration_to_setpoint(accel, yaw, lim)) == str(acceleration_to_setpoint_reference(
                 accel, yaw, lim))
+
+
+def test_that_a_kernel_numba_cannot_compile_stays_python():
+    from sitl_mock import jit
+
+    if not jit.ENABLED:
+        pytest.skip("numba not installed (the fast extra)")
+
+    def needs_objects(x: float) -> str:
+        return f"{x}{object()}"
+
+    fn, compiled = jit.jit(needs_objects, 1.0)
+    assert fn is needs_objects and not compiled
