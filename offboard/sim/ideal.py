@@ -62,8 +62,8 @@ class NormalStream(random.Random):
     branch for the next call; ``_refill`` is that arithmetic, a block at a time (the ideal source draws a
     dozen normals per measurement, the gyro three). With numba (sitl_mock/jit.py) the uniforms come from
     numpy's Mersenne Twister started in this generator's state (the same 53-bit doubles as ``random()``)
-    and the arithmetic is compiled. Only ``gauss`` and ``take`` may be used on it: the other methods would
-    consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
+    and the arithmetic is compiled. Only ``gauss``, ``take``, ``peek`` and ``skip`` may be used on it: the
+    other methods would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
     """
 
     def __init__(self, seed: int) -> None:
