@@ -35,7 +35,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink loads: MAVLink 2 fra
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock.autopilot import CommandRequest
+from sitl_mock.autopilot_types import CommandRequest
 from sitl_mock.mission import MissionItem, as_item
 from sitl_mock.setpoints import AttitudeTarget, PositionTarget
 from sitl_mock.telemetry import OutMsg

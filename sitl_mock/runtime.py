@@ -46,12 +46,10 @@ from types import TracebackType
 
 from sitl_mock import estimator_model
 from sitl_mock.auto_profiles import distance_sensor_m
-from sitl_mock.autopilot import (
-    Autopilot,
+from sitl_mock.autopilot import Autopilot
+from sitl_mock.autopilot_types import (
     AutopilotConfig,
     CommandRequest,
-    FlightMode,
-    MavResult,
     MissionCurrent,
     MissionReached,
     ModeChange,
@@ -82,6 +80,7 @@ from sitl_mock.mavlink_io import (
 )
 from sitl_mock.mission import MissionProtocol, Reply
 from sitl_mock.mock_config import MockConfig, load_mock_config
+from sitl_mock.px4_enums import FlightMode, MavResult
 from sitl_mock.px4_params import ParamError, ParamStore, ParamType, spec
 from sitl_mock.report_file import write_results
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult

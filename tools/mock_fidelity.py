@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock.autopilot import CommandRequest
+from sitl_mock.autopilot_types import CommandRequest
 from sitl_mock.cli import DEFAULT_SCENARIO
 from sitl_mock.fidelity import Fidelity
 from sitl_mock.mock_config import mock_scenario

@@ -17,7 +17,7 @@ from offboard.client_config import load_client_config
 from offboard.landing import Outcome, visual_landing
 from offboard.link import Link
 from offboard.pipeline import Tick
-from sitl_mock.autopilot import FlightMode
+from sitl_mock.px4_enums import FlightMode
 from sitl_mock.scenario import load_scenario
 
 from .mock_thread import mock_in_thread

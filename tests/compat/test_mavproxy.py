@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from sitl_mock.autopilot import FlightMode
 from sitl_mock.cli import default_scenario
+from sitl_mock.px4_enums import FlightMode
 from sitl_mock.runtime import MockRuntime
 
 from .mavproxy_driver import MavProxy

@@ -15,9 +15,11 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2
 
-from sitl_mock.autopilot import Autopilot, AutopilotConfig, CommandRequest, MavResult
+from sitl_mock.autopilot import Autopilot
+from sitl_mock.autopilot_types import AutopilotConfig, CommandRequest
 from sitl_mock.cli import default_scenario
 from sitl_mock.geodesy import GeoOrigin
+from sitl_mock.px4_enums import MavResult
 from sitl_mock.px4_params import ParamStore
 from sitl_mock.scenario import load_vehicle_params
 from sitl_mock.vehicle import VehicleState, initial_state, step

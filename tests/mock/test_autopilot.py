@@ -7,9 +7,10 @@ import math
 import pytest
 from pymavlink import mavutil
 
-from sitl_mock.autopilot import FlightMode, LandedState, MavResult, ModeChange
+from sitl_mock.autopilot_types import ModeChange
 from sitl_mock.geometry import euler_from_quat, quat_from_euler
 from sitl_mock.land_detector import LandStage
+from sitl_mock.px4_enums import FlightMode, LandedState, MavResult
 from sitl_mock.setpoints import AttitudeTarget, PositionTarget
 
 from .helpers import NAN, TICK_US, Flight, cmd, make_flight

@@ -22,7 +22,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from sitl_mock.autopilot import FlightMode as MockMode
+from sitl_mock.px4_enums import FlightMode as MockMode
 from sitl_mock.runtime import MockRuntime
 
 from .helpers import default_scenario

@@ -17,8 +17,8 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-from sitl_mock.autopilot import HEALTH_CHECK_PERIOD_S
-from sitl_mock.autopilot import FlightMode as MockMode
+from sitl_mock.commander import HEALTH_CHECK_PERIOD_S
+from sitl_mock.px4_enums import FlightMode as MockMode
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
 
@@ -57,7 +57,7 @@ async def failsafe() -> None:
         last = ap.last_setpoint_us
         assert last is not None
         assert switch.mode is MockMode.LAND
-        # Commander notices the loss at its next 10 Hz health check (autopilot.HEALTH_CHECK_PERIOD_S).
+        # Commander notices the loss at its next 10 Hz health check (commander.HEALTH_CHECK_PERIOD_S).
         assert LOSS_T_S * 1e6 < switch.time_us - last <= (LOSS_T_S + HEALTH_CHECK_PERIOD_S) * 1e6 + mock.tick_us
         # The switch came from the loss timer after the client was gone, not from anything it did. (Measured
         # on the mock's clock: a wall-time bound from after destroy() flaked under load, since the last

@@ -8,7 +8,6 @@ import struct
 
 import pytest
 
-from sitl_mock.autopilot import FlightMode
 from sitl_mock.config import ConfigError
 from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.geometry import body_z_ned, euler_from_quat
@@ -16,6 +15,7 @@ from sitl_mock.land_detector import LandDetector, LandDetectorInput, LandDetecto
 from sitl_mock.mavlink_io import Codec, InCommand, InHeartbeat, parse_link_url
 from sitl_mock.mock_config import load_mock_config, parse_mock_config
 from sitl_mock.poscontrol import PosControlState, PosGains, PosTarget, attitude_from_thrust_dir, update
+from sitl_mock.px4_enums import FlightMode
 from sitl_mock.px4_params import PARAM_TABLE, ParamError, ParamStore, spec
 from sitl_mock.scenario import load_vehicle_params
 from sitl_mock.telemetry import TelemetrySchedule, decode_param_wire, heartbeat, param_value

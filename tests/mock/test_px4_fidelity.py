@@ -19,7 +19,6 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from sitl_mock.autopilot import FlightMode
 from sitl_mock.ftp import (
     CMD_LIST_DIRECTORY,
     CMD_OPEN_FILE_RO,
@@ -40,6 +39,7 @@ from sitl_mock.mission import (
     MissionItem,
     MissionProtocol,
 )
+from sitl_mock.px4_enums import FlightMode
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
 from sitl_mock.setpoints import AttitudeTarget

@@ -19,8 +19,8 @@ from mavsdk.plugins.telemetry import FlightMode
 from pymavlink import mavutil
 from pymavlink.generator.mavcrc import x25crc
 
-from sitl_mock.autopilot import FlightMode as MockMode
 from sitl_mock.mavlink_io import InPing
+from sitl_mock.px4_enums import FlightMode as MockMode
 from sitl_mock.runtime import MockRuntime
 
 from .helpers import NAN, default_scenario, open_client

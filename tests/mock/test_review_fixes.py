@@ -25,7 +25,7 @@ from typing import Any
 import pytest
 
 from sitl_mock import runtime as runtime_module
-from sitl_mock.autopilot import FlightMode, MavResult
+from sitl_mock.px4_enums import FlightMode, MavResult
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
 from sitl_mock.setpoints import AttitudeTarget, PositionTarget

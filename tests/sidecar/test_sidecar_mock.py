@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from offboard.camera_io import UdpFrameSource
-from sitl_mock.autopilot import CommandRequest
+from sitl_mock.autopilot_types import CommandRequest
 from sitl_mock.mavlink_io import Codec, InCommand
 from sitl_mock.runtime import MockRuntime
 from sitl_mock.scenario import parse_scenario
