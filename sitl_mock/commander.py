@@ -3,7 +3,8 @@
 It answers the commands (a MAV_RESULT for COMMAND_ACK), takes in the offboard setpoints and watches their
 stream, runs the offboard-loss failsafe and auto-disarm, and alone writes the mode and arming state. What the
 automatic modes fly is the navigator's (``sitl_mock.navigator``): the commander tells it which mode starts
-and where to (a takeoff altitude, a land or reposition point). Behaviour imitated (PX4's commander, re-implemented):
+and where to (a takeoff altitude, a land or reposition point). Behaviour imitated (PX4's commander,
+re-implemented):
 - boots disarmed in Hold (AUTO_LOITER); arming only on the ground, in Hold, Takeoff, Mission (with a mission)
   or Offboard (with a live stream), unless forced with param2 = 21196; disarming only when landed, unless
   forced;

@@ -150,6 +150,7 @@ class Navigator:
         self._s.say(Severity.INFO, f"Takeoff to {home_z - z:.1f} m above home ({amsl:.1f} m AMSL)")
 
     def start_land(self, xy: tuple[float, float] | None, reason: str = "land") -> None:
+        """Land mode at ``xy`` (NED m; None: where the vehicle is)."""
         p = self._s.vehicle.position_ned_m
         self._land_xy = xy if xy is not None else (p[0], p[1])
         self._set_mode(FlightMode.LAND, reason)
@@ -185,6 +186,8 @@ class Navigator:
 
     def start_hold(self, target: Vec3 | None, reason: str, yaw: float | None = None,
                    speed: float | None = None, user: bool = False) -> None:
+        """Hold at ``target`` (NED m; None: where the vehicle stops), heading ``yaw`` (rad; None: the current
+        one), at ``speed`` (m/s; None: MPC_XY_CRUISE)."""
         v = self._s.vehicle
         if target is None:
             # PX4 brakes and holds where it stops; a short look-ahead of the current velocity imitates it.
@@ -225,6 +228,7 @@ class Navigator:
         return any(it.command in NAV_COMMANDS for it in self.mission)
 
     def start_mission(self) -> None:
+        """Mission mode: after a finished mission it restarts at item 0; armed, the current item starts now."""
         if self._mission_finished:
             self.mission_seq = 0
             self._mission_finished = False
@@ -240,7 +244,7 @@ class Navigator:
         if self.mission_seq < len(self.mission):
             it = self.mission[self.mission_seq]
             self._mis_climb_first = self._s.detector.landed and it.command in (NAV_WAYPOINT, NAV_LOITER_TIME,
-                                                                             NAV_LOITER_UNLIM)
+                                                                               NAV_LOITER_UNLIM)
             if it.command == NAV_LAND:
                 p = self._s.vehicle.position_ned_m
                 self._land_xy = self._item_xy(it) or (p[0], p[1])
