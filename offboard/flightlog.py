@@ -32,6 +32,7 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.drag import DragEstimator
 from offboard.hover import HoverThrustEstimator
 from offboard.pipeline import Tick
 
@@ -81,6 +82,8 @@ class TickRecord:
     hover_thrust: float = NAN  # the hover thrust the setpoint used
     hover_thrust_var: float = NAN  # its estimator's variance (NaN without estimator)
     hover_valid: bool = False
+    drag_beta_m_s: float = NAN  # the drag filter's β = (c/m)·h (m/s; NaN without it, offboard/drag.py)
+    drag_valid: bool = False  # its vertical drag is being taken out of the hover-thrust estimator's samples
     frame_latency_ms: float = NAN  # frame arrival → setpoint handed over (client wall clock)
     frame_age_ms: float = NAN  # autopilot now − the frame's stamp (autopilot clock)
 
@@ -90,8 +93,9 @@ _KINDS: dict[str, str] = {f.name: str(f.type) for f in fields(TickRecord)}
 
 
 def tick_record(tick: Tick, wall_time_s: float, frame_latency_ms: float = NAN, frame_age_ms: float = NAN,
-                hover: HoverThrustEstimator | None = None) -> TickRecord:
-    """The log row of one pipeline tick; the client adds its clocks and, if it estimates, the hover estimator."""
+                hover: HoverThrustEstimator | None = None, drag: DragEstimator | None = None) -> TickRecord:
+    """The log row of one pipeline tick; the client adds its clocks and, if it estimates, the hover-thrust
+    estimator and the drag filter."""
     m, d, sp, out = tick.measurements, tick.diagnostics, tick.setpoint, tick.law
     b = m.target_bearing_ned if m.target_bearing_ned is not None else (NAN, NAN, NAN)
     w = m.w_ned_1_s if m.w_ned_1_s is not None else (NAN, NAN, NAN)
@@ -110,6 +114,8 @@ def tick_record(tick: Tick, wall_time_s: float, frame_latency_ms: float = NAN, f
         hover_thrust=tick.hover_thrust,
         hover_thrust_var=hover.variance if hover is not None else NAN,
         hover_valid=hover.valid if hover is not None else False,
+        drag_beta_m_s=drag.beta_m_s if drag is not None else NAN,
+        drag_valid=drag.valid if drag is not None else False,
         frame_latency_ms=frame_latency_ms, frame_age_ms=frame_age_ms,
     )
 

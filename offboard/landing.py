@@ -300,7 +300,7 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
                     watchdog.kick("the log and the status")
                     info = TickInfo(time.time(), tel.flight_mode, latency_ms, age_ms)
                     if flight_log is not None:
-                        flight_log.write(tick_record(tick, info.wall_time_s, latency_ms, age_ms, hover))
+                        flight_log.write(tick_record(tick, info.wall_time_s, latency_ms, age_ms, hover, pipeline.drag))
                     if on_tick is not None:
                         on_tick(tick, info)
                     _watch_target(st, tick, t.acquire_s, t.lost_s)

@@ -5,6 +5,7 @@ rates, the IMU's specific force — into the attitude/thrust setpoint to stream,
 
     frame + attitude history ──estimator──▶ Measurements ──law──▶ acceleration ──setpoint──▶ attitude, thrust
                       IMU specific force ──hover-thrust estimate──┘        touchdown detector ──┘
+                      (less the vertical drag: IMU + flow ──drag estimate, offboard/drag.py)
 
 ``estimate(frame, t)`` runs the vision estimator, ``control(m)`` the law, the touchdown detector and the
 setpoint conversion; ``on_frame`` is both (the live client, one call per frame). The lockstep simulator
@@ -31,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from offboard.config import LawConfig
+from offboard.drag import DragConfig, DragEstimator
 from offboard.law import LandingLaw, LawMode, LawOutput
 from offboard.measurements import Measurements
 from offboard.setpoint import AttitudeSetpoint, ThrustLimits, acceleration_to_setpoint, attitude_from_body_z
@@ -156,6 +158,9 @@ class PipelineConfig:
     yaw_deg: float  # heading held during the landing (degrees from north towards east)
     gravity_m_s2: float = GRAVITY_M_S2
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
+    # With a hover-thrust estimator: the drag filter whose vertical drag is taken out of its samples (so
+    # that drag is not learnt as hover thrust); None: the hover-thrust estimator sees the raw specific force.
+    drag: DragConfig | None = field(default_factory=DragConfig)
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,6 +191,7 @@ class Pipeline:
         self.config = config
         self.estimator = estimator
         self.hover = hover
+        self.drag = DragEstimator(config.drag) if hover is not None and config.drag is not None else None
         self.law = LandingLaw(config.law.gains)
         self.history = history if history is not None else AttitudeHistory()
         self.touchdown = TouchdownDetector(config.touchdown)
@@ -235,7 +241,13 @@ class Pipeline:
             # kept the contact from being declared. A vehicle lighter than believed, climbing against the
             # law's downward command, is not still (|a| is large) and keeps learning.
             rz = float(r[2, 2])
-            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=not self.touchdown.suspected)
+            in_air = not self.touchdown.suspected
+            if self.drag is not None:
+                # The vertical drag is not thrust: without this a climb or a descent is learnt as a wrong
+                # hover thrust, which cancels the vertical drag but not the horizontal (offboard/drag.py).
+                self.drag.update(time_s, accel_body_frd_m_s2, r, in_air=in_air)
+                f_ned = (f_ned[0], f_ned[1], f_ned[2] - self.drag.vertical_drag_m_s2(time_s))
+            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
 
     # -- the two halves ---------------------------------------------------------------------------------------
 
@@ -261,6 +273,8 @@ class Pipeline:
     def control(self, m: Measurements, diagnostics: Diagnostics | None = None) -> Tick:
         """The setpoint for one measurement instant (raises SetpointError on a non-finite command)."""
         hover = self.hover_thrust
+        if self.drag is not None:
+            self.drag.add_flow(m.time_s, m.w_ned_1_s)
         if self.phase is not Phase.FLY:
             return self._cutting(m, hover, diagnostics)
         out = self.law.step(m)

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from offboard.config import LawConfig, with_gain_overrides
+from offboard.drag import DragConfig
 from offboard.flightlog import FlightLogWriter, tick_record
 from offboard.hover import HoverConfig, HoverThrustEstimator
 from offboard.law import LawMode
@@ -63,6 +64,9 @@ class SimConfig:
     # Learn the hover thrust in flight from the IMU (offboard/hover.py), seeded with the believed one.
     estimate_hover: bool = False
     hover_config: HoverConfig = field(default_factory=HoverConfig)
+    # With estimate_hover: the drag filter that keeps drag out of the hover-thrust estimate (offboard/drag.py);
+    # None: the estimator sees the raw specific force, drag included.
+    drag_config: DragConfig | None = field(default_factory=DragConfig)
     # Write the client's per-tick flight log (offboard/flightlog.py) here; wall_time_s and frame_latency_ms
     # are NaN (no wall clock in lockstep), frame_age_ms is the control tick's time less the frame's.
     flight_log: Path | None = None
@@ -104,7 +108,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     try:
         # The same control path as the live client: law → touchdown detector → setpoint (offboard/pipeline.py).
         # A camera source brings its estimator and attitude history, so that they are the pipeline's too.
-        pipeline = Pipeline(PipelineConfig(law, hover, start.yaw_deg, params.gravity_m_s2),
+        pipeline = Pipeline(PipelineConfig(law, hover, start.yaw_deg, params.gravity_m_s2, drag=cfg.drag_config),
                             estimator=getattr(source, "estimator", None), hover=hover_estimator,
                             history=getattr(source, "history", None))
     except ValueError as exc:
@@ -151,7 +155,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                 break
             if writer is not None:
                 writer.write(tick_record(tick, math.nan, math.nan, (state.time_s - latest.time_s) * 1e3,
-                                         hover_estimator))
+                                         hover_estimator, pipeline.drag))
             mode = tick.law.mode.value if tick.law is not None else tick.phase.value
             sp = tick.setpoint
             command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)

@@ -22,6 +22,7 @@ def _record(i: int, **kw) -> TickRecord:
                 est_tracks=120 + i, accel_cmd_n=0.5, accel_cmd_e=-0.25, accel_cmd_d=1.25e-7, thrust=0.4999,
                 q_w=0.99, q_x=0.01, q_y=-0.02, q_z=0.1, roll_deg=1.5, pitch_deg=-2.5, yaw_deg=30.0,
                 saturated=i % 2 == 1, hover_thrust=0.55, hover_thrust_var=1.5e-5, hover_valid=True,
+                drag_beta_m_s=7.25, drag_valid=i % 3 == 0,
                 frame_latency_ms=12.5, frame_age_ms=40.25)
     base.update(kw)
     return TickRecord(**base)
