@@ -14,6 +14,10 @@ pads:
   - {layout: board-4m, marker_ids: [59, 138, 11, 12, 13, 14, 15]}
 setpoint_rate_hz: 50.0          # our own setpoint stream (PX4 needs >= 2 Hz; MAVSDK re-sends at 20 Hz besides)
 hover_estimation: true          # estimate hover thrust in flight from the IMU (seeded from MPC_THR_HOVER)
+# ... with the vertical drag taken out of its samples (offboard/drag.py learns the drag from the flow and the
+# body-horizontal accelerometer): vertical drag per unit of horizontal drag. 1 is PX4 SIH's and the mock's
+# isotropic drag; a real airframe's rotor drag is mostly in the rotor plane (fit it from a flight log); 0: off.
+drag_vertical_ratio: 1.0
 timeouts:
   connect_s: 10.0               # autopilot discovered and healthy within this
   frames_s: 1.0                 # no camera frame for this long while flying: stale, safe state

@@ -76,6 +76,7 @@ class _ClientFile:
     pads: tuple[PadConfig, ...]
     setpoint_rate_hz: float
     hover_estimation: bool
+    drag_vertical_ratio: float
     timeouts: Timeouts
     failsafe_action: FailsafeAction
     offboard_loss_action: int
@@ -94,6 +95,7 @@ class ClientConfig:
     pads: tuple[PadConfig, ...]
     setpoint_rate_hz: float
     hover_estimation: bool
+    drag_vertical_ratio: float  # vertical drag per unit of horizontal (offboard/drag.py); 0: not modelled
     timeouts: Timeouts
     failsafe_action: FailsafeAction
     offboard_loss_action: int
@@ -116,6 +118,8 @@ def _check(raw: _ClientFile, source: str) -> None:
             raise ConfigError(f"{source}: timeouts.{f.name}: must be a finite number > 0")
     if not (math.isfinite(raw.setpoint_rate_hz) and 2.0 <= raw.setpoint_rate_hz <= 500.0):
         raise ConfigError(f"{source}: setpoint_rate_hz: must be in 2..500 (PX4 needs at least 2 Hz)")
+    if not (math.isfinite(raw.drag_vertical_ratio) and 0.0 <= raw.drag_vertical_ratio <= 2.0):
+        raise ConfigError(f"{source}: drag_vertical_ratio: must be in 0..2 (1: isotropic drag, 0: none)")
     if not raw.pads:
         raise ConfigError(f"{source}: pads: at least one pad")
     seen: dict[tuple[str, int], int] = {}
@@ -167,8 +171,8 @@ def parse_client_config(data: Any, source: str) -> ClientConfig:
     except ConfigError as exc:
         raise ConfigError(f"{source}: camera: {exc}") from None
     return ClientConfig(source, law, camera, raw.camera, raw.camera_url, raw.connect_url, raw.pads,
-                        raw.setpoint_rate_hz, raw.hover_estimation, raw.timeouts, raw.failsafe_action,
-                        raw.offboard_loss_action)
+                        raw.setpoint_rate_hz, raw.hover_estimation, raw.drag_vertical_ratio, raw.timeouts,
+                        raw.failsafe_action, raw.offboard_loss_action)
 
 
 def load_client_config(path: str | Path | None = None) -> ClientConfig:

@@ -42,6 +42,7 @@ from typing import Any
 from offboard.camera_io import Frame, FrameSource, UdpFrameSource
 from offboard.client_config import ClientConfig, FailsafeAction
 from offboard.clock import ClockMap
+from offboard.drag import DragConfig
 from offboard.flightlog import FlightLogWriter, tick_record
 from offboard.hover import HoverThrustEstimator
 from offboard.link import AttitudeSample, CommandError, ImuSample, Link, LinkError
@@ -218,7 +219,8 @@ async def visual_landing(link: Link, frames: FrameSource, config: ClientConfig, 
     try:
         if make_hover is None and config.hover_estimation:
             make_hover = HoverThrustEstimator
-        pipeline = Pipeline(PipelineConfig(config.law, seed, yaw_deg), make_estimator(config, pad),
+        drag = DragConfig(vertical_ratio=config.drag_vertical_ratio) if config.drag_vertical_ratio > 0.0 else None
+        pipeline = Pipeline(PipelineConfig(config.law, seed, yaw_deg, drag=drag), make_estimator(config, pad),
                             make_hover(seed) if make_hover is not None else None)
     except ValueError as exc:
         return report(Outcome.REFUSED, f"MPC_THR_HOVER = {seed:g} does not fit the law's thrust limits: {exc}")
