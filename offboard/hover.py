@@ -26,10 +26,11 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
 - no desensitization with speed (PX4 scales R up above HTE_VZ_THR and HTE_VXY_THR): the client has no
   velocity, and one dead-reckoned from a_z made a trap — a vehicle climbing away because θ is still wrong
   desensitized the very estimator that would stop the climb (hover 0.4 believed 0.5: 6 of 20 lockstep
-  starts climbed away). So vertical drag, which is not in the model, is absorbed into θ: a descent at
-  3.5 m/s with 0.3 N/(m/s) of drag on 1 kg reads about 9 % low, and it comes back as the vehicle slows.
-  What that means for the law: the estimate is the thrust that gives the commanded acceleration, drag
-  included, so drag no longer adds damping. The product's gains do not need it; the paper's do (README);
+  starts climbed away). Vertical drag is not in this model: fed the raw specific force, θ absorbs it (a
+  descent at 3.5 m/s with 0.3 N/(m/s) on 1 kg reads about 9 % low; PX4 SIH's 1 N/(m/s) after a 20 m climb,
+  0.33 for 0.49), the thrust then cancels the vertical drag but not the horizontal, and the vehicle comes in
+  steeper. The pipeline therefore feeds it the specific force less the vertical drag that offboard/drag.py
+  learns from the flow and the body-horizontal accelerometer, once that estimate is valid;
 - bounds: θ stays within [``min_estimate``, ``max_estimate``];
 - valid: P below ``valid_variance`` (and, to become valid, the last test ratio passing) for
   ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.
