@@ -2,7 +2,10 @@
 through MAVSDK over loopback UDP — and print the table beside the lockstep simulator's camera-mode result for
 the same scenarios (the same law, estimator and vehicle model, on a simulated clock).
 
-    python tools/live_sweep.py [SCENARIO_OR_DIR ...] [--speed X] [--json OUT]
+    python tools/live_sweep.py [SCENARIO_OR_DIR ...] [--speed X] [--json OUT] [--keep DIR]
+
+``--keep DIR`` keeps each flight's files in DIR/SCENARIO/ (the mock's ground-truth report and tlog, the
+client's per-tick flight log) for tools/plot_flight.py; without it they go to a temporary directory.
 
 Live runs start hovering at the scenario's start (the mock's air spawn has no initial velocity); the lockstep
 runs start as the file says. Exit 0 when every live landing is within 10 cm, below 0.3 m/s vertical, without
@@ -39,12 +42,16 @@ def _fmt(x: Any, spec: str = ".3f") -> str:
     return "-" if x is None else format(x, spec)
 
 
-async def _live(paths: list[Path], speed: float) -> list[dict[str, Any]]:
+async def _live(paths: list[Path], speed: float, keep: Path | None) -> list[dict[str, Any]]:
     cfg = load_client_config()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for i, path in enumerate(paths):
-            r = await asyncio.wait_for(fly_against_mock(cfg, path, Path(tmp) / f"r{i}.json", None, speed=speed),
+        for path in paths:
+            where = (keep if keep is not None else Path(tmp)) / path.stem
+            where.mkdir(parents=True, exist_ok=True)
+            r = await asyncio.wait_for(fly_against_mock(cfg, path, where / "truth.json",
+                                                        where / "mock.tlog" if keep is not None else None,
+                                                        speed=speed, log_path=where / "flight.csv"),
                                        FLIGHT_TIMEOUT_S)
             t = r.touchdown or {}
             rows.append({"scenario": path.stem, "ok": r.ok, "outcome": r.landing.outcome.value,
@@ -61,11 +68,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("paths", nargs="*", type=Path, default=[REPO / "configs" / "scenarios"])
     ap.add_argument("--speed", type=float, default=1.0, help="mock clock speed (default 1)")
     ap.add_argument("--json", type=Path, help="write both result sets as JSON")
+    ap.add_argument("--keep", type=Path, help="keep each flight's report, tlog and flight log in KEEP/SCENARIO/")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     paths = scenario_files(args.paths)
     lock = {f.result.scenario: f.result for f in run_sweep(paths, ["product"], "camera", progress=False)}
-    live = asyncio.run(_live(paths, args.speed))
+    live = asyncio.run(_live(paths, args.speed, args.keep))
     print(f"machine: {describe()}")
     print(f"{'scenario':<22} {'live':>9} {'err_m':>7} {'vz_m_s':>7}   {'lockstep':>9} {'err_m':>7} {'vz_m_s':>7}")
     for row in live:
