@@ -19,8 +19,10 @@ import asyncio
 import contextlib
 import logging
 import math
+import sys
 import threading
 import time
+import traceback
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
@@ -177,6 +179,10 @@ class Watchdog:
         self._last_where = "start"
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._watched_ident: int | None = None
+        # Where the watched thread was when the watchdog fired (its Python stack), for the log: a stall that
+        # happens once in fifty flights is found from this, not by reproducing it.
+        self.stalled_stack: str | None = None
 
     def kick(self, where: str = "") -> None:
         """The control loop is alive; ``where`` (what it is about to do) goes into the reason if it stalls."""
@@ -184,7 +190,8 @@ class Watchdog:
         self._last_where = where
 
     def start(self) -> None:
-        """Start watching (counts from now)."""
+        """Start watching (counts from now) the calling thread (the control loop's)."""
+        self._watched_ident = threading.get_ident()
         self.kick()
         self._thread = threading.Thread(target=self._run, name="watchdog", daemon=True)
         self._thread.start()
@@ -208,7 +215,10 @@ class Watchdog:
                 self.fired_reason = (f"control loop silent for {silent:.2f} s (watchdog timeout {self.timeout_s:g} s)"
                                      + (f", last alive before {self._last_where}" if self._last_where else ""))
                 self.fired_at_s = self.clock()
-                log.error("watchdog: %s: leaving offboard", self.fired_reason)
+                frame = sys._current_frames().get(self._watched_ident) if self._watched_ident is not None else None
+                self.stalled_stack = "".join(traceback.format_stack(frame)) if frame is not None else None
+                log.error("watchdog: %s: leaving offboard; the control loop's thread was at:\n%s",
+                          self.fired_reason, self.stalled_stack or "(its stack is not available)")
                 try:
                     self.on_fire(self.fired_reason)
                 except Exception:
