@@ -7,6 +7,7 @@ to sitl_mock's simulator.
   offboard sweep SCENARIO_OR_DIR... [--law NAME ...] [--measurements ideal|camera] [--json OUT] [--plot OUT.png]
                  [--executor local|ray|dask] [--address ADDR] [--out RESULTS.parquet|.csv]
   offboard campaign SPEC.yaml --out DIR [--executor local|ray|dask] [--address ADDR] [--fresh]
+  offboard generate SPEC.yaml --out DIR [--count N] [--seed S]
   offboard compare RESULTS_A RESULTS_B
 
 Exit status of land, mission, demo: 0 when every landing succeeded, 1 when one did not (the message says
@@ -116,13 +117,13 @@ def _executor(args: argparse.Namespace, command: str) -> Any:
 
 def _campaign(args: argparse.Namespace) -> int:
     from offboard.config import ConfigError as LawConfigError
-    from offboard.sim.campaign import expand, load_campaign, resolve_laws, run_campaign
+    from offboard.sim.campaign import expand, load_campaign, materialize, resolve_laws, run_campaign
     from offboard.sim.executors import close_executor
     from offboard.sim.results_store import plot_summary, read_rows, summarize, summary_table
     from sitl_mock.config import ConfigError
 
     try:
-        spec = load_campaign(args.spec)
+        spec = materialize(load_campaign(args.spec), args.out / "scenarios")  # a generate: section's set
         laws = resolve_laws(spec.laws)
     except (ConfigError, LawConfigError) as exc:
         print(f"offboard campaign: {exc}", file=sys.stderr)
@@ -165,11 +166,32 @@ def _campaign(args: argparse.Namespace) -> int:
                                           encoding="utf-8")
     if not args.no_plots:
         plot_summary(rows, out_dir, title=spec.name)
+    from offboard.sim.breakdown import write_breakdown
+
+    print(write_breakdown(rows, out_dir, plots=not args.no_plots))
     missing = len(specs) - skipped - flown
     if missing:
         print(f"offboard campaign: {missing} flights not flown (their workers kept dying); run the same command "
               "again to retry them", file=sys.stderr)
         return 1
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from offboard.sim.scenario_set import load_generator, write_set
+    from sitl_mock.config import ConfigError
+
+    try:
+        spec = load_generator(args.spec, args.count, args.seed)
+        items = write_set(spec, args.out)
+    except ConfigError as exc:
+        print(f"offboard generate: {exc}", file=sys.stderr)
+        return 2
+    classes: dict[str, int] = {}
+    for g in items:
+        classes[str(g.tags["obstacle_class"])] = classes.get(str(g.tags["obstacle_class"]), 0) + 1
+    print(f"{len(items)} scenarios of {spec.name} (seed {spec.seed}) in {args.out}: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(classes.items())))
     return 0
 
 
@@ -434,6 +456,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_executor_args(ca)
     ca.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     ca.set_defaults(func=_campaign)
+    ge = sub.add_parser("generate", help="write a random scenario set from a generator spec (docs/campaigns.md)")
+    ge.add_argument("spec", type=Path, metavar="SPEC.yaml", help="a generator spec, or a campaign with generate:")
+    ge.add_argument("--out", type=Path, required=True, metavar="DIR", help="scenario files and index.json")
+    ge.add_argument("--count", type=int, default=None, help="scenarios (default: the spec's count)")
+    ge.add_argument("--seed", type=int, default=None, help="seed (default: the spec's seed)")
+    ge.set_defaults(func=_generate)
     co = sub.add_parser("compare", help="compare two campaigns' results with 95 % confidence intervals")
     co.add_argument("a", type=Path, metavar="RESULTS_A")
     co.add_argument("b", type=Path, metavar="RESULTS_B")

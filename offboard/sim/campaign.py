@@ -42,7 +42,9 @@ from typing import Any, TextIO
 from offboard.config import ConfigError as ClientConfigError
 from offboard.config import LawConfig, load_law
 from offboard.sim.executors import Executor, WorkerLost
+from offboard.sim.generate import GeneratorSpec, parse_generator
 from offboard.sim.lockstep import Flight, SimConfig, fly
+from offboard.sim.scenario_set import read_spec, tags_by_file, write_set
 from sitl_mock.config import ConfigError, read_yaml
 from sitl_mock.result import EndReason, LandingResult, refused
 from sitl_mock.scenario import Scenario, default_noise_data, default_vehicle_data, parse_scenario, scenario_files
@@ -50,7 +52,8 @@ from sitl_mock.scenario import Scenario, default_noise_data, default_vehicle_dat
 log = logging.getLogger(__name__)
 
 MEASUREMENT_SOURCES = ("ideal", "camera")
-SIM_AXES = ("assumed_hover_thrust",)  # grid axes that are SimConfig fields, not scenario keys
+SIM_AXES = ("assumed_hover_thrust", "estimate_hover")  # grid axes that are SimConfig fields, not scenario keys
+IMU_RATE_HZ = 250.0  # accelerometer samples for the in-flight hover-thrust estimate (the physics rate)
 SCENARIO_CACHE_SIZE = 512  # parsed scenarios kept per worker process (a parse costs ~4 ms)
 
 
@@ -86,6 +89,8 @@ class FlightSpec:
     record: bool = False
     params: tuple[tuple[str, Any], ...] = ()
     error: str | None = None
+    estimate_hover: bool = False  # learn the hover thrust in flight from the IMU (offboard/hover.py)
+    tags: tuple[tuple[str, Any], ...] = ()  # a generated scenario's tags (offboard/sim/scenario_set.py)
 
     @property
     def condition(self) -> str:
@@ -174,7 +179,9 @@ def fly_spec(spec: FlightSpec, vehicle_defaults: dict[str, Any] | None = None) -
         scenario = _parse(spec, vehicle_defaults)
         make_source, rate_hz = source_factory(spec.measurements)
         cfg = SimConfig(measurement_rate_hz=rate_hz, record_every_s=0.1 if spec.record else None,
-                        assumed_hover_thrust=spec.assumed_hover_thrust)
+                        assumed_hover_thrust=spec.assumed_hover_thrust,
+                        imu_rate_hz=IMU_RATE_HZ if spec.estimate_hover else None,
+                        estimate_hover=spec.estimate_hover)
         return fly(scenario, spec.law, make_source, cfg), scenario
     except (ConfigError, ClientConfigError, ValueError) as exc:
         # ValueError: a combination the loaders cannot see alone (e.g. a vehicle whose hover thrust does not
@@ -309,9 +316,10 @@ class CampaignSpec:
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     time_limit_s: float | None
     source: str
+    generate: GeneratorSpec | None = None  # fly a generated set (written by materialize) instead of files
 
 
-CAMPAIGN_KEYS = {"name", "scenarios", "laws", "measurements", "seeds", "grid", "time_limit_s"}
+CAMPAIGN_KEYS = {"name", "scenarios", "generate", "laws", "measurements", "seeds", "grid", "time_limit_s"}
 
 
 def parse_campaign(data: Any, source: str, base_dir: Path | None = None) -> CampaignSpec:
@@ -321,22 +329,30 @@ def parse_campaign(data: Any, source: str, base_dir: Path | None = None) -> Camp
     unknown = sorted(set(data) - CAMPAIGN_KEYS)
     if unknown:
         raise ConfigError(f"{source}: {unknown[0]}: unknown key")
-    for key in ("name", "scenarios"):
-        if key not in data:
-            raise ConfigError(f"{source}: {key}: missing key")
+    if "name" not in data:
+        raise ConfigError(f"{source}: name: missing key")
+    if ("scenarios" in data) == ("generate" in data):
+        raise ConfigError(f"{source}: scenarios: give either scenarios (files or directories) or generate "
+                          "(a generator spec), not both" if "scenarios" in data else
+                          f"{source}: scenarios: missing key (or generate)")
     name = data["name"]
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{source}: name: expected a non-empty string")
-    scen = data["scenarios"]
-    if isinstance(scen, str):
-        scen = [scen]
-    if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
-        raise ConfigError(f"{source}: scenarios: expected a list of files or directories")
-    base = base_dir or Path(".")
-    paths = tuple((base / s) if not Path(s).is_absolute() else Path(s) for s in scen)
-    for s, p in zip(scen, paths, strict=True):
-        if not p.exists():
-            raise ConfigError(f"{source}: scenarios: no such file or directory: {s}")
+    generator: GeneratorSpec | None = None
+    paths: tuple[Path, ...] = ()
+    if "generate" in data:
+        generator = parse_generator(data["generate"], source, "generate.")
+    else:
+        scen = data["scenarios"]
+        if isinstance(scen, str):
+            scen = [scen]
+        if not isinstance(scen, list) or not scen or not all(isinstance(s, str) for s in scen):
+            raise ConfigError(f"{source}: scenarios: expected a list of files or directories")
+        base = base_dir or Path(".")
+        paths = tuple((base / s) if not Path(s).is_absolute() else Path(s) for s in scen)
+        for s, p in zip(scen, paths, strict=True):
+            if not p.exists():
+                raise ConfigError(f"{source}: scenarios: no such file or directory: {s}")
     laws = data.get("laws", ["product"])
     if isinstance(laws, str):
         laws = [laws]
@@ -373,6 +389,8 @@ def parse_campaign(data: Any, source: str, base_dir: Path | None = None) -> Camp
             raise ConfigError(f"{source}: grid.{axis}: use the campaign's seeds key")
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{source}: grid.{axis}: expected a non-empty list of values")
+        if axis == "estimate_hover" and not all(isinstance(v, bool) for v in values):
+            raise ConfigError(f"{source}: grid.{axis}: expected a list of true/false")
         try:
             json.dumps(values, allow_nan=False)
         except (TypeError, ValueError):
@@ -382,12 +400,22 @@ def parse_campaign(data: Any, source: str, base_dir: Path | None = None) -> Camp
     if tl is not None and not (isinstance(tl, int | float) and not isinstance(tl, bool) and tl > 0):
         raise ConfigError(f"{source}: time_limit_s: must be a number > 0")
     return CampaignSpec(name, paths, tuple(laws), meas, seeds, tuple(grid),
-                        float(tl) if tl is not None else None, source)
+                        float(tl) if tl is not None else None, source, generator)
 
 
 def load_campaign(path: Path) -> CampaignSpec:
-    """Read a campaign file (its scenario paths are relative to the file's directory)."""
-    return parse_campaign(read_yaml(path), str(path), path.parent)
+    """Read a campaign file (its scenario paths are relative to the file's directory; ``extends:`` resolved,
+    offboard/sim/scenario_set.py)."""
+    return parse_campaign(read_spec(path), str(path), path.parent)
+
+
+def materialize(spec: CampaignSpec, directory: Path) -> CampaignSpec:
+    """A campaign with a ``generate:`` section: its set written into ``directory`` (regenerated identically
+    on a rerun; a directory holding another spec's set is refused), and the campaign flying it."""
+    if spec.generate is None:
+        return spec
+    write_set(spec.generate, directory)
+    return replace(spec, scenarios=(directory,))
 
 
 def _set_path(doc: dict[str, Any], dotted: str, value: Any) -> None:
@@ -425,16 +453,19 @@ def read_documents(paths: Sequence[Path]) -> list[tuple[str, Any, str | None]]:
 def expand(spec: CampaignSpec, laws: Sequence[LawConfig]) -> list[FlightSpec]:
     """Every flight of a campaign, in a fixed order (law, grid point, site, seed)."""
     docs = read_documents(spec.scenarios)
+    tags = tags_by_file(list(spec.scenarios))
     axes = [a for a, _ in spec.grid]
     points = list(itertools.product(*(v for _, v in spec.grid))) if spec.grid else [()]
     flights: list[FlightSpec] = []
     for law in laws:
         for point in points:
             params = tuple(zip(axes, point, strict=True))
-            assumed = None
+            assumed, estimate = None, False
             for a, v in params:
                 if a == "assumed_hover_thrust":
                     assumed = None if v is None else float(v)
+                if a == "estimate_hover":
+                    estimate = bool(v)
             for source, doc, error in docs:
                 for seed in spec.seeds:
                     d: Any = doc
@@ -452,7 +483,8 @@ def expand(spec: CampaignSpec, laws: Sequence[LawConfig]) -> list[FlightSpec]:
                             noise["seed"] = seed
                     key = f"{source}|{condition_label(law.name, params)}|seed={seed}"
                     flights.append(FlightSpec(key, len(flights), source, d, law, spec.measurements, seed,
-                                              assumed, False, params, error))
+                                              assumed, False, params, error, estimate,
+                                              tuple(tags.get(source, {}).items())))
     return flights
 
 

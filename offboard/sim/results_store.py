@@ -53,15 +53,18 @@ RESULT_COLUMNS = ("scenario", "landed", "collided", "touchdown_error_m", "touchd
 
 
 def param_kinds(specs: Sequence[FlightSpec]) -> list[tuple[str, str]]:
-    """A ``p:AXIS`` column per grid axis: float when every value is a number (or null), else JSON text."""
+    """A ``p:AXIS`` column per grid axis and a ``t:TAG`` column per tag of a generated set: float when every
+    value is a number (or null), else JSON text."""
     axes: dict[str, set[str]] = {}
     for s in specs:
-        for k, v in s.params:
-            kinds = axes.setdefault(k, set())
-            if v is None:
-                continue
-            kinds.add("float" if isinstance(v, int | float) and not isinstance(v, bool) else "json")
-    return [(f"p:{k}", "float" if kinds <= {"float"} else "json") for k, kinds in axes.items()]
+        for prefix, items in (("p:", s.params), ("t:", s.tags)):
+            for k, v in items:
+                kinds = axes.setdefault(prefix + k, set())
+                if v is None:
+                    continue
+                kinds.add("float" if isinstance(v, int | float) and not isinstance(v, bool) else "json")
+    cols = [(k, "float" if kinds <= {"float"} else "json") for k, kinds in axes.items()]
+    return [c for c in cols if c[0].startswith("p:")] + [c for c in cols if c[0].startswith("t:")]
 
 
 def make_row(spec: FlightSpec, outcome: Outcome, scenario_cols: dict[str, Any],
@@ -81,9 +84,9 @@ def make_row(spec: FlightSpec, outcome: Outcome, scenario_cols: dict[str, Any],
         "worker": outcome.worker,
     }
     row.update(scenario_cols)
-    values = dict(spec.params)
+    values = {**{f"p:{k}": v for k, v in spec.params}, **{f"t:{k}": v for k, v in spec.tags}}
     for col, kind in params:
-        v = values.get(col[2:])
+        v = values.get(col)
         row[col] = v if (kind == "float" or v is None) else json.dumps(v, separators=(",", ":"))
     for k, v in row.items():
         if isinstance(v, float) and not math.isfinite(v):
@@ -256,7 +259,7 @@ def read_rows(path: Path, check_names: Sequence[str] | None = None) -> list[dict
                 continue
             row: dict[str, Any] = {}
             for name, text in zip(header, cells, strict=True):
-                if name.startswith("p:"):
+                if name.startswith(("p:", "t:")):
                     row[name] = json.loads(text) if text else None
                 else:
                     row[name] = _from_csv(text, kinds.get(name, "str"))
@@ -271,7 +274,7 @@ def read_rows(path: Path, check_names: Sequence[str] | None = None) -> list[dict
         rows.extend(table.to_pylist())
     for row in rows:
         for k, v in row.items():
-            if k.startswith("p:") and isinstance(v, str):
+            if k.startswith(("p:", "t:")) and isinstance(v, str):
                 row[k] = json.loads(v)
     return rows
 
