@@ -28,7 +28,10 @@ from offboard.sim.results_store import conditions, wilson_interval
 MAX_ERROR_M = 0.10
 MAX_VERTICAL_SPEED_M_S = 0.3
 NUMERIC_BINS = 4
-MAX_CATEGORIES = 6  # a numeric tag with at most this many values is grouped by value, not binned
+KEY_GROUPINGS = ("all", "condition", "obstacle_class", "pad_hidden_at_start", "pad_layout", "start_height_m",
+                 "start_distance_m", "wind_speed_m_s", "gust_amplitude_m_s", "hover_error")
+"""The groupings printed (the others, every tag, are in breakdown.txt/json), in this order first."""
+MAX_CATEGORIES = 6  # an integer tag (a count) with at most this many values is grouped by value, not binned
 
 
 def failure_reason(row: dict[str, Any]) -> str | None:
@@ -110,19 +113,22 @@ def hover_error(row: dict[str, Any]) -> float | None:
 
 def _value_groups(rows: Sequence[dict[str, Any]], value: Callable[[dict[str, Any]], Any]
                   ) -> list[tuple[str, list[dict[str, Any]]]]:
-    """Rows grouped by a value: by value when categorical or few, else in quantile bins; [] when constant."""
+    """Rows grouped by a value: by value when categorical or a few integers, else in quantile bins; [] when
+    constant."""
     vals = [value(r) for r in rows]
     distinct = {json.dumps(v, sort_keys=True) for v in vals}
     if len(distinct) <= 1:
         return []
-    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals if v is not None)
-    if not numeric or len(distinct) <= MAX_CATEGORIES:
+    present = [v for v in vals if v is not None]
+    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in present)
+    integers = numeric and all(float(v).is_integer() for v in present)
+    if not numeric or (integers and len(distinct) <= MAX_CATEGORIES):
         groups: dict[str, list[dict[str, Any]]] = {}
         for v, r in zip(vals, rows, strict=True):
-            label = v if isinstance(v, str) else json.dumps(v)
+            label = v if isinstance(v, str) else json.dumps(int(v) if integers and v is not None else v)
             groups.setdefault(label, []).append(r)
         return sorted(groups.items())
-    nums = [float(v) for v in vals if v is not None]
+    nums = [float(v) for v in present]
     edges = [_pct(nums, 100.0 * k / NUMERIC_BINS) for k in range(NUMERIC_BINS + 1)]
     out: list[tuple[str, list[dict[str, Any]]]] = []
     for k in range(NUMERIC_BINS):
@@ -143,9 +149,14 @@ def breakdown(rows: Sequence[dict[str, Any]]) -> list[GroupStats]:
     by_condition = conditions(rows)
     if len(by_condition) > 1:
         out.extend(group_stats("condition", c, rs) for c, rs in by_condition.items())
-    tags = sorted({k for r in rows for k in r if k.startswith("t:")})
+    names = {k[2:] for r in rows for k in r if k.startswith("t:")}
+    tags = ["t:" + n for n in sorted(names, key=lambda n: (KEY_GROUPINGS.index(n) if n in KEY_GROUPINGS
+                                                             else len(KEY_GROUPINGS), n))]
     for tag in tags:
-        out.extend(group_stats(tag[2:], g, rs) for g, rs in _value_groups(rows, lambda r, t=tag: r.get(t)))
+        def value(r: dict[str, Any], t: str = tag) -> Any:
+            return r.get(t)
+
+        out.extend(group_stats(tag[2:], g, rs) for g, rs in _value_groups(rows, value))
     out.extend(group_stats("hover_error", g, rs) for g, rs in _value_groups(rows, hover_error))
     return out
 
@@ -241,11 +252,13 @@ def plot_breakdown(groups: Sequence[GroupStats], path: Path) -> Path:
 
 
 def write_breakdown(rows: Sequence[dict[str, Any]], out_dir: Path, plots: bool = True) -> str:
-    """Write breakdown.txt/json, failures.csv (and by_tag.png); return the text to print."""
+    """Write breakdown.txt/json (every grouping), failures.csv (and by_tag.png, the KEY_GROUPINGS); return
+    the text to print (the KEY_GROUPINGS and the failures)."""
     groups = breakdown(rows)
+    key = [g for g in groups if g.by in KEY_GROUPINGS]
     fails = failures(rows)
-    text = breakdown_table(groups) + "\n\n" + failures_table(fails)
-    (out_dir / "breakdown.txt").write_text(text + "\n", encoding="utf-8")
+    (out_dir / "breakdown.txt").write_text(breakdown_table(groups) + "\n\n" + failures_table(fails) + "\n",
+                                           encoding="utf-8")
     (out_dir / "breakdown.json").write_text(json.dumps({"groups": [g.to_json() for g in groups],
                                                         "failures": fails}, indent=1) + "\n", encoding="utf-8")
     names = list(dict.fromkeys(k for f in fails for k in f)) or ["scenario", "source", "failure"]
@@ -254,5 +267,5 @@ def write_breakdown(rows: Sequence[dict[str, Any]], out_dir: Path, plots: bool =
         w.writeheader()
         w.writerows(fails)
     if plots and rows:
-        plot_breakdown(groups, out_dir / "by_tag.png")
-    return text
+        plot_breakdown(key, out_dir / "by_tag.png")
+    return breakdown_table(key) + "\n\n" + failures_table(fails)

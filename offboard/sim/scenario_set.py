@@ -6,7 +6,7 @@ campaign flying the directory reads the tags into its results rows (``t:NAME`` c
 
 Spec files (a generator spec, or a campaign spec with a ``generate:`` section) may start from another file
 with ``extends: OTHER.yaml`` (relative to the file): the other file's mapping, with this file's keys merged
-over it key by key (mappings merged recursively, any other value replaced).
+over it key by key (mappings merged recursively; a distribution, like any other value, replaced whole).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from offboard.sim.generate import GenerateError, Generated, GeneratorSpec, generate, parse_generator
+from offboard.sim.generate import Generated, GenerateError, GeneratorSpec, generate, is_distribution, parse_generator
 from sitl_mock.config import ConfigError, read_yaml
 from sitl_mock.scenario import default_vehicle_data, parse_scenario
 
@@ -28,10 +28,11 @@ MAX_EXTENDS = 8
 
 
 def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
-    """``over`` merged over ``base``: mappings recursively, other values replaced."""
+    """``over`` merged over ``base``: mappings recursively, other values (and distributions) replaced."""
     out = dict(base)
     for k, v in over.items():
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+        if (isinstance(v, Mapping) and isinstance(out.get(k), Mapping) and not is_distribution(v)
+                and not is_distribution(out[k])):
             out[k] = merge(out[k], v)
         else:
             out[k] = v
