@@ -16,6 +16,7 @@ mission file, or an autopilot or camera that cannot be reached.
 Exit status of sweep: 0 when every flight landed without collision, 1 when some did not, 2 for refused
 scenarios or bad arguments. Of campaign: 0 when every flight is in the results (however it ended), 1 when some
 could not be flown (workers kept dying; a rerun retries them), 2 for a bad spec, 130 when interrupted.
+Of generate: 0 when the set is written, 2 for a bad spec or spheres that cannot be placed.
 """
 
 from __future__ import annotations
