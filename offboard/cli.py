@@ -124,7 +124,7 @@ def _campaign(args: argparse.Namespace) -> int:
     from sitl_mock.config import ConfigError
 
     try:
-        spec = materialize(load_campaign(args.spec), args.out / "scenarios")  # a generate: section's set
+        spec = materialize(load_campaign(args.spec), args.out / "scenarios", replace_set=args.fresh)
         laws = resolve_laws(spec.laws)
     except (ConfigError, LawConfigError) as exc:
         print(f"offboard campaign: {exc}", file=sys.stderr)
@@ -452,7 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     ca.add_argument("--out", type=Path, required=True, metavar="DIR",
                     help="results (DIR/results.parquet or .csv), summary.txt/json and plots")
     ca.add_argument("--format", choices=("parquet", "csv"), default="parquet")
-    ca.add_argument("--fresh", action="store_true", help="discard earlier results instead of resuming")
+    ca.add_argument("--fresh", action="store_true",
+                    help="discard earlier results (and an earlier generated set) instead of resuming")
     ca.add_argument("--no-plots", action="store_true")
     _add_executor_args(ca)
     ca.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

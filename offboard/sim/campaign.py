@@ -409,12 +409,13 @@ def load_campaign(path: Path) -> CampaignSpec:
     return parse_campaign(read_spec(path), str(path), path.parent)
 
 
-def materialize(spec: CampaignSpec, directory: Path) -> CampaignSpec:
+def materialize(spec: CampaignSpec, directory: Path, replace_set: bool = False) -> CampaignSpec:
     """A campaign with a ``generate:`` section: its set written into ``directory`` (regenerated identically
-    on a rerun; a directory holding another spec's set is refused), and the campaign flying it."""
+    on a rerun; a directory holding another spec's set is refused, or with ``replace_set`` replaced), and the
+    campaign flying it."""
     if spec.generate is None:
         return spec
-    write_set(spec.generate, directory)
+    write_set(spec.generate, directory, replace=replace_set)
     return replace(spec, scenarios=(directory,))
 
 

@@ -92,13 +92,29 @@ def read_index(directory: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) and data.get("format") == INDEX_FORMAT else None
 
 
-def write_set(spec: GeneratorSpec, out_dir: Path, generated: list[Generated] | None = None) -> list[Generated]:
+def remove_set(directory: Path) -> None:
+    """Delete a generated set's files (those its index lists) and its index; other files are left."""
+    index = read_index(directory)
+    if index is None:
+        return
+    for item in index.get("scenarios", []):
+        if isinstance(item, dict) and isinstance(item.get("file"), str) and "/" not in item["file"]:
+            (directory / item["file"]).unlink(missing_ok=True)
+    (directory / INDEX_NAME).unlink()
+
+
+def write_set(spec: GeneratorSpec, out_dir: Path, generated: list[Generated] | None = None,
+              replace: bool = False) -> list[Generated]:
     """Generate (unless given), validate every scenario, and write the files and the index.
 
     A directory that already holds a set of another spec (another fingerprint) is refused (ConfigError):
-    its scenario files would be mixed with this set's.
+    its scenario files would be mixed with this set's; with ``replace`` that set is removed first.
     """
     old = read_index(out_dir)
+    if old is not None and old.get("fingerprint") != spec.fingerprint and replace:
+        items = generated if generated is not None else generate(spec)  # a bad spec leaves the old set
+        remove_set(out_dir)
+        return write_set(spec, out_dir, items)
     if old is not None and old.get("fingerprint") != spec.fingerprint:
         raise ConfigError(f"{out_dir}: holds a scenario set of another spec ({old.get('spec')}, "
                           f"{old.get('fingerprint')}); give another directory or remove it")

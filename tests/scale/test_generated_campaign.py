@@ -78,6 +78,10 @@ def test_that_a_campaign_flies_its_generated_set_and_breaks_the_results_down_by_
     spec.write_text(yaml.safe_dump({"name": "gen", "laws": ["product"], "measurements": "ideal", "generate": gen2}))
     assert main(["campaign", str(spec), "--out", str(out), "--format", "csv", "-q", "--workers", "1"]) == 2
     assert "another spec" in capsys.readouterr().err
+    assert main(["campaign", str(spec), "--out", str(out), "--format", "csv", "-q", "--workers", "1",
+                 "--fresh"]) == 0
+    assert json.loads((out / "scenarios" / "index.json").read_text())["seed"] == 4
+    assert len(read_rows(out / "results.csv")) == 4
 
 
 def test_that_failures_are_listed_with_their_reason():
