@@ -236,7 +236,8 @@ def plot_breakdown(groups: Sequence[GroupStats], path: Path) -> Path:
         gs = [g for g in groups if g.by == b]
         y = np.arange(len(gs))
         rates = np.array([g.rate for g in gs])
-        err = np.array([[g.rate - g.ci95[0] for g in gs], [g.ci95[1] - g.rate for g in gs]])
+        # clipped at 0: at a rate of 0 or 1 the interval's end can differ from the rate by a rounding
+        err = np.clip(np.array([[g.rate - g.ci95[0] for g in gs], [g.ci95[1] - g.rate for g in gs]]), 0.0, None)
         ax.barh(y, rates, xerr=err, color="tab:green", alpha=0.7, capsize=3)
         ax.set_yticks(y, [f"{g.group[:40]} (n={g.flights})" for g in gs], fontsize=7)
         ax.set_xlim(0, 1.02)
