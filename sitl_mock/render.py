@@ -34,9 +34,11 @@ points and footprints once (``_Frame``) and hands them to the parts.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -54,13 +56,16 @@ from sitl_mock.render_ground import (
     OCTAVE_TEXEL_M,
     TILE_TEXELS,
     GroundTexture,
+    LatticeRays,
+    Octave,
     affine,
     band_limited_tile,
+    lattice_rays,
     make_octave,
 )
-from sitl_mock.render_pad import Layer, MarkerPatch, MarkerPyramid, blend, marker_print
+from sitl_mock.render_pad import Layer, MarkerPatch, MarkerPyramid, blend, cached_marker_print
 from sitl_mock.render_settings import RenderSettings, render_settings_from_section
-from sitl_mock.render_spheres import Spheres
+from sitl_mock.render_spheres import CullBlocks, Spheres, cull_blocks
 from sitl_mock.scenario import Scenario
 from sitl_mock.vehicle import VehicleState
 from sitl_mock.world import Sphere
@@ -137,32 +142,15 @@ class Renderer:
         s = self.settings
         h, w = camera.image_height, camera.image_width
         self._shape = (h, w)
-        rays_cam = camera.pixel_rays().reshape(-1, 3).astype(np.float64)
-        self._rays_body = np.ascontiguousarray((camera.body_from_camera @ rays_cam.T).astype(np.float32))  # 3×N
-        pa = camera.pixel_angle_rad().reshape(-1).astype(np.float64)
-        self._q_pa = (-np.log2(np.maximum(pa, 1e-9)) / (FADE_HI - FADE_LO)).astype(np.float32).reshape(h, w)
+        tables = _camera_tables(camera)
+        self._rays_body, self._q_pa, pa = tables.rays_body, tables.q_pa, tables.pixel_angle
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
-        pa_min, pa_max = float(np.maximum(pa, 1e-9).min()), float(pa.max())
+        pa_min, pa_max = tables.pa_min, tables.pa_max
+        textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
         rng = np.random.default_rng(s.seed)
-        tiles = [band_limited_tile(rng) for _ in OCTAVE_TEXEL_M]
-        angles = rng.uniform(0.0, 2.0 * math.pi, len(OCTAVE_TEXEL_M))
-        offsets = rng.uniform(0.0, TILE_TEXELS, (len(OCTAVE_TEXEL_M), 2))
-        # The tiles are stored scaled to DN (σ = ground_contrast_dn; the print's copies σ = marker_texture_dn),
-        # so the octave sums accumulate straight into the picture.
-        octaves = [
-            make_octave(a, off, s_m, tile * np.float32(s.ground_contrast_dn))
-            for a, off, s_m, tile in zip(angles, offsets, OCTAVE_TEXEL_M, tiles, strict=True)
-        ]
-        self.ground_texture = GroundTexture(camera, octaves, s.ground_mean_dn, pa_min)
-        # The print texture: the ground's tiles at its finest texel sizes, with their own rotations and offsets
-        # (from a generator of their own, so the ground's draws are unchanged), uncorrelated with the ground.
-        mrng = np.random.default_rng((s.seed, _MARKER_TEXTURE_SEED))
-        m_angles = mrng.uniform(0.0, 2.0 * math.pi, MARKER_TEXTURE_OCTAVES)
-        m_offsets = mrng.uniform(0.0, TILE_TEXELS, (MARKER_TEXTURE_OCTAVES, 2))
-        print_octaves = [
-            make_octave(a, off, s_m, tile * np.float32(s.marker_texture_dn))
-            for a, off, s_m, tile in zip(m_angles, m_offsets, OCTAVE_TEXEL_M, tiles, strict=False)
-        ]
+        rng.bit_generator.state = textures.rng_state  # as after the tiles' and octaves' draws
+        self.ground_texture = GroundTexture(camera, textures.octaves, s.ground_mean_dn, pa_min, tables.lattice)
+        print_octaves = textures.print_octaves
         self.pads = scene.pads or (
             ScenePad(scene.target_ned_m, single_marker_layout(s.marker_dictionary, s.marker_id, s.marker_size_m)),)
         prints: dict[tuple[str, int], MarkerPyramid] = {}
@@ -173,15 +161,14 @@ class Renderer:
             for m in pad.layout.markers:
                 key = (pad.layout.dictionary, m.id)
                 if key not in prints:
-                    prints[key] = marker_print(key[0], m.id, s.marker_black_dn, s.marker_white_dn)
+                    prints[key] = cached_marker_print(key[0], m.id, s.marker_black_dn, s.marker_white_dn)
                 patch = MarkerPatch(
                     prints[key], m.size_m, (pn + m.center_ne_m[0], pe + m.center_ne_m[1]), (pn, pe),
                     s.marker_white_dn, pa_max, self.ground_texture if s.marker_texture_dn > 0.0 else None,
                     print_octaves)
                 patch.parent = _printed_in(self.patches[first:], patch, first)
                 self.patches.append(patch)
-        self.spheres = Spheres(scene.obstacles, rng, self._rays_body.T.reshape(h, w, 3).astype(np.float64),
-                               pa.astype(np.float32), s.sphere_contrast_dn)
+        self.spheres = Spheres(scene.obstacles, rng, tables.cull, pa, s.sphere_contrast_dn)
 
     def marker_corners_ned_m(self, index: int = 0) -> tuple[Vec3, Vec3, Vec3, Vec3]:
         """A marker's black-square corners in NED (``index`` into ``patches``: every pad's markers in order;
@@ -269,6 +256,78 @@ class Renderer:
         gn = np.asarray(cv2.divide(d_img[0], dz_c, scale=h_pos), np.float32)
         ge = np.asarray(cv2.divide(d_img[1], dz_c, scale=h_pos), np.float32)
         return _Frame(d, d_img, dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])), height, r_nb)
+
+
+# --- set-up shared between renderers -------------------------------------------------------------------------
+# A sweep builds one Renderer per flight, mostly of the same camera and settings: what depends only on the camera
+# or only on the texture settings is computed once per process (arrays read-only) and shared. Keyed by value
+# (CameraModel compares by its fields), so a changed calibration or seed gets its own entry.
+_SETUP_CACHE_SIZE = 8
+
+
+class _CameraTables(NamedTuple):
+    """Per-pixel constants of a camera: body-frame rays (3×N), q's pixel-angle term, pixel angles (flat), their
+    extremes, the ground's coarse lattice and the spheres' cull blocks."""
+
+    rays_body: F32
+    q_pa: F32
+    pixel_angle: F32
+    pa_min: float
+    pa_max: float
+    lattice: LatticeRays
+    cull: CullBlocks
+
+
+@functools.lru_cache(maxsize=_SETUP_CACHE_SIZE)
+def _camera_tables(camera: CameraModel) -> _CameraTables:
+    h, w = camera.image_height, camera.image_width
+    rays_cam = camera.pixel_rays().reshape(-1, 3).astype(np.float64)
+    rays_body = np.ascontiguousarray((camera.body_from_camera @ rays_cam.T).astype(np.float32))  # 3×N
+    pa = camera.pixel_angle_rad().reshape(-1).astype(np.float64)
+    q_pa = (-np.log2(np.maximum(pa, 1e-9)) / (FADE_HI - FADE_LO)).astype(np.float32).reshape(h, w)
+    cull = cull_blocks(rays_body.T.reshape(h, w, 3).astype(np.float64))
+    pa32 = pa.astype(np.float32)
+    for a in (rays_body, q_pa, pa32):
+        a.setflags(write=False)
+    return _CameraTables(rays_body, q_pa, pa32, float(np.maximum(pa, 1e-9).min()), float(pa.max()),
+                         lattice_rays(camera), cull)
+
+
+class _Textures(NamedTuple):
+    """The ground's octaves and the print's (tiles in DN), and the state of the seed's generator after them."""
+
+    octaves: list[Octave]
+    print_octaves: list[Octave]
+    rng_state: Mapping[str, Any]
+
+
+@functools.lru_cache(maxsize=_SETUP_CACHE_SIZE)
+def _textures(seed: int, ground_contrast_dn: float, marker_texture_dn: float) -> _Textures:
+    rng = np.random.default_rng(seed)
+    tiles = [band_limited_tile(rng) for _ in OCTAVE_TEXEL_M]
+    angles = rng.uniform(0.0, 2.0 * math.pi, len(OCTAVE_TEXEL_M))
+    offsets = rng.uniform(0.0, TILE_TEXELS, (len(OCTAVE_TEXEL_M), 2))
+    # The tiles are stored scaled to DN (σ = ground_contrast_dn; the print's copies σ = marker_texture_dn), so
+    # the octave sums accumulate straight into the picture.
+    octaves = [
+        make_octave(a, off, s_m, _read_only(tile * np.float32(ground_contrast_dn)))
+        for a, off, s_m, tile in zip(angles, offsets, OCTAVE_TEXEL_M, tiles, strict=True)
+    ]
+    # The print texture: the ground's tiles at its finest texel sizes, with their own rotations and offsets (from
+    # a generator of their own, so the ground's draws are unchanged), uncorrelated with the ground.
+    mrng = np.random.default_rng((seed, _MARKER_TEXTURE_SEED))
+    m_angles = mrng.uniform(0.0, 2.0 * math.pi, MARKER_TEXTURE_OCTAVES)
+    m_offsets = mrng.uniform(0.0, TILE_TEXELS, (MARKER_TEXTURE_OCTAVES, 2))
+    print_octaves = [
+        make_octave(a, off, s_m, _read_only(tile * np.float32(marker_texture_dn)))
+        for a, off, s_m, tile in zip(m_angles, m_offsets, OCTAVE_TEXEL_M, tiles, strict=False)
+    ]
+    return _Textures(octaves, print_octaves, rng.bit_generator.state)
+
+
+def _read_only(a: F32) -> F32:
+    a.setflags(write=False)
+    return a
 
 
 def _printed_in(earlier: list[MarkerPatch], patch: MarkerPatch, offset: int) -> int | None:

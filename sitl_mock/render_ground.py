@@ -43,26 +43,42 @@ def make_octave(angle_rad: float, offset: npt.NDArray[np.float64], texel_m: floa
                   (float(offset[0]), float(offset[1])), _octave_beta(texel_m), tile)
 
 
+class LatticeRays(NamedTuple):
+    """The coarse lattice's points' body-frame rays (3×n) and its shape (rows, columns)."""
+
+    rays_body: F32
+    shape: tuple[int, int]
+
+
+def lattice_rays(camera: CameraModel) -> LatticeRays:
+    """The coarse lattice smooth octaves are evaluated on: points every _LATTICE_STEP px, reaching one step
+    beyond the image so upsampling never extrapolates (see GroundTexture.add_octaves)."""
+    h, w = camera.image_height, camera.image_width
+    st = _LATTICE_STEP
+    lx = (st - 1) / 2.0 + st * np.arange(-1, -(-w // st) + 1)
+    ly = (st - 1) / 2.0 + st * np.arange(-1, -(-h // st) + 1)
+    gx, gy = np.meshgrid(lx, ly)
+    lrays = camera.unproject(np.column_stack([gx.ravel(), gy.ravel()]))
+    rays = np.ascontiguousarray((camera.body_from_camera @ lrays.T).astype(np.float32))
+    rays.setflags(write=False)
+    return LatticeRays(rays, (int(gx.shape[0]), int(gx.shape[1])))
+
+
 class GroundTexture:
     """The ground's octaves (tiles in DN) and the coarse lattice smooth octaves are evaluated on; pose-independent,
     built once per Renderer. ``add_octaves`` also serves the pad's print texture (its own octaves)."""
 
-    def __init__(self, camera: CameraModel, octaves: list[Octave], mean_dn: float, pa_min: float) -> None:
+    def __init__(self, camera: CameraModel, octaves: list[Octave], mean_dn: float, pa_min: float,
+                 lattice: LatticeRays | None = None) -> None:
         self.octaves = octaves
         self.mean_dn = mean_dn
         self._pa_min = pa_min
         # The footprint from which on every ground octave's weight is 0 (see Renderer.render).
         self._dead_footprint_m = OCTAVE_TEXEL_M[-1] * 2.0**-FADE_LO
-        # The coarse lattice for octaves that are smooth over every pixel (see add_octaves): points every
-        # _LATTICE_STEP px, reaching one step beyond the image so upsampling never extrapolates.
-        h, w = camera.image_height, camera.image_width
-        st = _LATTICE_STEP
-        lx = (st - 1) / 2.0 + st * np.arange(-1, -(-w // st) + 1)
-        ly = (st - 1) / 2.0 + st * np.arange(-1, -(-h // st) + 1)
-        gx, gy = np.meshgrid(lx, ly)
-        lrays = camera.unproject(np.column_stack([gx.ravel(), gy.ravel()]))
-        self._lattice_shape = gx.shape
-        self._lattice_rays_body = np.ascontiguousarray((camera.body_from_camera @ lrays.T).astype(np.float32))
+        # The coarse lattice for octaves that are smooth over every pixel (see add_octaves).
+        lat = lattice if lattice is not None else lattice_rays(camera)
+        self._lattice_shape = lat.shape
+        self._lattice_rays_body = lat.rays_body
 
     def dead_dz(self, height: float) -> float:
         """The ray's downward component below which every pixel's footprint exceeds the largest one any octave

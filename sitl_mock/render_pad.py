@@ -12,6 +12,7 @@ layout's order, so a marker nested in another's white cells is printed over them
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -33,6 +34,16 @@ class MarkerPyramid(NamedTuple):
     levels: list[F32]
     atlas: _Atlas
     cells: int  # the marker's side in cells: its bits plus the black border
+
+
+@functools.lru_cache(maxsize=64)
+def cached_marker_print(dictionary: str, marker_id: int, black_dn: float, white_dn: float) -> MarkerPyramid:
+    """marker_print, computed once per process for each marker and ink (a sweep's renderers share the prints;
+    the arrays are read-only)."""
+    pyramid = marker_print(dictionary, marker_id, black_dn, white_dn)
+    for a in (*pyramid.levels, pyramid.atlas.image):
+        a.setflags(write=False)
+    return pyramid
 
 
 def marker_print(dictionary: str, marker_id: int, black_dn: float, white_dn: float) -> MarkerPyramid:

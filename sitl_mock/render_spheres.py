@@ -6,6 +6,7 @@ shading moves with the sphere, not the camera). The nearest surface along each r
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -25,10 +26,9 @@ class Spheres:
     """The scene's spheres, with what is pose-independent precomputed: their waves (drawn from ``rng``, after
     the ground's draws), the camera's cull blocks (from its body-frame rays, H×W×3) and pixel angles (flat)."""
 
-    def __init__(self, obstacles: tuple[Sphere, ...], rng: np.random.Generator, rays_body_hw3: npt.NDArray[np.float64],
+    def __init__(self, obstacles: tuple[Sphere, ...], rng: np.random.Generator, cull: CullBlocks,
                  pixel_angle_rad: F32, contrast_dn: float) -> None:
-        h, w, _ = rays_body_hw3.shape
-        self._shape = (h, w)
+        self._shape = cull.image_shape
         self._pa = pixel_angle_rad
         self._contrast_dn = contrast_dn
         sun = np.array(_SUN_NED)
@@ -41,7 +41,7 @@ class Spheres:
             (k, ph, ((lw - np.float32(2.0 + FADE_LO)) * np.float32(1.0 / (FADE_HI - FADE_LO))).astype(np.float32))
             for k, ph, lw in (sphere_waves(rng, o.radius_m) for o in obstacles)
         ]
-        self.cull_rays, self.cull_radius, self._cull_grid = cull_blocks(rays_body_hw3)
+        self.cull_rays, self.cull_radius, self._cull_grid = cull.rays, cull.radius, cull.grid
 
     def draw(
         self, img: F32, d: F32, dz_c: F32, ground: npt.NDArray[np.bool_], o: Vec3, r_nb: F32
@@ -134,10 +134,19 @@ class Spheres:
         img[idx] = shade
 
 
-def cull_blocks(rays: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], float, tuple[int, int]]:
-    """The image (H×W×3 unit rays) in blocks of CULL_BLOCK² px: each block's mean ray (blocks × 3, unit; row-
-    major over the block grid), the largest angle between a block's mean ray and its pixels' rays plus a margin
-    for float32 rays (rad), and the block grid's shape."""
+class CullBlocks(NamedTuple):
+    """The image in blocks of CULL_BLOCK² px (see cull_blocks)."""
+
+    rays: npt.NDArray[np.float64]
+    radius: float
+    grid: tuple[int, int]
+    image_shape: tuple[int, int]
+
+
+def cull_blocks(rays: npt.NDArray[np.float64]) -> CullBlocks:
+    """The image (H×W×3 unit rays, body frame) in blocks of CULL_BLOCK² px: each block's mean ray (blocks × 3,
+    unit; row-major over the block grid), the largest angle between a block's mean ray and its pixels' rays plus
+    a margin for float32 rays (rad), the block grid's shape and the image's."""
     h, w, _ = rays.shape
     b = CULL_BLOCK
     grid = (-(-h // b), -(-w // b))
@@ -150,7 +159,7 @@ def cull_blocks(rays: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64],
             m /= np.linalg.norm(m)
             mean[i, k] = m
             radius = max(radius, float(np.arccos(np.clip(r @ m, -1.0, 1.0)).max()))
-    return mean.reshape(-1, 3), radius + 1e-3, grid
+    return CullBlocks(mean.reshape(-1, 3), radius + 1e-3, grid, (h, w))
 
 
 def sphere_waves(rng: np.random.Generator, radius_m: float) -> tuple[F32, F32, F32]:
