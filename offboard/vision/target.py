@@ -215,10 +215,11 @@ class MarkerDetector:
         self._single = layout.is_single_centred
         self._multi_scale = len({m.size_m for m in layout.markers}) > 1
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, layout.dictionary))
-        self._detector = cv2.aruco.ArucoDetector(dictionary, self._parameters())
-        roi = self._parameters()
-        roi.minMarkerPerimeterRate = config.roi_min_perimeter_rate
-        self._roi_detector = cv2.aruco.ArucoDetector(dictionary, roi)
+        self._params = self._parameters()
+        self._detector = cv2.aruco.ArucoDetector(dictionary, self._params)
+        self._roi_params = self._parameters()
+        self._roi_params.minMarkerPerimeterRate = config.roi_min_perimeter_rate
+        self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
         self._last_box: tuple[int, int, int, int] | None = None
         self._last_side = 0.0
         self._missed = 0
@@ -330,7 +331,7 @@ class MarkerDetector:
             search = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         else:
             search = img
-        corners, ids, _ = (self._roi_detector if window else self._detector).detectMarkers(search)
+        corners, ids, _ = self._search(search, window)
         if ids is None or len(ids) == 0:
             return None
         out: dict[int, FloatArray] = {}
@@ -349,6 +350,17 @@ class MarkerDetector:
             if self._single:
                 break
         return out or None
+
+    def _search(self, img: NDArray[Any], window: bool = False) -> tuple[Any, Any, Any]:
+        """cv2.aruco's detectMarkers on ``img``, with contours of fewer than _MIN_CONTOUR_POINTS points skipped
+        before they are decoded (``window``: with the window detector's higher perimeter rate)."""
+        params, detector = (self._roi_params, self._roi_detector) if window else (self._params, self._detector)
+        base = self.config.roi_min_perimeter_rate if window else _MIN_PERIMETER_RATE
+        rate = max(base, _MIN_CONTOUR_POINTS / max(img.shape[0], img.shape[1]))
+        if rate != params.minMarkerPerimeterRate:
+            params.minMarkerPerimeterRate = rate
+            detector.setDetectorParameters(params)
+        return detector.detectMarkers(img)
 
     def _detect_rectified(self, frame: NDArray[np.uint8], camera: CameraModel, centre: FloatArray,
                           radius_rad: float) -> dict[int, FloatArray] | None:
@@ -369,7 +381,7 @@ class MarkerDetector:
         maps = px.reshape(k, k, 2).astype(np.float32)
         full = cv2.resize(maps, (n, n), interpolation=cv2.INTER_LINEAR)
         view = cv2.remap(frame, full[..., 0], full[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        corners, ids, _ = self._detector.detectMarkers(view)
+        corners, ids, _ = self._search(view)
         if ids is None:
             return None
         out: dict[int, FloatArray] = {}
@@ -411,6 +423,13 @@ class MarkerDetector:
         self._last_box = (max(0, int(x0)), max(0, int(y0)), min(shape[1], int(x1)), min(shape[0], int(y1)))
 
 
+_MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # OpenCV's default (0.03)
+# Shorter contours are not decoded. OpenCV's floor is 0.03 × the image's larger side (10 points in a 320×240
+# frame, 5 in a small window): the textured ground's many short contours were most of the detector's time. A
+# contour of 16 points bounds a square of side ≤ 4 px (≤ 5.7 px at 45°), under 1 px per cell of a 4×4 marker.
+# Measured on three camera-mode landings' 700 searches (windows, whole frames, rectified and upsampled views):
+# the same markers at the same corners as without the floor, 12–27 % less time.
+_MIN_CONTOUR_POINTS = 16
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.01)
 
 
