@@ -55,6 +55,7 @@ from sitl_mock.render_ground import (
     MIN_RAY_DOWN,
     OCTAVE_TEXEL_M,
     TILE_TEXELS,
+    Box,
     GroundTexture,
     LatticeRays,
     Octave,
@@ -63,7 +64,14 @@ from sitl_mock.render_ground import (
     lattice_rays,
     make_octave,
 )
-from sitl_mock.render_pad import Layer, MarkerPatch, MarkerPyramid, blend, cached_marker_print
+from sitl_mock.render_pad import (
+    Layer,
+    MarkerPatch,
+    MarkerPyramid,
+    blend_pad,
+    cached_marker_print,
+    print_texture_layer,
+)
 from sitl_mock.render_settings import RenderSettings, render_settings_from_section
 from sitl_mock.render_spheres import CullBlocks, Spheres, cull_blocks
 from sitl_mock.scenario import Scenario
@@ -155,6 +163,7 @@ class Renderer:
             ScenePad(scene.target_ned_m, single_marker_layout(s.marker_dictionary, s.marker_id, s.marker_size_m)),)
         prints: dict[tuple[str, int], MarkerPyramid] = {}
         self.patches: list[MarkerPatch] = []  # every marker of every pad, in drawing order (each layout's)
+        self._pad_ranges: list[tuple[int, int]] = []  # each pad's markers in ``patches``: [start, stop)
         for pad in self.pads:
             pn, pe = float(pad.center_ned_m[0]), float(pad.center_ned_m[1])
             first = len(self.patches)
@@ -168,6 +177,7 @@ class Renderer:
                     print_octaves)
                 patch.parent = _printed_in(self.patches[first:], patch, first)
                 self.patches.append(patch)
+            self._pad_ranges.append((first, len(self.patches)))
         self.spheres = Spheres(scene.obstacles, rng, tables.cull, pa, s.sphere_contrast_dn)
 
     def marker_corners_ned_m(self, index: int = 0) -> tuple[Vec3, Vec3, Vec3, Vec3]:
@@ -191,17 +201,28 @@ class Renderer:
         f = self._frame(state)
         s = self.settings
         layers: list[Layer] = []
+        pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
         boxes: list[tuple[slice, slice] | None] = []  # per patch, its layer's box (None: not in view)
-        for p in self.patches:
-            if p.parent is None:
-                layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
-            else:
-                # A nested marker can only be seen where the one it is printed in is.
-                outer = boxes[p.parent]
-                layer = None if outer is None else p.layer_within(outer, f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
-            boxes.append(None if layer is None else layer[0])
-            if layer is not None:
-                layers.append(layer)
+        for start, stop in self._pad_ranges:
+            pad_layers: list[Layer] = []
+            for p in self.patches[start:stop]:
+                if p.parent is None:
+                    layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
+                else:
+                    # A nested marker can only be seen where the one it is printed in is.
+                    outer = boxes[p.parent]
+                    layer = (None if outer is None
+                             else p.layer_within(outer, f.gn, f.ge, f.q, f.ground, f.o_ne, f.height))
+                boxes.append(None if layer is None else layer[0])
+                if layer is not None:
+                    pad_layers.append(layer)
+            if pad_layers:
+                # Every layer of a pad lies within the union of its outermost ones' boxes.
+                box = _union([b for b, p in zip(boxes[start:stop], self.patches[start:stop], strict=True)
+                              if b is not None and p.parent is None])
+                pads.append((pad_layers, box, print_texture_layer(self.patches[start], box, f.gn, f.ge, f.q,
+                                                                  f.o_ne, f.height)))
+                layers.extend(pad_layers)
         # A nested marker covers the frame only if the one it is printed in does.
         covered = any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne) for p in self.patches if p.parent is None)
         # From here on the ground texture's copy of the ground points: rays whose footprint is too large for any
@@ -221,13 +242,19 @@ class Renderer:
             # Nor is it computed under the opaque part of the markers where that spares a texture octave whole
             # rows or columns of its box: the octaves' boxes are found from q with those pixels left out.
             q_seen = f.q
+            hole: Box | None = None
             if layers:
                 q_seen = f.q.copy()
+                largest = 0
                 for box, _, keep in layers:
-                    np.putmask(q_seen[box], keep == 0.0, np.float32(-np.inf))
-            img = self.ground_texture.ground(f.gn, f.ge, f.q, q_seen, f.ground, f.o_ne, f.r_nb, f.height)
-        for layer in layers:
-            blend(img, layer)
+                    opaque = keep == 0.0
+                    np.putmask(q_seen[box], opaque, np.float32(-np.inf))
+                    if opaque.size > largest:
+                        largest = opaque.size
+                        hole = _opaque_box(box, opaque)
+            img = self.ground_texture.ground(f.gn, f.ge, f.q, q_seen, f.ground, f.o_ne, f.r_nb, f.height, hole)
+        for pad_layers, box, texture in pads:
+            blend_pad(img, pad_layers, box, texture)
         cv2.copyTo(self._sky, np.logical_not(f.ground).view(np.uint8), img)
         if self.scene.obstacles:
             self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
@@ -328,6 +355,29 @@ def _textures(seed: int, ground_contrast_dn: float, marker_texture_dn: float) ->
 def _read_only(a: F32) -> F32:
     a.setflags(write=False)
     return a
+
+
+def _union(boxes: list[tuple[slice, slice]]) -> tuple[slice, slice]:
+    """The bounding box of image boxes (rows, columns)."""
+    return (slice(min(b[0].start for b in boxes), max(b[0].stop for b in boxes)),
+            slice(min(b[1].start for b in boxes), max(b[1].stop for b in boxes)))
+
+
+def _opaque_box(box: tuple[slice, slice], opaque: npt.NDArray[np.bool_]) -> Box | None:
+    """A box (image rows r0:r1, columns c0:c1) wholly inside a layer's opaque pixels (``opaque`` on the layer's
+    ``box``), or None: the bounding box of those pixels shrunk by 10, 20 or 30 % of its size on each side (the
+    least that leaves only opaque pixels; a marker's opaque square images as a convex blob, and a 45° one
+    holds the middle half of its bounding box) when it is at least 16 × 16 px."""
+    x, y, bw, bh = cv2.boundingRect(opaque.view(np.uint8))
+    if bw < 20 or bh < 20:
+        return None
+    for frac in (0.1, 0.2, 0.3):
+        dr, dc = int(frac * bh), int(frac * bw)
+        r0, r1, c0, c1 = y + dr, y + bh - dr, x + dc, x + bw - dc
+        if r1 - r0 >= 16 and c1 - c0 >= 16 and bool(opaque[r0:r1, c0:c1].all()):
+            rs, cs = box[0].start or 0, box[1].start or 0
+            return rs + r0, rs + r1, cs + c0, cs + c1
+    return None
 
 
 def _printed_in(earlier: list[MarkerPatch], patch: MarkerPatch, offset: int) -> int | None:

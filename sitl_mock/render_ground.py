@@ -14,6 +14,7 @@ import numpy.typing as npt
 from sitl_mock.camera_model import CameraModel
 
 F32 = npt.NDArray[np.float32]
+Box = tuple[int, int, int, int]  # rows r0:r1, columns c0:c1
 
 
 class Octave(NamedTuple):
@@ -86,11 +87,11 @@ class GroundTexture:
         return math.sqrt(height * self._pa_min / self._dead_footprint_m)
 
     def ground(self, gn: F32, ge: F32, q: F32, q_seen: F32, ground: npt.NDArray[np.bool_],
-               o_ne: tuple[float, float], r_nb: F32, height: float) -> F32:
+               o_ne: tuple[float, float], r_nb: F32, height: float, hole: Box | None = None) -> F32:
         """The ground's luminance (DN) on the whole image (see add_octaves for the arguments)."""
         acc = np.full(q.shape, np.float32(self.mean_dn), np.float32)
         if ground.any():
-            self.add_octaves(acc, gn, ge, q, self.octaves, o_ne, height, r_nb, q_seen)
+            self.add_octaves(acc, gn, ge, q, self.octaves, o_ne, height, r_nb, q_seen, hole)
         return acc
 
     def add_octaves(
@@ -104,6 +105,7 @@ class GroundTexture:
         height: float,
         r_nb: F32 | None,
         q_seen: F32 | None = None,
+        hole: Box | None = None,
     ) -> None:
         """acc += Σ_k clip(beta_k + q, 0, 1) · tile_k(A_k (g + origin) + offset_k) (the tiles are in DN).
 
@@ -114,7 +116,9 @@ class GroundTexture:
         is smallest) and skipped when that box is empty. ``height`` is the camera's (m); ``r_nb`` (NED from body)
         allows the coarse lattice for an octave that is smooth on every pixel of a whole frame (the ground; None
         for a part of one). ``q_seen`` (default q) is q with −∞ where the result will not be seen (under an
-        opaque marker): the boxes are found from it.
+        opaque marker): the boxes are found from it. ``hole`` (rows r0:r1, columns c0:c1) is a box where
+        q_seen is −∞ on every pixel (inside an opaque marker, near touchdown most of the view): an octave's box
+        is then cut into the up to four boxes around it, so those pixels are not computed at all.
         """
         qs = q if q_seen is None else q_seen
         h, w = q.shape
@@ -131,17 +135,13 @@ class GroundTexture:
         on, oe = origin_ne
         coarse: F32 | None = None  # the lattice accumulator of the smooth octaves
         g_lat: tuple[F32, F32] | None = None
-        for k, ((a00, a01, a10, a11), (o0, o1), beta, tile) in enumerate(octaves):
+        for k, octave in enumerate(octaves):
             if not has[k]:
                 continue
+            (a00, a01, a10, a11), (o0, o1), beta, tile = octave
             r0, r1, c0, c1 = int(r0s[k]), int(r1s[k]), int(c0s[k]), int(c1s[k])
-            # The origin's texel coordinates, folded into the tile period.
-            sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
-            sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
             whole_box = r1 - r0 == h and c1 - c0 == w
-            qb = q if whole_box else q[r0:r1, c0:c1]
-            qb_min = cv2.minMaxLoc(qb)[0]
-            if r_nb is not None and _DECIMATE and whole_box and qb_min + beta >= _SMOOTH_WEIGHT:
+            if r_nb is not None and _DECIMATE and whole_box and cv2.minMaxLoc(q)[0] + beta >= _SMOOTH_WEIGHT:
                 # At least ~22 px per texel on every pixel, so the tile's shortest wavelengths (2.8 texels, the
                 # band's shoulder) span ≥ 60 px: bilinear interpolation from a lattice every 4 px is then within
                 # ~0.5 % of the octave's amplitude (measured: < 1 DN after rounding, mean < 0.01 DN), at 1/16 of
@@ -151,52 +151,13 @@ class GroundTexture:
                     coarse = np.zeros(g_lat[0].shape, np.float32)
                 assert coarse is not None
                 ln, le = g_lat
+                sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
+                sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
                 coarse += sample_tile(tile, affine(ln, le, a00, a01, sx), affine(ln, le, a10, a11, sy))
                 continue
-            gnb, geb = (gn, ge) if whole_box else (gn[r0:r1, c0:c1], ge[r0:r1, c0:c1])
-            # Every coordinate must lie inside the stored (doubled) tile. If the box's ground extent maps to less
-            # than one tile period, one shift by whole periods does that. Failing that, the pixels that count
-            # (weight > 0) have their ground points within a radius set by the footprint (_weighted_radius): if
-            # that square maps to less than a period, the shift and a clamp of the coordinates to it do (the
-            # others are multiplied by 0). Else each coordinate is folded into the period.
-            limits: tuple[float, float, float, float] | None = None
-            fold = True
-            ext = whole
-            for attempt in range(3):
-                if attempt == 1:
-                    if whole_box:
-                        continue
-                    bn_lo, bn_hi, _, _ = cv2.minMaxLoc(gnb)
-                    be_lo, be_hi, _, _ = cv2.minMaxLoc(geb)
-                    ext = (bn_lo, bn_hi, be_lo, be_hi)
-                elif attempt == 2:
-                    reach = self.weighted_radius(height, beta)
-                    ext = (max(ext[0], -reach), min(ext[1], reach), max(ext[2], -reach), min(ext[3], reach))
-                x_lo, x_hi = affine_range(a00, a01, sx, ext)
-                y_lo, y_hi = affine_range(a10, a11, sy, ext)
-                if max(x_hi - x_lo, y_hi - y_lo) < TILE_TEXELS - 2:
-                    shift_x = TILE_TEXELS * math.floor(x_lo / TILE_TEXELS)
-                    shift_y = TILE_TEXELS * math.floor(y_lo / TILE_TEXELS)
-                    sx -= shift_x
-                    sy -= shift_y
-                    if attempt == 2:
-                        limits = (x_lo - shift_x, x_hi - shift_x, y_lo - shift_y, y_hi - shift_y)
-                    fold = False
-                    break
-            # The texel coordinates as two maps (x, y), one pass each: cheaper than a merged two-channel ground
-            # image and cv2.transform, and cv2.remap reads separate maps faster.
-            mx, my = affine(gnb, geb, a00, a01, sx), affine(gnb, geb, a10, a11, sy)
-            if limits is not None:
-                np.clip(mx, limits[0], limits[1], out=mx)
-                np.clip(my, limits[2], limits[3], out=my)
-            sample = sample_tile(tile, mx, my, fold)
-            accb = acc if whole_box else acc[r0:r1, c0:c1]  # a view: cv2's accumulate functions write into it
-            if qb_min + beta >= 1.0:
-                cv2.accumulate(sample, accb)  # full weight over the whole box
-            else:
-                wgt = qb + np.float32(beta)
-                np.clip(wgt, 0.0, 1.0, out=wgt)
-                cv2.accumulateProduct(wgt, sample, accb)
+            boxes = [(r0, r1, c0, c1)] if hole is None else _around(qs, beta, (r0, r1, c0, c1), hole)
+            for br0, br1, bc0, bc1 in boxes:
+                self._add_octave_box(acc, gn, ge, q, octave, (on, oe), height, whole, br0, br1, bc0, bc1)
         if coarse is not None:
             # Bilinear upsampling by exactly _LATTICE_STEP: cv2.resize puts output pixel X on lattice coordinate
             # (X + 0.5)/step − 0.5, which is image pixel X − step (the lattice starts one step before the image).
@@ -204,6 +165,65 @@ class GroundTexture:
             hl, wl = coarse.shape
             up = cv2.resize(coarse, (wl * st, hl * st), interpolation=cv2.INTER_LINEAR)
             acc += up[st : st + h, st : st + w]
+
+    def _add_octave_box(self, acc: F32, gn: F32, ge: F32, q: F32, octave: Octave, origin_ne: tuple[float, float],
+                        height: float, whole: tuple[float, float, float, float], r0: int, r1: int, c0: int,
+                        c1: int) -> None:
+        """acc += one octave's weighted samples on the box [r0:r1, c0:c1] (``whole``: the ground extent of the
+        whole array, min/max north and east)."""
+        (a00, a01, a10, a11), (o0, o1), beta, tile = octave
+        on, oe = origin_ne
+        h, w = q.shape
+        # The origin's texel coordinates, folded into the tile period.
+        sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
+        sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
+        whole_box = r1 - r0 == h and c1 - c0 == w
+        qb = q if whole_box else q[r0:r1, c0:c1]
+        qb_min = cv2.minMaxLoc(qb)[0]
+        gnb, geb = (gn, ge) if whole_box else (gn[r0:r1, c0:c1], ge[r0:r1, c0:c1])
+        # Every coordinate must lie inside the stored (doubled) tile. If the box's ground extent maps to less
+        # than one tile period, one shift by whole periods does that. Failing that, the pixels that count
+        # (weight > 0) have their ground points within a radius set by the footprint (_weighted_radius): if
+        # that square maps to less than a period, the shift and a clamp of the coordinates to it do (the
+        # others are multiplied by 0). Else each coordinate is folded into the period.
+        limits: tuple[float, float, float, float] | None = None
+        fold = True
+        ext = whole
+        for attempt in range(3):
+            if attempt == 1:
+                if whole_box:
+                    continue
+                bn_lo, bn_hi, _, _ = cv2.minMaxLoc(gnb)
+                be_lo, be_hi, _, _ = cv2.minMaxLoc(geb)
+                ext = (bn_lo, bn_hi, be_lo, be_hi)
+            elif attempt == 2:
+                reach = self.weighted_radius(height, beta)
+                ext = (max(ext[0], -reach), min(ext[1], reach), max(ext[2], -reach), min(ext[3], reach))
+            x_lo, x_hi = affine_range(a00, a01, sx, ext)
+            y_lo, y_hi = affine_range(a10, a11, sy, ext)
+            if max(x_hi - x_lo, y_hi - y_lo) < TILE_TEXELS - 2:
+                shift_x = TILE_TEXELS * math.floor(x_lo / TILE_TEXELS)
+                shift_y = TILE_TEXELS * math.floor(y_lo / TILE_TEXELS)
+                sx -= shift_x
+                sy -= shift_y
+                if attempt == 2:
+                    limits = (x_lo - shift_x, x_hi - shift_x, y_lo - shift_y, y_hi - shift_y)
+                fold = False
+                break
+        # The texel coordinates as two maps (x, y), one pass each: cheaper than a merged two-channel ground
+        # image and cv2.transform, and cv2.remap reads separate maps faster.
+        mx, my = affine(gnb, geb, a00, a01, sx), affine(gnb, geb, a10, a11, sy)
+        if limits is not None:
+            np.clip(mx, limits[0], limits[1], out=mx)
+            np.clip(my, limits[2], limits[3], out=my)
+        sample = sample_tile(tile, mx, my, fold)
+        accb = acc if whole_box else acc[r0:r1, c0:c1]  # a view: cv2's accumulate functions write into it
+        if qb_min + beta >= 1.0:
+            cv2.accumulate(sample, accb)  # full weight over the whole box
+        else:
+            wgt = qb + np.float32(beta)
+            np.clip(wgt, 0.0, 1.0, out=wgt)
+            cv2.accumulateProduct(wgt, sample, accb)
 
     def weighted_radius(self, height: float, beta: float) -> float:
         """The horizontal distance (m) from the camera within which lies the ground point of every pixel whose
@@ -223,6 +243,27 @@ class GroundTexture:
         t = np.float32(height) / np.maximum(d[2], np.float32(MIN_RAY_DOWN))
         hl, wl = self._lattice_shape
         return (d[0] * t).reshape(hl, wl), (d[1] * t).reshape(hl, wl)
+
+
+def _around(qs: F32, beta: float, box: Box, hole: Box) -> list[Box]:
+    """``box`` less ``hole`` (where qs is −∞): the bands above and below the hole and the parts left and right of
+    it, each shrunk to the rows and columns where clip(beta + qs) > 0 (empty ones dropped); ``box`` itself when
+    the hole covers less than a tenth of it."""
+    r0, r1, c0, c1 = box
+    hr0, hr1, hc0, hc1 = max(r0, hole[0]), min(r1, hole[1]), max(c0, hole[2]), min(c1, hole[3])
+    if hr1 <= hr0 or hc1 <= hc0 or 10 * (hr1 - hr0) * (hc1 - hc0) < (r1 - r0) * (c1 - c0):
+        return [box]
+    out: list[Box] = []
+    for b0, b1, d0, d1 in ((r0, hr0, c0, c1), (hr1, r1, c0, c1), (hr0, hr1, c0, hc0), (hr0, hr1, hc1, c1)):
+        if b1 <= b0 or d1 <= d0:
+            continue
+        sub = qs[b0:b1, d0:d1]
+        rows, cols = sub.max(axis=1) > -beta, sub.max(axis=0) > -beta
+        if not rows.any():
+            continue
+        out.append((b0 + int(rows.argmax()), b1 - int(rows[::-1].argmax()),
+                    d0 + int(cols.argmax()), d1 - int(cols[::-1].argmax())))
+    return out
 
 
 def sample_tile(tile: F32, mx: F32, my: F32, fold: bool = True) -> F32:

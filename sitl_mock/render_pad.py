@@ -118,6 +118,8 @@ class MarkerPatch:
         height: float,
     ) -> Layer | None:
         """The marker patch as a layer: its box in the image, α·luminance and 1 − α there (None: not in view).
+        The print texture is not in it: it is the same for every marker of a pad and is added once per pad
+        (print_texture_layer).
 
         Computed on a box holding every pixel whose footprint box reaches the patch (the pixels whose ground
         point lies within reach() of the marker centre on both axes; where that bound is no tighter than the
@@ -177,11 +179,6 @@ class MarkerPatch:
         alpha *= cover_e
         gnb, geb, qb = gn[box], ge[box], q[box]
         lum = self.luminance(gnb, geb, qb, dn, de)
-        if self.print_texture is not None:
-            # The print's texture is fixed to the pad (origin: the pad's centre), continuous across its markers.
-            pn, pe = self.pad_center_ne_m
-            self.print_texture.add_octaves(lum, gnb, geb, qb, self.print_octaves, (o_ne[0] - pn, o_ne[1] - pe),
-                                           height, None)
         lum *= alpha
         np.subtract(np.float32(1.0), alpha, out=alpha)
         return box, lum, alpha
@@ -291,6 +288,38 @@ class MarkerPatch:
             borderValue=self.white_dn,
         )
         return np.asarray(out, np.float32)
+
+
+def print_texture_layer(patch: MarkerPatch, box: tuple[slice, slice], gn: F32, ge: F32, q: F32,
+                        o_ne: tuple[float, float], height: float) -> F32 | None:
+    """The print texture of ``patch``'s pad (DN about 0, fixed to the pad: origin its centre, continuous across
+    its markers) on an image box (None: the print is flat)."""
+    if patch.print_texture is None:
+        return None
+    pn, pe = patch.pad_center_ne_m
+    tex = np.zeros(q[box].shape, np.float32)
+    patch.print_texture.add_octaves(tex, gn[box], ge[box], q[box], patch.print_octaves,
+                                    (o_ne[0] - pn, o_ne[1] - pe), height, None)
+    return tex
+
+
+def blend_pad(img: F32, layers: list[Layer], box: tuple[slice, slice], texture: F32 | None) -> None:
+    """A pad's layers (in drawing order, all within ``box``) blended over img, then its print texture added
+    where the pad is seen. Layer k's print is seen with weight α_k·Π_(j>k)(1 − α_j), which sums to
+    1 − Π_k (1 − α_k): the texture is added once with that weight instead of to each layer's luminance
+    (the same picture, but for float rounding)."""
+    for layer in layers:
+        blend(img, layer)
+    if texture is None:
+        return
+    r0, c0 = box[0].start, box[1].start
+    keep = np.ones(texture.shape, np.float32)
+    for (rows, cols), _, one_minus_alpha in layers:
+        keep[rows.start - r0 : rows.stop - r0, cols.start - c0 : cols.stop - c0] *= one_minus_alpha
+    keep *= texture  # texture · Π(1 − α)
+    view = img[box]
+    view += texture
+    view -= keep
 
 
 def blend(img: F32, layer: Layer) -> None:
