@@ -155,7 +155,7 @@ class GroundTexture:
                 sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
                 coarse += sample_tile(tile, affine(ln, le, a00, a01, sx), affine(ln, le, a10, a11, sy))
                 continue
-            boxes = [(r0, r1, c0, c1)] if hole is None else _around(qs, beta, (r0, r1, c0, c1), hole)
+            boxes = [(r0, r1, c0, c1)] if hole is None else _around((r0, r1, c0, c1), hole)
             for br0, br1, bc0, bc1 in boxes:
                 self._add_octave_box(acc, gn, ge, q, octave, (on, oe), height, whole, br0, br1, bc0, bc1)
         if coarse is not None:
@@ -245,25 +245,16 @@ class GroundTexture:
         return (d[0] * t).reshape(hl, wl), (d[1] * t).reshape(hl, wl)
 
 
-def _around(qs: F32, beta: float, box: Box, hole: Box) -> list[Box]:
-    """``box`` less ``hole`` (where qs is −∞): the bands above and below the hole and the parts left and right of
-    it, each shrunk to the rows and columns where clip(beta + qs) > 0 (empty ones dropped); ``box`` itself when
-    the hole covers less than a tenth of it."""
+def _around(box: Box, hole: Box) -> list[Box]:
+    """``box`` less ``hole``: the bands above and below the hole and the parts left and right of it (empty ones
+    dropped); ``box`` itself when the hole covers less than a quarter of it (the cut's extra calls would cost
+    more than the pixels it spares)."""
     r0, r1, c0, c1 = box
     hr0, hr1, hc0, hc1 = max(r0, hole[0]), min(r1, hole[1]), max(c0, hole[2]), min(c1, hole[3])
-    if hr1 <= hr0 or hc1 <= hc0 or 10 * (hr1 - hr0) * (hc1 - hc0) < (r1 - r0) * (c1 - c0):
+    if hr1 <= hr0 or hc1 <= hc0 or 4 * (hr1 - hr0) * (hc1 - hc0) < (r1 - r0) * (c1 - c0):
         return [box]
-    out: list[Box] = []
-    for b0, b1, d0, d1 in ((r0, hr0, c0, c1), (hr1, r1, c0, c1), (hr0, hr1, c0, hc0), (hr0, hr1, hc1, c1)):
-        if b1 <= b0 or d1 <= d0:
-            continue
-        sub = qs[b0:b1, d0:d1]
-        rows, cols = sub.max(axis=1) > -beta, sub.max(axis=0) > -beta
-        if not rows.any():
-            continue
-        out.append((b0 + int(rows.argmax()), b1 - int(rows[::-1].argmax()),
-                    d0 + int(cols.argmax()), d1 - int(cols[::-1].argmax())))
-    return out
+    parts = ((r0, hr0, c0, c1), (hr1, r1, c0, c1), (hr0, hr1, c0, hc0), (hr0, hr1, hc1, c1))
+    return [b for b in parts if b[1] > b[0] and b[3] > b[2]]
 
 
 def sample_tile(tile: F32, mx: F32, my: F32, fold: bool = True) -> F32:

@@ -316,10 +316,9 @@ def blend_pad(img: F32, layers: list[Layer], box: tuple[slice, slice], texture: 
     keep = np.ones(texture.shape, np.float32)
     for (rows, cols), _, one_minus_alpha in layers:
         keep[rows.start - r0 : rows.stop - r0, cols.start - c0 : cols.stop - c0] *= one_minus_alpha
-    keep *= texture  # texture · Π(1 − α)
-    view = img[box]
-    view += texture
-    view -= keep
+    np.subtract(np.float32(1.0), keep, out=keep)  # 1 − Π(1 − α): exactly 0 where no marker is seen
+    keep *= texture
+    img[box] += keep
 
 
 def blend(img: F32, layer: Layer) -> None:
