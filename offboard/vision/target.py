@@ -312,7 +312,7 @@ class MarkerDetector:
         self._missed = 0
         self.markers = found
         pts = np.concatenate(list(found.values()))
-        sides = [float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1))) for c in found.values()]
+        sides = [_mean_side(c) for c in found.values()]
         self._remember(found, pts, max(sides), shape)
         self._last_side = max(sides)
         return pts
@@ -343,7 +343,7 @@ class MarkerDetector:
             if scale < 1.0:
                 pts = _refine_corners(img, pts)
             pts += np.array((x0, y0), np.float64)
-            side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+            side = _mean_side(pts)
             if side < self.config.min_marker_px:
                 continue
             out[int(i)] = pts
@@ -433,6 +433,17 @@ _MIN_CONTOUR_POINTS = 16
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.01)
 
 
+def _mean_side(corners: FloatArray) -> float:
+    """The mean side (px) of a quadrilateral's four corners (4×2, in order). The same arithmetic as
+    mean(norm(c − roll(c, 1), axis=1)), without numpy's generic paths (a third of the cost; called per
+    marker and search)."""
+    d = corners - corners[_PREVIOUS_CORNER]
+    return float(np.sqrt((d * d).sum(axis=1)).mean())
+
+
+_PREVIOUS_CORNER = np.array([3, 0, 1, 2])
+
+
 def _frame_looking_along(axis: FloatArray) -> FloatArray:
     """A rotation (3×3, columns x, y, z) whose z is ``axis`` (unit) and whose x stays near the camera's x."""
     z = axis / np.linalg.norm(axis)
@@ -446,7 +457,7 @@ def _frame_looking_along(axis: FloatArray) -> FloatArray:
 def _refine_corners(img: NDArray[np.uint8], pts: FloatArray) -> FloatArray:
     """Corners found at half resolution, refined on the full-resolution image (window ≈ a tenth of the side,
     3–6 px half-width, ArUco's own sub-pixel refinement window)."""
-    side = float(np.mean(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+    side = _mean_side(pts)
     half = int(min(6, max(3, side / 10.0)))
     h, w = img.shape[:2]
     if not (np.all(pts >= half + 1) and np.all(pts[:, 0] < w - half - 1) and np.all(pts[:, 1] < h - half - 1)):
