@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from sitl_mock import render as render_module
 from sitl_mock import render_ground
 from sitl_mock.camera_model import load_camera
 from sitl_mock.pad_layout import load_pad_layout
@@ -143,3 +144,25 @@ def test_that_drawing_nested_markers_only_within_their_outer_markers_box_changes
         monkeypatch.setattr(p, "parent", None)  # every marker searched for on the whole image
     for s, frame in zip(states, fast, strict=True):
         np.testing.assert_array_equal(frame, r.render(s))
+
+
+@pytest.mark.parametrize(("camera", "height_m"), [("fisheye-320", 0.16), ("fisheye-320", 0.4), ("fisheye-320", 1.5),
+                                                  ("fisheye-320", 4.0), ("pinhole-320", 3.5), ("pinhole-320", 5.0)])
+def test_that_leaving_out_the_ground_under_an_opaque_marker_changes_nothing(camera, height_m, monkeypatch):
+    pad = ScenePad((0.3, -0.2, 0.0), load_pad_layout("board-4m"))
+    r = Renderer(load_camera(camera), Scene((0.3, -0.2, 0.0), (), (pad,)), RenderSettings())
+    state = state_at((0.1, -0.1, -height_m), 3.0, -2.0, 25.0)
+    holes = []
+    original = render_module._opaque_box
+
+    def recording(box, opaque):
+        holes.append(original(box, opaque))
+        return holes[-1]
+
+    monkeypatch.setattr(render_module, "_opaque_box", recording)
+    cut = r.render(state).astype(int)
+    assert any(h is not None for h in holes)  # the octaves were cut around a hole here ...
+    monkeypatch.setattr(render_module, "_opaque_box", lambda box, opaque: None)
+    whole = r.render(state).astype(int)
+    diff = np.abs(cut - whole)  # ... and that changes no pixel beyond rounding
+    assert diff.max() <= 1 and (diff > 0).mean() < 1e-3
