@@ -223,8 +223,13 @@ class Renderer:
                 pads.append((pad_layers, box, print_texture_layer(self.patches[start], box, f.gn, f.ge, f.q,
                                                                   f.o_ne, f.height)))
                 layers.extend(pad_layers)
-        # A nested marker covers the frame only if the one it is printed in does.
-        covered = any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne) for p in self.patches if p.parent is None)
+        # A nested marker covers the frame only if the one it is printed in does, and a marker only if its layer's
+        # box is the whole image.
+        h_img, w_img = self._shape
+        covered = any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne)
+                      for p, b in zip(self.patches, boxes, strict=True)
+                      if p.parent is None and b is not None and b[0].stop - b[0].start == h_img
+                      and b[1].stop - b[1].start == w_img)
         # From here on the ground texture's copy of the ground points: rays whose footprint is too large for any
         # octave to count (dz below dz_dead) have their points clipped to the square that every other point
         # lies in (|g| ≤ h/dz_dead; their weights are 0 anyway), so the coordinates stay bounded and most octaves
