@@ -428,7 +428,7 @@ _MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # O
 # frame, 5 in a small window): the textured ground's many short contours were most of the detector's time. A
 # contour of 16 points bounds a square of side ≤ 4 px (≤ 5.7 px at 45°), under 1 px per cell of a 4×4 marker.
 # Measured on three camera-mode landings' 700 searches (windows, whole frames, rectified and upsampled views):
-# the same markers at the same corners as without the floor, 12–27 % less time.
+# the same markers at the same corners as without the floor, 11–27 % less time.
 _MIN_CONTOUR_POINTS = 16
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.01)
 
