@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
-from offboard.law import LawGains, LostTarget, UnseenTarget
+from offboard.law import LawGains, LostTarget, Search, UnseenTarget
 from offboard.setpoint import ThrustLimits
 
 STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -50,6 +50,14 @@ class _GainsFile:
     unseen_target: UnseenTarget
     acquire_climb_1_s: float
     acquire_climb_s: float
+    search: Search
+    search_speed_1_s: float
+    search_leg_h: float
+    search_s: float
+    k_i_m_s2: float
+    integral_max_m_s2: float
+    integral_error_max_1_s: float
+    integral_settle_s: float
 
 
 @dataclass(frozen=True)
@@ -154,6 +162,7 @@ def with_gain_overrides(law: LawConfig, overrides: dict[str, Any], source: str) 
     base = {f.name: getattr(law.gains, f.name) for f in fields(LawGains)}
     base["lost_target"] = law.gains.lost_target.value
     base["unseen_target"] = law.gains.unseen_target.value
+    base["search"] = law.gains.search.value
     base.update(overrides)
     raw: _GainsFile = validate_as(_GainsFile, base, source, "gains")
     return LawConfig(law.name, _gains(raw, source, "gains"), law.min_thrust, law.max_thrust, law.max_tilt_deg)

@@ -23,6 +23,34 @@ Before the target has ever been seen, ``unseen_target: climb`` first climbs on t
 ``acquire_climb_s`` seconds, a = −k (w + c e3) with c = ``acquire_climb_1_s`` (so h grows by a factor
 e^(c t): a gentle rise whose speed scales with height, no height needed), to look over what hides the target
 and see it less obliquely; then it holds. ``hold`` holds from the start.
+
+Search (``search: expanding_square``; the product's, off in the paper's preset): when the target has not been
+seen by the end of the climb, or is lost (the estimator's dead reckoning ran out and the bearing is None), the
+law flies an expanding square on the flow alone instead of holding: legs north, east, south, west, … (the
+first towards the last bearing seen, if any), of 1, 1, 2, 2, 3, 3, … times ``search_leg_h`` heights, each
+flown at w_xy → u d (u = ``search_speed_1_s``, d the leg's direction; ground speed u·h) at constant height
+(w_z → 0): a = −k (w − u d) with the obstacle terms as in every mode. A leg's length is measured by the flow
+itself, ∫ w·d dt (metres over height: the pattern scales with the height, no height needed), and a leg that
+cannot progress ends after twice its nominal time. The search is bounded: ``search_s`` seconds over the whole
+flight, then the ``lost_target`` behaviour (hold, or descend) — the give-up, which the client turns into its
+``gave_up`` outcome and failsafe (offboard/landing.py). A sight of the target ends the search (tracking).
+
+Wind (``k_i_m_s2`` > 0; 0 in the paper's preset): a bounded integral of the law's horizontal error,
+a_I = −k_I ∫ sat(e_xy) dt, e = −(landing term)/k = w − r with the mode's reference r (Λb tracking, u d
+searching, 0 holding or climbing), added to the command in every mode. A steady horizontal force (wind on the
+drag, a tilted thrust axis) leaves the proportional law with a steady error e = d/k — a vehicle holding on the
+flow drifts downwind at a speed that grows with its height, and a tracking one lags the target — and the
+integral removes it: at rest e → 0 and a_I → −d. It learns only where the vehicle should be still over the
+ground — holding, climbing, descending in place (``INTEGRAL_LEARNS_IN``) — and holds its value while tracking
+and searching, where the error is also the drag of the vehicle's own motion and the law's transient: the wind
+learned in a hover is then a feed-forward for the approach. Horizontal only: the vertical is the hover-thrust
+estimate's (offboard/hover.py) and the touchdown detector's. Anti-windup: |a_I| ≤ ``integral_max_m_s2``, the
+integrand clamped to ``integral_error_max_1_s``, and the integration frozen (the value held) without valid
+flow, for ``integral_settle_s`` after every mode change (the switch's own transient is no disturbance), while
+any obstacle is in view (the obstacle terms' push is an "error" it must not learn away), and when the caller
+says so (``step(freeze_integral=True)``: the pipeline freezes it while ground contact is suspected and when
+the last setpoint was limited). The part of a_I that points towards an obstacle in view is removed, so it
+never pushes into one. ``reset`` zeroes it.
 """
 
 from __future__ import annotations
@@ -33,7 +61,10 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from offboard.measurements import Measurements
-from offboard.vec import ZERO, Vec3, add, finite, scale
+from offboard.vec import ZERO, Vec3, add, dot, finite, scale
+
+MAX_INTEGRATION_STEP_S = 0.25  # a longer gap between measurements integrates only this long (no jump on a gap)
+SEARCH_LEG_TIMEOUT_FACTOR = 2.0  # a search leg that has not been flown in this many times its nominal time ends
 
 
 class LostTarget(StrEnum):
@@ -50,6 +81,13 @@ class UnseenTarget(StrEnum):
     CLIMB = "climb"
 
 
+class Search(StrEnum):
+    """What to do once the target is unseen after the climb, or lost: hold at once, or search first."""
+
+    NONE = "none"
+    EXPANDING_SQUARE = "expanding_square"
+
+
 class LawMode(StrEnum):
     """What the law did with this measurement."""
 
@@ -57,7 +95,8 @@ class LawMode(StrEnum):
     HOLD = "hold"  # no target: brake on the flow
     DESCEND = "descend"  # no target: cautious descent on the flow
     ACQUIRE = "acquire"  # target never seen yet: climbing on the flow to find it
-    BLIND = "blind"  # no valid flow: level at hover thrust
+    SEARCH = "search"  # target not found by the climb, or lost: an expanding square on the flow
+    BLIND = "blind"  # no valid flow: hover thrust (level, but for the wind integral's held tilt)
 
 
 @dataclass(frozen=True)
@@ -76,17 +115,35 @@ class LawGains:
     unseen_target: UnseenTarget = UnseenTarget.HOLD
     acquire_climb_1_s: float = 0.1
     acquire_climb_s: float = 15.0
+    search: Search = Search.NONE
+    search_speed_1_s: float = 0.4  # ground speed over height along a leg (1/s)
+    search_leg_h: float = 1.5  # the square's step: legs of 1, 1, 2, 2, ... times this many heights
+    search_s: float = 60.0  # search time over the whole flight, then the lost_target behaviour
+    k_i_m_s2: float = 0.0  # wind integral: a_I = -k_I ∫ sat(e_xy) dt (0: off)
+    integral_max_m_s2: float = 2.0  # |a_I| bound
+    integral_error_max_1_s: float = 0.3  # the integrand's clamp (1/s)
+    integral_settle_s: float = 1.0  # the integral holds this long after every mode change
 
     def validate(self) -> None:
         """Raise ValueError naming the first gain out of range."""
-        for name in ("k_m_s", "lambda_xy_1_s", "lambda_z_1_s"):
+        for name in ("k_m_s", "lambda_xy_1_s", "lambda_z_1_s", "search_speed_1_s", "search_leg_h",
+                     "integral_error_max_1_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
-        for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction", "acquire_climb_1_s", "acquire_climb_s"):
+        for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction", "acquire_climb_1_s", "acquire_climb_s",
+                     "search_s", "k_i_m_s2", "integral_max_m_s2", "integral_settle_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
+
+
+# Where the wind integral learns: where the vehicle should be still over the ground, so that a steady error is a
+# disturbance. Moving over the ground (tracking, searching) the error is also the drag of its own motion and the
+# law's own transient, which it must not learn: measured, learning while tracking doubled the nominal worst
+# touchdown error and put two fast descents with drag 1 N/(m/s) 14 cm off (the learned push outlasted the
+# motion). There it holds the value learned before, a feed-forward of the wind.
+INTEGRAL_LEARNS_IN = frozenset({LawMode.HOLD, LawMode.ACQUIRE, LawMode.DESCEND})
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +155,7 @@ class LawOutput:
     damping_ned_m_s2: Vec3
     repulsion_ned_m_s2: Vec3
     mode: LawMode
+    integral_ned_m_s2: Vec3 = ZERO  # the wind integral's part, as applied (towards no obstacle in view)
 
 
 @dataclass
@@ -107,36 +165,84 @@ class _Track:
     last_rate_1_s: float = 0.0
 
 
+# Leg directions of the expanding square, turning clockwise seen from above (north, east, south, west in NED).
+def _turn_clockwise(d: tuple[float, float]) -> tuple[float, float]:
+    return (-d[1], d[0])
+
+
+@dataclass
+class _Search:
+    """Where the expanding square is: the leg (0-based), its direction (NED x, y), how far along it the flow
+    says the vehicle has flown (heights) and for how long (s)."""
+
+    leg: int
+    direction: tuple[float, float]
+    flown_h: float = 0.0
+    leg_time_s: float = 0.0
+
+
+def search_leg_length_h(gains: LawGains, leg: int) -> float:
+    """Length of leg ``leg`` (0-based) of the expanding square, in heights: 1, 1, 2, 2, 3, 3, … × the step."""
+    return (leg // 2 + 1) * gains.search_leg_h
+
+
 @dataclass
 class LandingLaw:
-    """The law with its state: the per-obstacle divergence integrals γ̄_i, and whether (and since when) the
-    target has been seen, for the acquisition climb.
+    """The law with its state: the per-obstacle divergence integrals γ̄_i, whether (and since when) the
+    target has been seen, for the acquisition climb, the search's progress and the wind integral.
 
     Deterministic and free of I/O: ``step`` takes a Measurements and returns a LawOutput. Measurements must
-    arrive in time order; ``reset`` forgets the obstacles and the target.
+    arrive in time order (the same one twice integrates nothing); ``reset`` forgets everything.
     """
 
     gains: LawGains
     _tracks: dict[int, _Track] = field(default_factory=dict)
     _target_seen: bool = False
     _first_time_s: float | None = None
+    _last_time_s: float | None = None
+    _last_bearing_xy: tuple[float, float] | None = None  # unit horizontal direction of the last bearing
+    _search: _Search | None = None
+    _search_used_s: float = 0.0
+    _integral_xy: tuple[float, float] = (0.0, 0.0)  # a_I, NED x and y, m/s²
+    _mode: LawMode | None = None  # the last mode, and since when
+    _mode_since_s: float = 0.0
 
     def __post_init__(self) -> None:
         self.gains.validate()
 
     def reset(self) -> None:
-        """Forget every obstacle (γ̄ restarts at 0 on next sight) and the target's first sight."""
+        """Forget every obstacle (γ̄ restarts at 0 on next sight), the target's first sight, the search and
+        the wind integral."""
         self._tracks.clear()
         self._target_seen = False
         self._first_time_s = None
+        self._last_time_s = None
+        self._last_bearing_xy = None
+        self._search = None
+        self._search_used_s = 0.0
+        self._integral_xy = (0.0, 0.0)
+        self._mode = None
+        self._mode_since_s = 0.0
 
     def gamma(self, obstacle_id: int) -> float:
         """γ_i = min(0, γ̄_i) for a tracked obstacle, 0 for an unknown one."""
         t = self._tracks.get(obstacle_id)
         return min(0.0, t.gamma_bar) if t else 0.0
 
-    def step(self, m: Measurements) -> LawOutput:
-        """The acceleration command for one measurement instant (advances each obstacle's γ̄_i)."""
+    @property
+    def integral_ned_m_s2(self) -> Vec3:
+        """The wind integral a_I (NED, m/s², z = 0) before the obstacle projection."""
+        return (self._integral_xy[0], self._integral_xy[1], 0.0)
+
+    @property
+    def search_time_s(self) -> float:
+        """Seconds searched so far (of ``search_s``)."""
+        return self._search_used_s
+
+    def step(self, m: Measurements, freeze_integral: bool = False) -> LawOutput:
+        """The acceleration command for one measurement instant (advances each obstacle's γ̄_i, the search and
+        the wind integral; ``freeze_integral``: hold the integral this instant, e.g. on suspected contact)."""
+        g = self.gains
         for ob in m.obstacles:
             if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
                 continue
@@ -152,25 +258,88 @@ class LandingLaw:
                 track.last_rate_1_s = ob.ddot_over_d_1_s
         if self._first_time_s is None:
             self._first_time_s = m.time_s
-        if m.target_bearing_ned is not None and finite(m.target_bearing_ned):
+        # The interval this measurement stands for: 0 for the same measurement twice (a controller faster
+        # than the camera), bounded after a gap.
+        dt = 0.0 if self._last_time_s is None else min(MAX_INTEGRATION_STEP_S, max(0.0, m.time_s - self._last_time_s))
+        self._last_time_s = m.time_s if self._last_time_s is None else max(self._last_time_s, m.time_s)
+        b = m.target_bearing_ned
+        if b is not None and finite(b):
             self._target_seen = True
-        acquiring = (not self._target_seen and self.gains.unseen_target is UnseenTarget.CLIMB
-                     and m.time_s - self._first_time_s < self.gains.acquire_climb_s)
-        return acceleration(self.gains, m, {i: t.gamma_bar for i, t in self._tracks.items()}, acquiring)
+            nxy = math.hypot(b[0], b[1])
+            if nxy > 1e-3:
+                self._last_bearing_xy = (b[0] / nxy, b[1] / nxy)
+        else:
+            b = None
+        acquiring = (not self._target_seen and g.unseen_target is UnseenTarget.CLIMB
+                     and m.time_s - self._first_time_s < g.acquire_climb_s)
+        w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
+        search_ref = None
+        if b is not None or acquiring:
+            self._search = None  # a sight ends a search; the next one starts afresh (its time budget does not)
+        elif g.search is Search.EXPANDING_SQUARE and self._search_used_s < g.search_s:
+            search_ref = self._search_reference(w, dt)
+        integral = self.integral_ned_m_s2 if g.k_i_m_s2 > 0.0 else ZERO
+        out = acceleration(g, m, {i: t.gamma_bar for i, t in self._tracks.items()}, acquiring, search_ref, integral)
+        if out.mode is not self._mode:
+            # A new mode: the integral holds for a while (the law's own transient of the switch is no disturbance).
+            self._mode, self._mode_since_s = out.mode, m.time_s
+        if (g.k_i_m_s2 > 0.0 and dt > 0.0 and out.mode in INTEGRAL_LEARNS_IN and not freeze_integral
+                and m.time_s - self._mode_since_s >= g.integral_settle_s and not _obstacle_in_view(g, m)):
+            self._integrate(out, dt)
+        return out
+
+    def _search_reference(self, w: Vec3 | None, dt: float) -> tuple[float, float]:
+        """Advance the expanding square by ``dt`` and return this instant's w_xy reference, u·d (1/s)."""
+        g = self.gains
+        if self._search is None:
+            self._search = _Search(0, self._last_bearing_xy or (1.0, 0.0))
+        s = self._search
+        self._search_used_s += dt
+        s.leg_time_s += dt
+        if w is not None:
+            s.flown_h += (w[0] * s.direction[0] + w[1] * s.direction[1]) * dt  # ∫ w·d dt: heights along the leg
+        length_h = search_leg_length_h(g, s.leg)
+        if s.flown_h >= length_h or s.leg_time_s >= SEARCH_LEG_TIMEOUT_FACTOR * length_h / g.search_speed_1_s:
+            self._search = s = _Search(s.leg + 1, _turn_clockwise(s.direction))
+        u = g.search_speed_1_s
+        return (u * s.direction[0], u * s.direction[1])
+
+    def _integrate(self, out: LawOutput, dt: float) -> None:
+        g = self.gains
+        # The law's horizontal error e = w − r is −(landing term)/k in every mode that has one.
+        ex, ey = -out.landing_ned_m_s2[0] / g.k_m_s, -out.landing_ned_m_s2[1] / g.k_m_s
+        n = math.hypot(ex, ey)
+        if n > g.integral_error_max_1_s:
+            ex, ey = ex * g.integral_error_max_1_s / n, ey * g.integral_error_max_1_s / n
+        ix, iy = self._integral_xy[0] - g.k_i_m_s2 * ex * dt, self._integral_xy[1] - g.k_i_m_s2 * ey * dt
+        n = math.hypot(ix, iy)
+        if n > g.integral_max_m_s2:
+            ix, iy = ix * g.integral_max_m_s2 / n, iy * g.integral_max_m_s2 / n
+        self._integral_xy = (ix, iy)
+
+
+def _obstacle_in_view(g: LawGains, m: Measurements) -> bool:
+    return (g.use_damping or g.use_repulsion) and any(
+        finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s) for ob in m.obstacles)
 
 
 def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float],
-                 acquiring: bool = False) -> LawOutput:
+                 acquiring: bool = False, search_w_xy_1_s: tuple[float, float] | None = None,
+                 integral_ned_m_s2: Vec3 = ZERO) -> LawOutput:
     """The law's command for one measurement, given each obstacle's divergence integral γ̄_i (pure).
 
     ``gamma_bar`` maps obstacle ids to γ̄_i = ∫ ḋ_i/d_i dt (eq. 7; missing ids count as 0); the repulsion uses
-    γ_i = min(0, γ̄_i) (eq. 8). LandingLaw.step is this function plus the bookkeeping of γ̄_i; a simulator
-    that integrates γ̄_i itself (e.g. as a state of an ODE) calls it directly. ``acquiring``: the target has
-    never been seen and the acquisition climb is still allowed (LandingLaw keeps that state).
+    γ_i = min(0, γ̄_i) (eq. 8). LandingLaw.step is this function plus the bookkeeping of γ̄_i, the climb, the
+    search and the wind integral; a simulator that integrates γ̄_i itself (e.g. as a state of an ODE) calls it
+    directly. ``acquiring``: the target has never been seen and the acquisition climb is still allowed;
+    ``search_w_xy_1_s``: searching, with this horizontal w reference (used without a target and when not
+    acquiring); ``integral_ned_m_s2``: the wind integral a_I, added in every mode less its component towards
+    each obstacle in view (LandingLaw keeps those states). With the defaults this is the paper's law.
     """
     g = gains
     damping = ZERO
     repulsion = ZERO
+    applied = integral_ned_m_s2
     for ob in m.obstacles:
         if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
             continue
@@ -179,6 +348,10 @@ def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float
         if g.use_repulsion:
             gamma = min(0.0, gamma_bar.get(ob.obstacle_id, 0.0))
             repulsion = add(repulsion, scale(g.k_r_m_s2 * gamma, ob.bearing_ned))
+        if applied != ZERO and (g.use_damping or g.use_repulsion):
+            towards = dot(applied, ob.bearing_ned)
+            if towards > 0.0:  # never push into an obstacle in view
+                applied = add(applied, scale(-towards, ob.bearing_ned))
 
     w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
     b = m.target_bearing_ned
@@ -197,10 +370,15 @@ def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float
     elif acquiring:
         landing = (-k * w[0], -k * w[1], -k * (w[2] + g.acquire_climb_1_s))
         mode = LawMode.ACQUIRE
+    elif search_w_xy_1_s is not None:
+        landing = (-k * (w[0] - search_w_xy_1_s[0]), -k * (w[1] - search_w_xy_1_s[1]), -k * w[2])
+        mode = LawMode.SEARCH
     elif g.lost_target is LostTarget.DESCEND:
         landing = (-k * w[0], -k * w[1], -k * w[2] + k * g.lambda_z_1_s * g.lost_descent_fraction)
         mode = LawMode.DESCEND
     else:
         landing, mode = scale(-k, w), LawMode.HOLD
     total = add(add(landing, damping), repulsion)
-    return LawOutput(total, landing, damping, repulsion, mode)
+    if applied != ZERO:
+        total = add(total, applied)
+    return LawOutput(total, landing, damping, repulsion, mode, applied)

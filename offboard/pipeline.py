@@ -285,7 +285,12 @@ class Pipeline:
             self.drag.add_flow(m.time_s, m.w_ned_1_s)
         if self.phase is not Phase.FLY:
             return self._cutting(m, hover, diagnostics)
-        out = self.law.step(m)
+        # The law's wind integral holds while ground contact is suspected (on the ground the pad's small offset
+        # would wind it up, to tip the vehicle when the cut ends) and while the last setpoint was limited
+        # (anti-windup: the command it asked for was not flown).
+        sp_last = self.last_setpoint
+        out = self.law.step(m, freeze_integral=self.touchdown.suspected
+                            or (sp_last is not None and sp_last.saturated))
         try:
             limits = self.limits(hover)
         except ValueError:

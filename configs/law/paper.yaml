@@ -14,6 +14,14 @@ gains:
   unseen_target: hold          # before the first sight of the target: hold, or climb to look for it
   acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
   acquire_climb_s: 15.0          # at most this long, then hold
+  search: none                   # the paper has no search: hold when the target is not seen
+  search_speed_1_s: 0.4          # (unused without a search)
+  search_leg_h: 1.5
+  search_s: 60.0
+  k_i_m_s2: 0.0                  # the paper's law has no integral term (the product's wind integral is off)
+  integral_max_m_s2: 3.0
+  integral_error_max_1_s: 0.5
+  integral_settle_s: 1.0
 limits:
   min_thrust: 0.08
   max_thrust: 0.95

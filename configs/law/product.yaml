@@ -22,6 +22,14 @@ gains:
   unseen_target: climb          # before the first sight of the target: hold, or climb to look for it
   acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
   acquire_climb_s: 30.0          # at most this long, then hold
+  search: expanding_square       # pad unseen after the climb, or lost: none (hold at once) or expanding_square
+  search_speed_1_s: 0.4          # search ground speed over height (0.4 h m/s)
+  search_leg_h: 1.5              # the square's step: legs of 1, 1, 2, 2, ... x 1.5 heights
+  search_s: 60.0                 # search time over the whole flight, then lost_target (the give-up)
+  k_i_m_s2: 0.5                  # wind integral gain: a_I = -k_I * integral of the horizontal error (0: off)
+  integral_max_m_s2: 3.0         # |a_I| bound (anti-windup)
+  integral_error_max_1_s: 0.5    # the integrand's clamp, 1/s
+  integral_settle_s: 1.0         # the integral holds this long after a mode change
 limits:
   min_thrust: 0.08
   max_thrust: 0.95
