@@ -12,9 +12,11 @@
 
 Every way out ends in a defined, logged, safe state (``Outcome``), never a hang:
 - ``landed``: touched down and disarmed;
-- ``gave_up``: the target never found (``timeouts.acquire_s``) or lost (``timeouts.lost_s``), or the
-  landing took longer than ``timeouts.landing_s``, or no disarm after the cut → the failsafe action
-  (Land or Hold, ``failsafe_action``);
+- ``gave_up``: the target never found (``timeouts.acquire_s``) or lost (``timeouts.lost_s``) — counted
+  while the law is not climbing or searching for it (both bounded by the law preset: ``acquire_climb_s``,
+  ``search_s``), so the client gives up when the law's own search is over or at the timeout, whichever is
+  later —, or the landing took longer than ``timeouts.landing_s``, or no disarm after the cut → the failsafe
+  action (Land or Hold, ``failsafe_action``);
 - ``stale``: no frame for ``timeouts.frames_s`` or no attitude for ``timeouts.telemetry_s`` → failsafe action;
 - ``takeover``: the mode left OFFBOARD by someone else's hand (pilot, ground station, PX4's own failsafe) →
   the client stops commanding at once and never switches back;
@@ -45,6 +47,7 @@ from offboard.clock import ClockMap
 from offboard.drag import DragConfig
 from offboard.flightlog import FlightLogWriter, tick_record
 from offboard.hover import HoverThrustEstimator
+from offboard.law import LawMode
 from offboard.link import AttitudeSample, CommandError, ImuSample, Link, LinkError
 from offboard.pipeline import HoverEstimator, Phase, Pipeline, PipelineConfig, Tick, level_setpoint
 from offboard.setpoint import SetpointError, euler_deg
@@ -389,16 +392,18 @@ def _watch_target(st: _State, tick: Tick, acquire_s: float, lost_s: float) -> No
         return
     if tick.phase is not Phase.FLY:
         return
-    if st.first_target_s is None:
-        if st.target_lost_since_s is None:
-            st.target_lost_since_s = m.time_s
-        if m.time_s - st.target_lost_since_s > acquire_s:
-            raise _StopError(Outcome.GAVE_UP, f"the pad was never seen in {acquire_s:g} s")
-        return
     if st.target_lost_since_s is None:
         st.target_lost_since_s = m.time_s
+    if tick.law is not None and tick.law.mode in (LawMode.ACQUIRE, LawMode.SEARCH):
+        return  # the law is still looking for the pad (its climb and its search are bounded): no give-up yet
+    if st.first_target_s is None:
+        if m.time_s - st.target_lost_since_s > acquire_s:
+            raise _StopError(Outcome.GAVE_UP, f"the pad was never seen in {m.time_s - st.target_lost_since_s:.0f} s "
+                                              f"(acquire_s {acquire_s:g} s; the law no longer looking)")
+        return
     if m.time_s - st.target_lost_since_s > lost_s:
-        raise _StopError(Outcome.GAVE_UP, f"the pad was lost for {lost_s:g} s")
+        raise _StopError(Outcome.GAVE_UP, f"the pad was lost for {m.time_s - st.target_lost_since_s:.0f} s "
+                                          f"(lost_s {lost_s:g} s; the law no longer looking)")
 
 
 def _status_line(mode: str, tick: Tick, fps: float, attitude_age_s: float) -> str:
