@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 from offboard.config import load_law
-from offboard.law import UnseenTarget
+from offboard.law import Search, UnseenTarget
 from offboard.sim.camera_source import CAMERA_RATE_HZ, camera_section, make_camera_source
 from offboard.sim.lockstep import SimConfig, fly
 from sitl_mock.scenario import parse_scenario
@@ -72,9 +72,10 @@ def test_that_a_pad_hidden_at_the_start_is_found_by_the_acquisition_climb_and_la
     assert climbed_to > 7.0, climbed_to
 
 
-def test_that_without_the_climb_a_hidden_pad_is_waited_for_in_a_hover():
+def test_that_without_the_climb_and_the_search_a_hidden_pad_is_waited_for_in_a_hover():
     law = load_law("product")
-    law = dataclasses.replace(law, gains=dataclasses.replace(law.gains, unseen_target=UnseenTarget.HOLD))
+    law = dataclasses.replace(law, gains=dataclasses.replace(law.gains, unseen_target=UnseenTarget.HOLD,
+                                                             search=Search.NONE))
     flight = fly(dataclasses.replace(_hidden_pad(), time_limit_s=10.0), law, make_camera_source,
                  SimConfig(measurement_rate_hz=CAMERA_RATE_HZ, record_every_s=0.5))
     assert flight.result.reason.value == "timed_out" and not flight.result.collided
