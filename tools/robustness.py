@@ -43,9 +43,10 @@ class Condition(NamedTuple):
     estimate_hover: bool = False
 
 
+_WIND_3 = {"velocity_ned_m_s": [3.0, 0.0, 0.0], "gust_amplitude_m_s": 1.0}
 CONDITIONS: list[Condition] = [
     Condition("nominal", {}),
-    Condition("wind 3 m/s + 1 m/s gusts", {"wind": {"velocity_ned_m_s": [3.0, 0.0, 0.0], "gust_amplitude_m_s": 1.0}}),
+    Condition("wind 3 m/s + 1 m/s gusts", {"wind": _WIND_3}),
     Condition("SIH drag 1 N/(m/s)", {"vehicle_params": {"drag_n_s_m": 1.0}}),
     Condition("attitude loop 2x slower", {"vehicle_params": {"attitude_time_constant_s": 0.3}}),
     Condition("hover 0.6, believed 0.5", {"vehicle_params": {"hover_thrust": 0.6}}, 0.5),
@@ -56,6 +57,11 @@ CONDITIONS: list[Condition] = [
     Condition("hover 0.4, believed 0.5, estimated", {"vehicle_params": {"hover_thrust": 0.4}}, 0.5, True),
     Condition("drag 1 + hover 0.6/0.5, estimated", {"vehicle_params": {"drag_n_s_m": 1.0, "hover_thrust": 0.6}},
               0.5, True),
+    # The wind rows with what a live flight has besides: the hover thrust learned in flight, SIH's drag (a 3 m/s
+    # wind then pushes with 3 m/s²), a stronger wind.
+    Condition("wind 3 + 1 gusts, estimated", {"wind": _WIND_3}, None, True),
+    Condition("wind 3 + 1 gusts, SIH drag 1", {"wind": _WIND_3, "vehicle_params": {"drag_n_s_m": 1.0}}),
+    Condition("wind 6 m/s + 2 m/s gusts", {"wind": {"velocity_ned_m_s": [6.0, 0.0, 0.0], "gust_amplitude_m_s": 2.0}}),
 ]
 
 
