@@ -55,7 +55,7 @@ class TickRecord:
     time_s: float  # autopilot boot clock of the frame (s)
     wall_time_s: float  # client wall clock at the setpoint's hand-over (s, Unix epoch)
     phase: str  # the pipeline's phase (fly, cut, landed)
-    law_mode: str  # track, hold, descend, acquire, blind ("" while the thrust is cut)
+    law_mode: str  # track, hold, descend, acquire, search, blind ("" while the thrust is cut)
     target_n: float = NAN  # target bearing b, NED unit vector
     target_e: float = NAN
     target_d: float = NAN

@@ -36,7 +36,7 @@ from offboard.flightlog import FlightLogError, read_flight_log
 FloatArray = NDArray[np.float64]
 EARTH_RADIUS_M = 6378137.0
 MODE_COLOURS = {"track": "tab:green", "hold": "tab:orange", "descend": "tab:olive", "acquire": "tab:cyan",
-                "blind": "tab:red", "cut": "tab:purple", "landed": "tab:grey"}
+                "search": "tab:blue", "blind": "tab:red", "cut": "tab:purple", "landed": "tab:grey"}
 
 
 @dataclass(frozen=True)
