@@ -1,6 +1,7 @@
 name: paper
 description: >
-  The law exactly as Rosa et al. (2014) simulate it: k = 1, lambda = 1 s^-1 on every axis, k_D = 1, k_R = 0.1.
+  The law exactly as Rosa et al. (2014) simulate it: k = 1, lambda = 1 s^-1 on every axis, k_D = 1, k_R = 0.1
+  (no search, no wind integral: the product's additions are off).
 gains:
   k_m_s: 1.0
   lambda_xy_1_s: 1.0

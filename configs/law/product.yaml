@@ -8,7 +8,9 @@ description: >
   and 0.29 m/s for the paper's gains. Obstacle damping k_D = 3k: the paper's k_D = k stops a law that
   accelerates at k*lambda_xy = 5 m/s2 too late (configs/ideal/cluttered: 6/6 collide with k_D = 1, 6/6
   land with k_D = 6, 0.29 m clearance). Before the target's first sight it climbs on the flow for up to
-  30 s to look over what hides it and see it less obliquely, then holds.
+  30 s to look over what hides it and see it less obliquely; if it is still unseen, or is lost later, it
+  searches in an expanding square on the flow (at most 60 s), then holds. A bounded wind integral, learned
+  while holding or climbing and held while tracking and searching, keeps a hover from drifting downwind.
 gains:
   k_m_s: 2.0
   lambda_xy_1_s: 2.5
