@@ -285,9 +285,10 @@ class Pipeline:
             self.drag.add_flow(m.time_s, m.w_ned_1_s)
         if self.phase is not Phase.FLY:
             return self._cutting(m, hover, diagnostics)
-        # The law's wind integral holds while ground contact is suspected (on the ground the pad's small offset
-        # would wind it up, to tip the vehicle when the cut ends) and while the last setpoint was limited
-        # (anti-windup: the command it asked for was not flown).
+        # The law's wind integral holds while the last setpoint was limited (anti-windup: the command it asked
+        # for was not flown) and while ground contact is suspected (on the ground the flow says "still" whatever
+        # the command; a guard: the law learns only holding, climbing or descending in place, and contact is
+        # suspected only while tracking).
         sp_last = self.last_setpoint
         out = self.law.step(m, freeze_integral=self.touchdown.suspected
                             or (sp_last is not None and sp_last.saturated))
