@@ -8,7 +8,9 @@ description: >
   and 0.29 m/s for the paper's gains. Obstacle damping k_D = 3k: the paper's k_D = k stops a law that
   accelerates at k*lambda_xy = 5 m/s2 too late (configs/ideal/cluttered: 6/6 collide with k_D = 1, 6/6
   land with k_D = 6, 0.29 m clearance). Before the target's first sight it climbs on the flow for up to
-  30 s to look over what hides it and see it less obliquely, then holds.
+  30 s to look over what hides it and see it less obliquely; if it is still unseen, or is lost later, it
+  searches in an expanding square on the flow (at most 60 s), then holds. A bounded wind integral, learned
+  while holding or climbing and held while tracking and searching, keeps a hover from drifting downwind.
 gains:
   k_m_s: 2.0
   lambda_xy_1_s: 2.5
@@ -22,6 +24,14 @@ gains:
   unseen_target: climb          # before the first sight of the target: hold, or climb to look for it
   acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
   acquire_climb_s: 30.0          # at most this long, then hold
+  search: expanding_square       # pad unseen after the climb, or lost: none (hold at once) or expanding_square
+  search_speed_1_s: 0.4          # search ground speed over height (0.4 h m/s)
+  search_leg_h: 1.5              # the square's step: legs of 1, 1, 2, 2, ... x 1.5 heights
+  search_s: 60.0                 # search time over the whole flight, then lost_target (the give-up)
+  k_i_m_s2: 0.5                  # wind integral gain: a_I = -k_I * integral of the horizontal error (0: off)
+  integral_max_m_s2: 3.0         # |a_I| bound (anti-windup)
+  integral_error_max_1_s: 0.5    # the integrand's clamp, 1/s
+  integral_settle_s: 1.0         # the integral holds this long after a mode change
 limits:
   min_thrust: 0.08
   max_thrust: 0.95
