@@ -50,6 +50,7 @@ class _GainsFile:
     unseen_target: UnseenTarget
     acquire_climb_1_s: float
     acquire_climb_s: float
+    acquire_climb_max_ratio: float
     search: Search
     search_speed_1_s: float
     search_leg_h: float

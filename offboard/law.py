@@ -22,7 +22,10 @@ and without w the law commands a = 0 (level, hover thrust) and says so in the ou
 Before the target has ever been seen, ``unseen_target: climb`` first climbs on the flow for up to
 ``acquire_climb_s`` seconds, a = −k (w + c e3) with c = ``acquire_climb_1_s`` (so h grows by a factor
 e^(c t): a gentle rise whose speed scales with height, no height needed), to look over what hides the target
-and see it less obliquely; then it holds. ``hold`` holds from the start.
+and see it less obliquely, and at most by the factor ``acquire_climb_max_ratio`` of its starting height,
+measured by the flow itself (ln(h/h0) = −∫ w_z dt): the time bound alone let a vehicle whose thrust cancels
+its drag (the hover-thrust estimate learns it as thrust in a climb) rise e^(c·30 s) = 20-fold, 16 m to 67 m
+in 25 s, where a 4 m pad is no longer decoded anyway; then it holds. ``hold`` holds from the start.
 
 Search (``search: expanding_square``; the product's, off in the paper's preset): when the target has not been
 seen by the end of the climb, or is lost (the estimator's dead reckoning ran out and the bearing is None), the
@@ -115,6 +118,7 @@ class LawGains:
     unseen_target: UnseenTarget = UnseenTarget.HOLD
     acquire_climb_1_s: float = 0.1
     acquire_climb_s: float = 15.0
+    acquire_climb_max_ratio: float = 3.0  # the climb ends when h/h0 (from the flow) reaches this
     search: Search = Search.NONE
     search_speed_1_s: float = 0.4  # ground speed over height along a leg (1/s)
     search_leg_h: float = 1.5  # the square's step: legs of 1, 1, 2, 2, ... times this many heights
@@ -131,6 +135,9 @@ class LawGains:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
+        if not (math.isfinite(self.acquire_climb_max_ratio) and self.acquire_climb_max_ratio >= 1.0):
+            raise ValueError(f"acquire_climb_max_ratio must be a finite number >= 1, "
+                             f"got {self.acquire_climb_max_ratio}")
         for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction", "acquire_climb_1_s", "acquire_climb_s",
                      "search_s", "k_i_m_s2", "integral_max_m_s2", "integral_settle_s"):
             v = getattr(self, name)
@@ -203,6 +210,7 @@ class LandingLaw:
     _last_bearing_xy: tuple[float, float] | None = None  # unit horizontal direction of the last bearing
     _search: _Search | None = None
     _search_used_s: float = 0.0
+    _climb_log_h: float = 0.0  # ln(h/h0) climbed so far in the acquisition climb, −∫ w_z dt
     _integral_xy: tuple[float, float] = (0.0, 0.0)  # a_I, NED x and y, m/s²
     _mode: LawMode | None = None  # the last mode, and since when
     _mode_since_s: float = 0.0
@@ -220,6 +228,7 @@ class LandingLaw:
         self._last_bearing_xy = None
         self._search = None
         self._search_used_s = 0.0
+        self._climb_log_h = 0.0
         self._integral_xy = (0.0, 0.0)
         self._mode = None
         self._mode_since_s = 0.0
@@ -270,9 +279,12 @@ class LandingLaw:
                 self._last_bearing_xy = (b[0] / nxy, b[1] / nxy)
         else:
             b = None
-        acquiring = (not self._target_seen and g.unseen_target is UnseenTarget.CLIMB
-                     and m.time_s - self._first_time_s < g.acquire_climb_s)
         w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
+        acquiring = (not self._target_seen and g.unseen_target is UnseenTarget.CLIMB
+                     and m.time_s - self._first_time_s < g.acquire_climb_s
+                     and self._climb_log_h < math.log(g.acquire_climb_max_ratio))
+        if acquiring and w is not None:
+            self._climb_log_h -= w[2] * dt
         search_ref = None
         if b is not None or acquiring:
             self._search = None  # a sight ends a search; the next one starts afresh (its time budget does not)

@@ -15,6 +15,7 @@ gains:
   unseen_target: hold          # before the first sight of the target: hold, or climb to look for it
   acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
   acquire_climb_s: 15.0          # at most this long, then hold
+  acquire_climb_max_ratio: 3.0   # ... and at most to this multiple of the starting height (from the flow)
   search: none                   # the paper has no search: hold when the target is not seen
   search_speed_1_s: 0.4          # (unused without a search)
   search_leg_h: 1.5

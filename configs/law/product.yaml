@@ -24,6 +24,7 @@ gains:
   unseen_target: climb          # before the first sight of the target: hold, or climb to look for it
   acquire_climb_1_s: 0.1         # climb rate over height (h grows by 10 %/s)
   acquire_climb_s: 30.0          # at most this long, then hold
+  acquire_climb_max_ratio: 3.0   # ... and at most to this multiple of the starting height (from the flow)
   search: expanding_square       # pad unseen after the climb, or lost: none (hold at once) or expanding_square
   search_speed_1_s: 0.4          # search ground speed over height (0.4 h m/s)
   search_leg_h: 1.5              # the square's step: legs of 1, 1, 2, 2, ... x 1.5 heights
