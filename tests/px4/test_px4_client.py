@@ -70,5 +70,7 @@ def test_that_the_client_lands_visually_on_px4_sitl(px4_sitl: Px4Sitl, tmp_path:
     truth = json.loads(report.read_text())
     landed = [r for r in truth if r["landed"]]
     assert landed and not landed[0]["collided"], truth
+    print(f"\nPX4 SITL visual landing (side-car truth): {landed[0]['touchdown_error_m']:.3f} m from the pad, "
+          f"{landed[0]['touchdown_vertical_speed_m_s']:.3f} m/s vertical")
     assert landed[0]["touchdown_error_m"] < 0.10, truth
     assert abs(landed[0]["touchdown_vertical_speed_m_s"]) < 0.3, truth
