@@ -436,9 +436,16 @@ async def arm_latency(tmp: Path) -> None:
         finally:
             close(gcs)
     text = next(t for t, m in sent_by_mock(tlog, mock, "STATUSTEXT") if m.text.startswith("Armed"))
-    seen = next(t for t, m in sent_by_mock(tlog, mock, "HEARTBEAT") if m.base_mode & 128)
-    print(f"armed STATUSTEXT -> armed heartbeat {(seen - text) / 1e6:.3f} s")
-    assert (seen - text) / 1e6 == pytest.approx(1.0, rel=0.2)  # PX4 SITL: 1.0 s
+    beats = sent_by_mock(tlog, mock, "HEARTBEAT")
+    seen = next(t for t, m in beats if m.base_mode & 128)
+    before = max(t for t, _ in beats if t <= text)
+    print(f"armed STATUSTEXT -> armed heartbeat {(seen - text) / 1e6:.3f} s "
+          f"(heartbeat before the arm -> armed heartbeat {(seen - before) / 1e6:.3f} s)")
+    # PX4 SITL: 1.0 s when armed right after a heartbeat: the new state goes out with the next 1 Hz heartbeat,
+    # none extra. Asserted on the mock's own heartbeat phase, so that a test process that sends the command
+    # late (a loaded machine: once 0.72 s late in CI) does not fail it.
+    assert (seen - before) / 1e6 == pytest.approx(1.0, rel=0.2)
+    assert 0.0 < (seen - text) / 1e6 <= 1.2
 
 
 def test_that_arming_is_seen_at_the_next_heartbeat(tmp_path):
