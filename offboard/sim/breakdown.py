@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from offboard.sim.results_store import conditions, wilson_interval
+from offboard.sim.results_store import conditions, json_clean, wilson_interval
 
 MAX_ERROR_M = 0.10
 MAX_VERTICAL_SPEED_M_S = 0.3
@@ -73,16 +73,7 @@ class GroupStats:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready (NaN → null)."""
-        def clean(x: Any) -> Any:
-            if isinstance(x, float) and not math.isfinite(x):
-                return None
-            if isinstance(x, dict):
-                return {k: clean(v) for k, v in x.items()}
-            if isinstance(x, tuple | list):
-                return [clean(v) for v in x]
-            return x
-
-        return {k: clean(getattr(self, k)) for k in self.__dataclass_fields__}
+        return {k: json_clean(getattr(self, k)) for k in self.__dataclass_fields__}
 
 
 def group_stats(by: str, group: str, rows: Sequence[dict[str, Any]]) -> GroupStats:

@@ -285,6 +285,17 @@ def _check(path: Path, names: Sequence[str], expected: Sequence[str] | None) -> 
                          f"{sorted(set(names) ^ set(expected))}); give another --out or --fresh")
 
 
+def json_clean(x: Any) -> Any:
+    """A value made JSON-ready: non-finite floats → None, tuples → lists, recursively."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: json_clean(v) for k, v in x.items()}
+    if isinstance(x, tuple | list):
+        return [json_clean(v) for v in x]
+    return x
+
+
 @dataclass(frozen=True)
 class ConditionSummary:
     """Statistics of one condition's flights. Percentiles over the landed flights; NaN when none landed."""
@@ -306,16 +317,7 @@ class ConditionSummary:
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready (NaN → null)."""
-        def clean(x: Any) -> Any:
-            if isinstance(x, float) and not math.isfinite(x):
-                return None
-            if isinstance(x, dict):
-                return {k: clean(v) for k, v in x.items()}
-            if isinstance(x, tuple | list):
-                return [clean(v) for v in x]
-            return x
-
-        return {k: clean(getattr(self, k)) for k in self.__dataclass_fields__}
+        return {k: json_clean(getattr(self, k)) for k in self.__dataclass_fields__}
 
 
 PERCENTILES = (50, 90, 99)
