@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.hover import sample_interval
 from offboard.vec import Vec3
 
 
@@ -167,17 +168,11 @@ class DragEstimator:
                in_air: bool = True) -> None:
         """One accelerometer sample (specific force, body FRD, m/s²) with the attitude's rotation matrix."""
         c = self.config
-        if not math.isfinite(time_s):
-            self._skip("time")
-            return
-        dt = None if self._last_time_s is None else time_s - self._last_time_s
-        if dt is not None and dt <= 0.0:
-            self._skip("time")
-            return
-        self._last_time_s = time_s
-        if dt is None or dt > c.max_dt_s:
-            self._skip("gap")
-            self._w_lpf = self._f_lpf = None
+        self._last_time_s, dt, skip = sample_interval(self._last_time_s, time_s, c.max_dt_s)
+        if dt is None:
+            self._skip(skip)
+            if skip == "gap":
+                self._w_lpf = self._f_lpf = None
             return
         w = self._flow(time_s)
         # Predict: β follows the height (exp(−w_z dt)); without flow it is held and its variance grows.

@@ -116,6 +116,20 @@ class HoverConfig:
                              f"{self.max_thrust_z}")
 
 
+def sample_interval(last_time_s: float | None, time_s: float, max_dt_s: float
+                    ) -> tuple[float | None, float | None, str]:
+    """The clock step of an IMU-fed filter: (the new last time, dt or None, why None).
+
+    A non-finite time or one that does not advance is skipped as "time" and leaves the clock where it was; the
+    first sample and one after a gap longer than ``max_dt_s`` only restart the clock ("gap").
+    """
+    if not math.isfinite(time_s) or (last_time_s is not None and time_s <= last_time_s):
+        return last_time_s, None, "time"
+    if last_time_s is None or time_s - last_time_s > max_dt_s:
+        return time_s, None, "gap"
+    return time_s, time_s - last_time_s, ""
+
+
 def vertical_thrust(thrust: float, q_wxyz: Quat) -> float:
     """T_z = T · (R e3)_z: the upward share of a normalized thrust along −z_body at attitude q (FRD→NED).
 
@@ -206,16 +220,9 @@ class HoverThrustEstimator:
         see specific_force_ned). ``in_air``: the land detector's verdict (False: do not learn, invalid).
         """
         c = self.config
-        if not math.isfinite(time_s):
-            self._skip("time")
-            return
-        dt = None if self._last_time_s is None else time_s - self._last_time_s
-        if dt is not None and dt <= 0.0:
-            self._skip("time")  # not advancing: keep the clock where it was
-            return
-        self._last_time_s = time_s
-        if dt is None or dt > c.max_dt_s:
-            self._skip("gap")
+        self._last_time_s, dt, skip = sample_interval(self._last_time_s, time_s, c.max_dt_s)
+        if dt is None:
+            self._skip(skip)
             return
         # Predict: θ is a random walk.
         self.variance = min(1.0, self.variance + c.process_noise_1_sqrt_s**2 * dt)
