@@ -34,6 +34,19 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[FlightSpec
     return flights, result_columns(out)
 
 
+@pytest.fixture(scope="module")
+def long_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[FlightSpec], dict[str, tuple[object, ...]]]:
+    """A longer campaign (120 flights) for the kill tests: a compiled flight takes a few milliseconds, so a
+    short campaign on a warm cluster can end before the killer sees a task running; 120 give it ~0.5 s of
+    tasks in flight (measured on the 2-core VM: 14 sightings of a running task on the worker node, 0 with 18
+    flights when the workers were warm)."""
+    tmp = tmp_path_factory.mktemp("longref")
+    flights = _flights(tmp, seeds=20)
+    out = tmp / "serial.csv"
+    run_campaign(flights, LocalExecutor(1), out, progress=False)
+    return flights, result_columns(out)
+
+
 class _Killer(threading.Thread):
     killed: int | None = None
 
@@ -64,8 +77,8 @@ def test_that_the_local_pool_gives_the_serial_results_flight_by_flight(tmp_path:
     assert len({r["worker"] for r in read_rows(out)}) == 2
 
 
-def test_that_a_local_worker_killed_mid_campaign_costs_a_retry_not_the_campaign(tmp_path: Path, reference, caplog):
-    flights, expected = reference
+def test_that_a_local_worker_killed_mid_campaign_costs_a_retry_not_the_campaign(tmp_path: Path, long_reference, caplog):
+    flights, expected = long_reference
     out = tmp_path / "killed.csv"
     ex = LocalExecutor(2)
     killer = _kill_when_started(ex.pids, out)  # the pool's own processes, not a cluster fixture's
@@ -104,10 +117,10 @@ def test_that_ray_gives_the_local_results_flight_by_flight(tmp_path: Path, refer
 
 
 @pytest.mark.slow
-def test_that_a_ray_worker_killed_mid_campaign_is_retried(tmp_path: Path, reference, ray_cluster):
+def test_that_a_ray_worker_killed_mid_campaign_is_retried(tmp_path: Path, long_reference, ray_cluster):
     from offboard.sim.executors import RayExecutor
 
-    flights, expected = reference
+    flights, expected = long_reference
     out = tmp_path / "ray_killed.csv"
     ex = RayExecutor(str(ray_cluster["address"]))
 
@@ -140,10 +153,10 @@ def test_that_dask_gives_the_local_results_flight_by_flight(tmp_path: Path, refe
 
 
 @pytest.mark.slow
-def test_that_a_dask_worker_killed_mid_campaign_is_rescheduled(tmp_path: Path, reference, dask_cluster):
+def test_that_a_dask_worker_killed_mid_campaign_is_rescheduled(tmp_path: Path, long_reference, dask_cluster):
     from offboard.sim.executors import DaskExecutor
 
-    flights, expected = reference
+    flights, expected = long_reference
     ex = DaskExecutor(dask_cluster.scheduler_address)  # type: ignore[attr-defined]
 
     def worker_pids() -> list[int]:
