@@ -8,13 +8,11 @@ examples/{takeoff_and_land,telemetry,params,mission}.py, shortened (lower altitu
 from __future__ import annotations
 
 import asyncio
-import time
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable
 from contextlib import asynccontextmanager
 from typing import Any
 
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
@@ -25,6 +23,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 from sitl_mock.cli import default_scenario
 from sitl_mock.mavlink_io import InParamSet
 from sitl_mock.runtime import MockRuntime
+from tests.mavsdk_util import eventually, mavsdk_system
 
 pytestmark = pytest.mark.integration
 SPEED = 4.0
@@ -34,27 +33,8 @@ SPEED = 4.0
 async def px4_like(**params: float) -> AsyncIterator[tuple[MockRuntime, Any]]:
     """The mock (ground spawn, SPEED×) and a MAVSDK system connected to it; both stopped on exit."""
     async with MockRuntime(default_scenario(), links=["udpin://127.0.0.1:0"], speed=SPEED,
-                           param_overrides=params) as mock:
-        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            await mavsdk.add_any_connection(f"udpout://127.0.0.1:{mock.port}")
-            system = await mavsdk.first_autopilot(timeout_s=5.0)
-            assert system is not None, "MAVSDK found no autopilot within 5 s"
-            yield mock, system
-        finally:
-            mavsdk.destroy()
-
-
-async def eventually(probe: Callable[[], Awaitable[Any]], ok: Callable[[Any], bool], timeout_s: float,
-                     what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        last = await probe()
-        if ok(last):
-            return last
-        await asyncio.sleep(0.05)
-    raise TimeoutError(f"{what} within {timeout_s} s (last: {last})")
+                           param_overrides=params) as mock, mavsdk_system(f"udpout://127.0.0.1:{mock.port}") as system:
+        yield mock, system
 
 
 def run(coro: Awaitable[None], timeout_s: float = 60.0) -> None:

@@ -9,13 +9,10 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
-from collections.abc import AsyncIterator, Awaitable, Callable
-from contextlib import asynccontextmanager
+from contextlib import AbstractAsyncContextManager
 from typing import Any
 
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync, OffboardError, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
@@ -24,6 +21,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState
 
 from sitl_mock.px4_enums import FlightMode as MockMode
 from sitl_mock.runtime import MockRuntime
+from tests.mavsdk_util import eventually, mavsdk_system
 
 from .helpers import default_scenario
 
@@ -31,30 +29,9 @@ pytestmark = pytest.mark.integration
 SPEED = 4.0
 
 
-@asynccontextmanager
-async def mavsdk_to(port: int) -> AsyncIterator[Any]:
-    """A MAVSDK instance connected out to the mock; destroyed on exit."""
-    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        await mavsdk.add_any_connection(f"udpout://127.0.0.1:{port}")
-        system = await mavsdk.first_autopilot(timeout_s=5.0)
-        assert system is not None, "MAVSDK found no autopilot within 5 s"
-        yield system
-    finally:
-        mavsdk.destroy()
-
-
-async def eventually(probe: Callable[[], Awaitable[Any]], ok: Callable[[Any], bool], timeout_s: float,
-                     what: str) -> Any:
-    """Poll ``probe`` (wall time) until ``ok``; TimeoutError naming ``what``."""
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        last = await probe()
-        if ok(last):
-            return last
-        await asyncio.sleep(0.05)
-    raise TimeoutError(f"{what} within {timeout_s} s (last: {last})")
+def mavsdk_to(port: int) -> AbstractAsyncContextManager[Any]:
+    """A MAVSDK instance connected out to the mock on ``port``; destroyed on exit."""
+    return mavsdk_system(f"udpout://127.0.0.1:{port}")
 
 
 async def flight() -> None:

@@ -30,6 +30,7 @@ from sitl_mock.result import LandingResult
 from sitl_mock.scenario import Scenario, parse_scenario
 from sitl_mock.sidecar import CameraSidecar
 from sitl_mock.vehicle import VehicleState
+from tests.mavsdk_util import eventually
 from tests.px4.sitl import Px4Sitl
 
 PAD_NORTH_M, PAD_EAST_M = 1.0, 0.5  # the pad's offset from home (the vehicle's start)
@@ -64,18 +65,6 @@ class HoverNumbers:
     health_s: float = 0.0  # side-car start → MAVSDK health all OK (PX4 already "Ready for takeoff")
     results: list[LandingResult] = field(default_factory=list)
     extrapolation_s: list[float] = field(default_factory=list)
-
-
-async def eventually(probe: Any, ok: Any, timeout_s: float, what: str) -> Any:
-    """Poll ``probe`` until ``ok``; TimeoutError naming ``what``."""
-    deadline = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < deadline:
-        last = await probe()
-        if ok(last):
-            return last
-        await asyncio.sleep(0.1)
-    raise TimeoutError(f"{what} not within {timeout_s} s (last: {last})")
 
 
 def marker_centre(pixels: np.ndarray) -> tuple[float, float] | None:

@@ -18,7 +18,7 @@ from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.telemetry import FlightMode
 
-from tests.px4.sidecar_flight import eventually
+from tests.mavsdk_util import eventually
 from tests.px4.sitl import Px4Sitl
 
 os.environ.setdefault("MAVLINK20", "1")
