@@ -178,6 +178,14 @@ class Renderer:
                 patch.parent = _printed_in(self.patches[first:], patch, first)
                 self.patches.append(patch)
             self._pad_ranges.append((first, len(self.patches)))
+        # Markers sharing what they are printed in (a pad's top-level markers share the frame, a marker's nested
+        # ones its layer's box): where there are several, one test of the rectangle that holds all their
+        # candidate pixels narrows the box each of them is then computed on (see _group_box).
+        siblings: dict[tuple[int, int | None], list[int]] = {}
+        for pad_index, (start, stop) in enumerate(self._pad_ranges):
+            for k in range(start, stop):
+                siblings.setdefault((pad_index, self.patches[k].parent), []).append(k)
+        self._siblings = {key: ks for key, ks in siblings.items() if len(ks) > 1}
         self.spheres = Spheres(scene.obstacles, rng, tables.cull, pa, s.sphere_contrast_dn)
 
     def marker_corners_ned_m(self, index: int = 0) -> tuple[Vec3, Vec3, Vec3, Vec3]:
@@ -203,16 +211,24 @@ class Renderer:
         layers: list[Layer] = []
         pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
         boxes: list[tuple[slice, slice] | None] = []  # per patch, its layer's box (None: not in view)
-        for start, stop in self._pad_ranges:
+        full = (slice(0, self._shape[0]), slice(0, self._shape[1]))
+        for pad_index, (start, stop) in enumerate(self._pad_ranges):
             pad_layers: list[Layer] = []
+            group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
             for p in self.patches[start:stop]:
-                if p.parent is None:
+                # A nested marker can only be seen where the one it is printed in is.
+                outer = full if p.parent is None else boxes[p.parent]
+                group = self._siblings.get((pad_index, p.parent))
+                if outer is not None and group is not None:
+                    if p.parent not in group_boxes:
+                        group_boxes[p.parent] = _group_box([self.patches[k] for k in group], outer, f)
+                    outer = group_boxes[p.parent]
+                if outer is None:
+                    layer = None
+                elif outer is full:
                     layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
                 else:
-                    # A nested marker can only be seen where the one it is printed in is.
-                    outer = boxes[p.parent]
-                    layer = (None if outer is None
-                             else p.layer_within(outer, f.gn, f.ge, f.q, f.ground, f.o_ne, f.height))
+                    layer = p.layer_within(outer, f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
                 boxes.append(None if layer is None else layer[0])
                 if layer is not None:
                     pad_layers.append(layer)
@@ -383,6 +399,35 @@ def _opaque_box(box: tuple[slice, slice], opaque: npt.NDArray[np.bool_]) -> Box 
             rs, cs = box[0].start or 0, box[1].start or 0
             return rs + r0, rs + r1, cs + c0, cs + c1
     return None
+
+
+def _group_box(patches: list[MarkerPatch], box: tuple[slice, slice], f: _Frame) -> tuple[slice, slice] | None:
+    """The part of image ``box`` that holds every pixel any of ``patches`` keeps as a candidate (its ground
+    point within the patch's reach ρ of its centre on both axes, MarkerPatch.layer), or None when there is none:
+    the bounding box of the pixels whose ground point lies in the rectangle holding those squares. Each patch's
+    own test on it then finds the same pixels as on ``box`` (a superset is kept: the bounds are widened for
+    float32 rounding), so the layers are unchanged and computed on a smaller box."""
+    on, oe = f.o_ne
+    n_lo = e_lo = math.inf
+    n_hi = e_hi = -math.inf
+    for p in patches:
+        tn, te = p.center_ne_m
+        rho = p.reach(f.height, math.hypot(on - tn, oe - te))
+        n_lo, n_hi = min(n_lo, tn - rho), max(n_hi, tn + rho)
+        e_lo, e_hi = min(e_lo, te - rho), max(e_hi, te + rho)
+    # Ground point − camera bounds (gn, ge are relative to the camera), widened by a margin far above float32's
+    # rounding of the patches' own |g − centre| < ρ tests.
+    margin = 1e-3 + 1e-5 * max(abs(n_lo - on), abs(n_hi - on), abs(e_lo - oe), abs(e_hi - oe))
+    gn, ge = f.gn[box], f.ge[box]
+    inside = gn >= np.float32(n_lo - on - margin)
+    inside &= gn <= np.float32(n_hi - on + margin)
+    inside &= ge >= np.float32(e_lo - oe - margin)
+    inside &= ge <= np.float32(e_hi - oe + margin)
+    x, y, bw, bh = cv2.boundingRect(inside.view(np.uint8))
+    if bw == 0:
+        return None
+    r0, c0 = box[0].start or 0, box[1].start or 0
+    return slice(r0 + y, r0 + y + bh), slice(c0 + x, c0 + x + bw)
 
 
 def _printed_in(earlier: list[MarkerPatch], patch: MarkerPatch, offset: int) -> int | None:

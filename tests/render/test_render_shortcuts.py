@@ -166,3 +166,24 @@ def test_that_leaving_out_the_ground_under_an_opaque_marker_changes_nothing(came
     whole = r.render(state).astype(int)
     diff = np.abs(cut - whole)  # ... and that changes no pixel beyond rounding
     assert diff.max() <= 1 and (diff > 0).mean() < 1e-3
+
+
+def test_that_testing_sibling_markers_together_first_changes_no_pixel(monkeypatch):
+    """A pad of several top-level markers (each with nested ones) and the board: each marker's box found within
+    the one test of its siblings' common rectangle gives the same frames as each marker tested alone."""
+    from sitl_mock.pad_layout import PadLayout, PadMarker
+
+    grid = PadLayout("grid", "DICT_4X4_250", (
+        PadMarker(45, 1.2, (0.8, -0.8)), PadMarker(16, 1.2, (0.8, 0.8)), PadMarker(59, 1.2, (-0.8, -0.8)),
+        PadMarker(130, 0.12, (0.8, -0.8)), PadMarker(7, 0.3, (0.0, 0.0)), PadMarker(8, 0.12, (-0.8, 0.8))))
+    scene = Scene((0.0, 0.0, 0.0), (), (ScenePad((0.3, -0.2, 0.0), load_pad_layout("board-4m")),
+                                       ScenePad((6.0, 2.0, 0.0), grid)))
+    r = Renderer(load_camera("fisheye-320"), scene, RenderSettings())
+    assert r._siblings  # there are groups to test together
+    states = [state_at((n, e, -h), 4.0, -3.0, 30.0)
+              for n, e, h in ((0.3, -0.2, 0.2), (0.2, 0.0, 1.0), (3.0, 1.0, 3.0), (6.5, 1.5, 0.6), (6.0, 2.0, 2.0),
+                              (-3.0, -2.0, 7.0), (2.0, 1.0, 16.0))]
+    grouped = [r.render(s) for s in states]
+    monkeypatch.setattr(r, "_siblings", {})
+    for s, frame in zip(states, grouped, strict=True):
+        np.testing.assert_array_equal(frame, r.render(s))
