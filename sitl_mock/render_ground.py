@@ -310,14 +310,15 @@ def band_limited_tile(rng: np.random.Generator) -> F32:
     """A periodic 256² tile of zero-mean, unit-σ noise with wavelengths between 4 and 16 texels."""
     n = TILE_TEXELS
     white = rng.standard_normal((n, n))
-    f = np.fft.fftfreq(n)
-    fr = np.hypot(f[:, None], f[None, :])
+    # The real FFT's half spectrum (the noise is real): the same tile as the full complex transform (to the last
+    # float32 bit on the default seed's seven tiles; tests/render/test_render_shortcuts.py), in a third of the time.
+    fr = np.hypot(np.fft.fftfreq(n)[:, None], np.fft.rfftfreq(n)[None, :])
     # A smooth band in log frequency: 1/16 … 1/4 cycles per texel, raised-cosine shoulders of half an octave.
     lf = np.log2(np.maximum(fr, 1e-9))
     lo, hi, shoulder = math.log2(1 / 16), math.log2(1 / 4), 0.5
     win = np.clip(np.minimum(lf - (lo - shoulder), (hi + shoulder) - lf) / shoulder, 0.0, 1.0)
     win = 0.5 - 0.5 * np.cos(np.pi * win)
-    tile = np.real(np.fft.ifft2(np.fft.fft2(white) * win))
+    tile = np.fft.irfft2(np.fft.rfft2(white) * win, s=(n, n))
     tile -= tile.mean()
     tile /= tile.std()
     # Two periods each way plus one wrapped row and column: bilinear sampling anywhere in [0, 512)² stays

@@ -293,9 +293,12 @@ class MarkerPatch:
 def print_texture_layer(patch: MarkerPatch, box: tuple[slice, slice], gn: F32, ge: F32, q: F32,
                         o_ne: tuple[float, float], height: float) -> F32 | None:
     """The print texture of ``patch``'s pad (DN about 0, fixed to the pad: origin its centre, continuous across
-    its markers) on an image box (None: the print is flat)."""
+    its markers) on an image box (None: the print is flat, or no pixel of the box has a footprint fine enough
+    for any of its octaves to count: above ~2 m with the fisheye)."""
     if patch.print_texture is None:
         return None
+    if cv2.minMaxLoc(q[box])[1] + max((o.beta for o in patch.print_octaves), default=-math.inf) <= 0.0:
+        return None  # every weight clip(beta + q, 0, 1) is 0: adding the texture would add zeros
     pn, pe = patch.pad_center_ne_m
     tex = np.zeros(q[box].shape, np.float32)
     patch.print_texture.add_octaves(tex, gn[box], ge[box], q[box], patch.print_octaves,

@@ -187,3 +187,19 @@ def test_that_testing_sibling_markers_together_first_changes_no_pixel(monkeypatc
     monkeypatch.setattr(r, "_siblings", {})
     for s, frame in zip(states, grouped, strict=True):
         np.testing.assert_array_equal(frame, r.render(s))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 12345])
+def test_that_the_tiles_from_the_real_fft_are_those_of_the_complex_one(seed):
+    n = render_ground.TILE_TEXELS
+    tile = render_ground.band_limited_tile(np.random.default_rng(seed))
+    white = np.random.default_rng(seed).standard_normal((n, n))
+    f = np.fft.fftfreq(n)
+    lf = np.log2(np.maximum(np.hypot(f[:, None], f[None, :]), 1e-9))
+    lo, hi, shoulder = math.log2(1 / 16), math.log2(1 / 4), 0.5
+    win = np.clip(np.minimum(lf - (lo - shoulder), (hi + shoulder) - lf) / shoulder, 0.0, 1.0)
+    exact = np.real(np.fft.ifft2(np.fft.fft2(white) * (0.5 - 0.5 * np.cos(np.pi * win))))
+    exact = ((exact - exact.mean()) / exact.std()).astype(np.float32)
+    assert tile.shape == (2 * n + 1, 2 * n + 1)
+    # Bit for bit on the machine this was written on; float rounding elsewhere may differ in the last bit.
+    np.testing.assert_allclose(tile[:n, :n], exact, rtol=0.0, atol=1e-6)
