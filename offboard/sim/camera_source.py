@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import cv2
+
 from offboard.camera_model import camera_from_section as client_camera
 from offboard.measurements import Measurements
 from offboard.vec import Vec3
@@ -41,6 +43,13 @@ CAMERA_RATE_HZ = 30.0
 # marker) is the mock's own default, so that the lockstep simulator's camera mode, the mock's camera stream and
 # the client's configs/client.yaml agree.
 DEFAULT_SECTION = DEFAULT_CAMERA_SECTION
+
+OPENCV_THREADS = 1
+"""OpenCV's worker threads in a process that flies camera-mode landings (set by make_camera_source). One: the
+frames are small (320×240), so OpenCV's row-parallel loops gain little wall time and cost CPU time in thread
+hand-offs, and a sweep already runs one flight per core. Measured with tools/bench_core.py --camera on the
+shared 2-core machine (load 2–6): OpenCV's default (2 threads) took 1.6–2.7 CPU s for the landing, one thread
+1.5–1.8 CPU s, wall time the same or less; pinned to one core (``taskset -c 0``) OpenCV uses one thread anyway."""
 
 
 
@@ -70,8 +79,11 @@ def make_camera_source(scenario: Scenario, settings: RenderSettings | None = Non
     """The camera source for a scenario (raises the packages' ConfigError for a bad ``camera:`` section).
 
     ``settings`` overrides the scenario's render settings (tests: texture off); ``config`` the estimator's,
-    whose target is set to look for pad number ``pad`` of the scenario.
+    whose target is set to look for pad number ``pad`` of the scenario. Sets OpenCV to OPENCV_THREADS threads
+    (process-wide).
     """
+    if cv2.getNumThreads() != OPENCV_THREADS:
+        cv2.setNumThreads(OPENCV_THREADS)
     section = camera_section(scenario)
     mock_cam = mock_camera(section, scenario.source)
     cam = client_camera(section, scenario.source)
