@@ -13,8 +13,11 @@ Prints the machine, then:
 - the wall time of --sweep-size random landings (starts 1–20 m high, up to 15 m out, speeds up to 2 m/s,
   the product's law) through the campaign machinery (offboard/sim/campaign.py) on the chosen executor —
   every core of this machine by default — and flights per second;
-- with --camera: one camera-mode landing (fig1-v1-x-5-h7), its real-time factor and the median and p90
-  milliseconds per frame of the renderer and of the estimator, and the rest of the loop per frame.
+- with --camera: one camera-mode landing (fig1-v1-x-5-h7), its real-time factor (wall clock and per CPU second,
+  with the cores the process may use and the load average) and the median and p90 milliseconds per frame of the
+  renderer and of the estimator, and the rest of the loop per frame (the flight's set-up included: it is the
+  first in its process). Issue 10's target, ≥ 10x on one core: ``taskset -c 0 python tools/bench_core.py
+  --camera --skip-sweep --repeat 1``.
 Targets (issue 11): ≥ 1000× for the single landing; 10⁴ landings (``--sweep-size 10000``) < 60 s on 2 cores.
 It says whether the kernels ran compiled (numba, the ``fast`` extra) or as plain Python (``OFLOW_JIT=0``).
 """
@@ -180,8 +183,10 @@ def main() -> int:
           f"of {args.repeat}, best per CPU second {best_cpu:.0f}x (one process; target >= 1000x)", flush=True)
     if args.camera:
         c = bench_camera()
+        # The cores it may run on and the load average over its run: camera mode's figures swing with both.
         print(f"camera landing: {c['sim_s']:.1f} s simulated in {c['wall_s']:.1f} s ({c['factor']:.1f}x; "
-              f"{c['cpu_s']:.1f} CPU s), "
+              f"{c['cpu_s']:.1f} CPU s, {c['sim_s'] / c['cpu_s']:.1f}x per CPU second; "
+              f"{len(os.sched_getaffinity(0))} core(s), load {os.getloadavg()[0]:.1f}), "
               f"{c['frames']:.0f} frames: render {c['render_p50']:.2f} ms (p90 {c['render_p90']:.2f}), "
               f"estimate {c['estimate_p50']:.2f} ms (p90 {c['estimate_p90']:.2f}), rest of the loop "
               f"{c['rest_ms']:.2f} ms per frame; CPU time per frame: render {c['render_cpu']:.2f} ms, estimate "
