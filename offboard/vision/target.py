@@ -98,10 +98,6 @@ class TargetConfig:
     rectified_px: int = 160
     rectified_margin: float = 1.5
     rectified_max_half_fov_deg: float = 70.0
-    # A smaller marker the window search loses is searched in the rectified view too, before the whole frame:
-    # a tilt that puts it towards the fisheye's edge bends its sides as well (the benchmark landing lost its
-    # 40-px pad for 30 frames that way, and paid a whole-frame search every other frame meanwhile).
-    rectified_lost_above_px: float = 24.0
     full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
     upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
     # In the window around the last detection the marker spans about 1/(1 + 2 roi_margin) of it, so contours
@@ -283,10 +279,8 @@ class MarkerDetector:
         self.markers = {}
         self._r_nc = r_nc
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
-        camera, centre = self._camera, self._last_centre_cam
-        rectify = self._rectify and self._missed < cfg.large_lost_frames
-        if large and rectify and camera is not None and centre is not None:
-            found = self._detect_rectified(frame, camera, centre, self._last_radius_rad)
+        if large and self._rectify and self._camera is not None and self._last_centre_cam is not None:
+            found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
             if found is not None:
                 return self._found(found, frame.shape)
         if self._last_box is not None:
@@ -296,11 +290,6 @@ class MarkerDetector:
             if found is None and self._multi_scale and large:
                 for fine in (1.0, 2.0):
                     found = found or self._detect_in(frame, (x0, y0, x1, y1), fine)
-            if found is not None:
-                return self._found(found, frame.shape)
-        if (rectify and not large and self._last_side >= cfg.rectified_lost_above_px and camera is not None
-                and centre is not None):
-            found = self._detect_rectified(frame, camera, centre, self._last_radius_rad)
             if found is not None:
                 return self._found(found, frame.shape)
         found = None

@@ -11,7 +11,7 @@ import pytest
 
 from offboard.camera_model import load_camera as load_client_camera
 from offboard.vision.target import MarkerDetector, TargetConfig, centre_bearing
-from sitl_mock.camera_model import load_camera, rotation_matrix
+from sitl_mock.camera_model import load_camera
 from sitl_mock.geometry import quat_from_euler
 from sitl_mock.render import Renderer, RenderSettings, Scene
 from sitl_mock.vehicle import VehicleState
@@ -106,33 +106,3 @@ def test_that_a_large_marker_bent_by_the_fisheye_is_found_in_a_rectified_view():
     assert found_with == len(heights), found_with
     assert found_without <= len(heights) - 3, found_without
     assert max(errors) < 0.5, errors
-
-
-def test_that_a_smaller_marker_the_window_loses_near_the_fisheyes_edge_is_kept_by_the_rectified_view():
-    # The benchmark landing's start (a 4 m pad 5 m ahead, 7 m down): level, the pad spans ~40 px and is found;
-    # pitched 16° nose down to fly towards it, the pad sits near the top of the fisheye's view, its sides bend
-    # and the window search (then the whole frame) loses it. The rectified view looking at its last centre
-    # finds it again, the bearing within the half degree.
-    camera = load_client_camera("fisheye-320")
-    r = Renderer(load_camera("fisheye-320"), Scene((0.0, 0.0, 0.0), ()), RenderSettings(marker_size_m=4.0))
-    pos = (-5.0, 0.0, -7.0)
-
-    def frame(pitch_deg: float) -> np.ndarray:
-        q = quat_from_euler(0.0, math.radians(pitch_deg), 0.0)
-        return r.render(VehicleState(0.0, pos, (0.0, 0.0, 0.0), q, (0.0, 0.0, 0.0), 0.0, False))
-
-    level_frame, pitched = frame(0.0), frame(-16.0)
-    found = {}
-    for name, cfg in (("rectified", TargetConfig()), ("window only", TargetConfig(rectified_lost_above_px=math.inf))):
-        d = MarkerDetector(cfg, camera)
-        assert d.detect(level_frame) is not None
-        assert 30.0 < d._last_side < 64.0  # a smaller marker: not one the rectified view is tried first for
-        found[name] = d.detect(pitched)
-        if found[name] is not None:
-            assert d.centre_cam is not None
-            r_nb = rotation_matrix(quat_from_euler(0.0, math.radians(-16.0), 0.0))  # NED from body
-            b = r_nb @ (camera.body_from_camera @ d.centre_cam)
-            to = -np.array(pos) / np.linalg.norm(pos)
-            assert math.degrees(math.acos(min(1.0, float(b @ to)))) < 0.5
-    assert found["window only"] is None  # the case the rectified view is for
-    assert found["rectified"] is not None
