@@ -52,7 +52,6 @@ shared 2-core machine (load 2–6): OpenCV's default (2 threads) took 1.6–2.7 
 1.5–1.8 CPU s, wall time the same or less; pinned to one core (``taskset -c 0``) OpenCV uses one thread anyway."""
 
 
-
 @dataclass
 class CameraSource:
     """Renders, then estimates. ``last_frame`` and ``last_diagnostics`` keep the latest for drawing."""
