@@ -99,3 +99,27 @@ def test_that_a_missing_layout_file_is_refused_on_both_sides():
         mock.load_pad_layout("no-such-pad")
     with pytest.raises(ClientConfigError, match="no such pad layout"):
         client.load_pad_layout("no-such-pad")
+
+
+def test_that_the_cross_4m_layout_is_board_4m_with_four_4m_arms_on_both_sides():
+    # The regression campaign's pad (configs/pads/cross-4m.yaml): board-4m's markers unchanged (the last metre
+    # is flown on them as before), then four 4 m markers north, east, south and west, two cells of white between
+    # their black squares and the centre marker's, clear of the reach of the campaign's near-pad spheres but
+    # for an arm's inner end (silhouette <= 2 m from the centre plus a diameter <= 2 m: 4 m).
+    m, c = mock.load_pad_layout("cross-4m"), client.load_pad_layout("cross-4m")
+    _same(m, c)
+    board = mock.load_pad_layout("board-4m")
+    assert m.dictionary == board.dictionary and m.markers[:len(board.markers)] == board.markers
+    arms = m.markers[len(board.markers):]
+    pitch = 16.0 / 3.0
+    assert [(a.size_m, a.center_ne_m) for a in arms] == [
+        (4.0, pytest.approx((pitch, 0.0))), (4.0, pytest.approx((0.0, pitch))),
+        (4.0, pytest.approx((-pitch, 0.0))), (4.0, pytest.approx((0.0, -pitch)))]
+    cell = 4.0 / 6.0  # DICT_4X4: 4 bits + the black border a side
+    assert pitch - 4.0 == pytest.approx(2 * cell)  # white between the black squares: two quiet zones
+    assert min(max(abs(a.center_ne_m[0]), abs(a.center_ne_m[1])) - 2.0 for a in arms) == pytest.approx(10 / 3)
+    assert client.load_pad_layout("cross-4m").marker(45).center_ne_m == (0.0, 0.0)
+    # A second pad of the layout: 11 other ids, the first two white-centred (room for the nested markers).
+    ids = (130, 131, 6, 7, 8, 9, 10, 24, 25, 26, 27)
+    _same(m.with_ids(ids), c.with_ids(ids))
+    assert m.extent_m() == pytest.approx(pitch + 2.0 * 8 / 6)  # 8 m: the arms' quiet zones

@@ -1,6 +1,7 @@
 # The project's regression campaign (issue 10): 200 random camera-mode landings with the product law, the
-# board-4m pad at a random place, random start, speed and yaw, spheres beside the pad and across the line of
-# sight in three scenarios out of four, no wind, a little pixel noise. Fly it with
+# cross-4m pad (board-4m with four more 4 m markers around it, so that spheres beside the pad cannot hide all of
+# its large markers) at a random place, random start, speed and yaw, spheres beside the pad and across the line
+# of sight in three scenarios out of four, no wind, a little pixel noise. Fly it with
 #   offboard campaign configs/campaigns/regression.yaml --out out/regression
 # (docs/campaigns.md); it generates its scenario set into out/regression/scenarios/ and flies it.
 # regression-wind.yaml and regression-hover.yaml fly the same pads, starts and spheres off-nominal.
@@ -13,7 +14,7 @@ generate:
   count: 200
   seed: 1
   pad:
-    layout: board-4m
+    layout: cross-4m             # configs/pads/cross-4m.yaml (until 2026-12-18: board-4m, 97.0 %)
     north_m: {uniform: [-15.0, 15.0]}
     east_m: {uniform: [-15.0, 15.0]}
   start:                         # like configs/scenarios: 2-20 m up, up to 12 m out, at most ~1 m/s
