@@ -1,6 +1,6 @@
 # The project's regression campaign (issue 10): 200 random camera-mode landings with the product law, the
-# cross-4m pad (board-4m with four more 4 m markers around it, so that spheres beside the pad cannot hide all of
-# its large markers) at a random place, random start, speed and yaw, spheres beside the pad and across the line
+# cross-4m pad (board-4m with four more 4 m markers around it, so that spheres beside the pad leave some of its
+# large markers in view) at a random place, random start, speed and yaw, spheres beside the pad and across the line
 # of sight in three scenarios out of four, no wind, a little pixel noise. Fly it with
 #   offboard campaign configs/campaigns/regression.yaml --out out/regression
 # (docs/campaigns.md); it generates its scenario set into out/regression/scenarios/ and flies it.

@@ -4,9 +4,9 @@
 # near_pad class: silhouette 1-2 m from the centre, up to 1 m in radius, up to 1.5 m above the ground) hides part
 # of the centre marker from an oblique view, and a marker partly hidden is not decoded at all. Such spheres reach
 # at most 4 m from the centre (seen from above); the arms' black squares span 3.3-7.3 m out along their axes, so
-# a sphere can hide at most the inner end of one arm, and one marker seen whole is enough (the estimator solves
+# seen from above a sphere overlaps at most the inner end of one arm, and one marker seen whole is enough (the estimator solves
 # the centre from any subset: offboard/vision/target.py). Measured (docs/camera.md, "Pad layouts"): the 4 m
-# markers decode from up to ~40 m straight down, ~30 m at 60 deg elevation, ~25 m at 45 deg.
+# markers decode from up to ~40 m straight down, ~35 m at 60 deg elevation, ~25 m at 45 deg.
 #   45, 4 m:            range, and the frame the nested markers are printed in (as in board-4m)
 #   16, 1, 2-5:         board-4m's nested markers: ~3 m down to touchdown (0.15 m)
 #   20-23, 4 m:         the cross's arms, centres 5.333 m (16/3) from the pad centre: two cells of white (each
