@@ -6,6 +6,13 @@ numbers. That holds because the kernels use only IEEE-754 +, −, ×, ÷, sqrt (
 library's sin, cos, log (numba calls the same ones CPython's math module does): no fast-math, and no Intel
 SVML (``NUMBA_DISABLE_INTEL_SVML``), whose vectorized sin/log would round differently.
 tests/scale/test_speed.py checks each compiled kernel against its Python self.
+
+``jit(fn, *example, direct=True)`` gives the compiled function's entry point for the example's argument
+types instead of numba's dispatcher: a call then costs what unboxing the arguments costs (~0.2 µs for a few
+arrays) instead of ~0.5–1 µs more for typing them and choosing the compiled version, which was more than
+the arithmetic of a lockstep tick's kernels. The price: nothing checks the types at the call. The callers
+must pass exactly the example's types — the arrays the kernel modules build themselves (float64, the same
+dimensions), ints where the example has an int (a float there would be truncated).
 """
 
 from __future__ import annotations
@@ -35,14 +42,17 @@ _NUMBA = _numba()
 ENABLED = _NUMBA is not None
 
 
-def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None) -> tuple[F, bool]:
+def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False
+        ) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
     at import and checked against ``fn`` there (``same(compiled_call, python_call)``, each a function of no
     argument returning the result to compare; by default the two results must be equal); a numba that
     cannot compile it, or that computes anything else, leaves ``fn`` (with a warning) instead of failing or
-    differing in the middle of a flight.
+    differing in the middle of a flight. ``direct``: the entry point compiled for the example's types, without
+    the dispatcher (see the module's docstring; checked on the example too), or the dispatcher where this numba
+    has no such entry point.
     """
     if _NUMBA is None:
         return fn, False
@@ -59,8 +69,29 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None) ->
             if not agrees:
                 log.warning("numba's %s computes other numbers than Python's; using the Python one", fn.__name__)
                 return fn, False
+            if direct:
+                entry = _entry_point(compiled, fn, example, same)
+                if entry is not None:
+                    return entry, True
             return compiled, True
         except Exception as exc:  # any failure to compile leaves the Python kernel
             failure = exc
     log.warning("numba could not compile %s (%s); using the Python one", fn.__name__, failure)
     return fn, False
+
+
+def _entry_point(compiled: Any, fn: Any, example: tuple[Any, ...], same: Callable[[Any, Any], bool] | None
+                 ) -> Any:
+    """The compiled ``fn``'s entry point for the example's types (the only ones it was compiled for), checked on
+    the example like the dispatcher; None where numba's internals do not offer it (the dispatcher then)."""
+    try:
+        (signature,) = compiled.signatures
+        entry = compiled.overloads[signature].entry_point
+        if same is not None:
+            agrees = same(lambda: entry(*example), lambda: fn(*example))
+        else:
+            agrees = entry(*example) == fn(*example)
+    except Exception as exc:  # another numba's internals: the dispatcher still works
+        log.info("no direct entry point for %s (%s); calling through numba's dispatcher", fn.__name__, exc)
+        return None
+    return entry if agrees else None

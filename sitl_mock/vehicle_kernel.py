@@ -2,10 +2,11 @@
 with the landing monitor's stop tests (sitl_mock.result.LandingMonitor) between them.
 
 Between two control ticks the command is held (zero-order hold), so the five 250 Hz physics steps of a 50 Hz
-tick need no Python object per step: ``advance`` takes the state as a tuple of floats, runs up to ``n`` steps
-and returns the new state as a tuple. It is ``step``'s airborne case with an attitude setpoint — the same
-floating-point operations in the same order, so the same numbers (tests/scale/test_speed.py checks it against
-``step`` bit for bit, state by state) — and it stops early, without taking the step:
+tick need no Python object per step: ``advance`` takes the state in a work array (``work_array``: the
+fields of an airborne VehicleState as floats, ``STATE`` indexes them), runs up to ``n`` steps and leaves the
+new state there. It is ``step``'s airborne case with an attitude setpoint — the same floating-point
+operations in the same order, so the same numbers (tests/scale/test_speed.py checks it against ``step`` bit
+for bit, state by state) — and it stops early, without taking the step:
 - ``NEEDS_STEP``: the next step is not a plain airborne one (it would touch the ground): the caller takes
   that one with ``step``, which models the contact, and gives it to the monitor;
 and, after taking a step:
@@ -16,10 +17,12 @@ and, after taking a step:
 The smallest clearance over the steps taken is returned for the monitor's ``min_clearance_m`` (the same
 values it would have computed state by state: ``sitl_mock.world.surface_distance_m``'s operations).
 
-It is plain Python over floats and tuples, in the subset numba compiles: with numba installed (the ``fast``
-extra) ``advance`` is the compiled function (about eight times faster), otherwise this very function, with
-the same numbers either way (sitl_mock/jit.py says why; tests/scale/test_speed.py checks both against
-``step``).
+It is plain Python over floats, in the subset numba compiles: with numba installed (the ``fast`` extra)
+``advance`` is the compiled function's direct entry point (sitl_mock/jit.py; the work array, the constants
+and the obstacles are then float64 numpy arrays made here, and a call costs ~0.2 µs), otherwise this very
+function on a list and tuples, with the same numbers either way (sitl_mock/jit.py says why;
+tests/scale/test_speed.py checks both against ``step``). The state stays in the work array from call to
+call: a lockstep tick builds no state object unless something needs one (``state_fields``).
 """
 
 from __future__ import annotations
@@ -38,24 +41,29 @@ RAN, NEEDS_STEP, CHECK = 0, 1, 2
 # CPython's is pow(x, 2)) can never hide a state the monitor would call diverged: it only adds a check.
 DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
 
+# The work array: time_s, position NED ×3, velocity NED ×3, attitude q (w, x, y, z), body rate ×3, thrust_n.
+STATE = 15
+TIME, POSITION, VELOCITY, ATTITUDE, RATE, THRUST = 0, 1, 4, 7, 11, 14
 
-def advance_py(n: int, dt: float, s: tuple[Any, ...], cmd: tuple[float, float, float, float, float], c: Any,
-               obstacles: Any) -> tuple[Any, ...]:
-    """Up to ``n`` airborne steps of ``dt`` seconds; returns ``(status, steps_taken, min_clearance, state)``.
 
-    ``s`` (and the state returned): (time_s, position NED, velocity NED, attitude q (w, x, y, z), body rate,
-    thrust_n), the fields of a VehicleState in the air.
-    ``cmd``: (thrust setpoint in N, clamped as ``step`` clamps it; attitude setpoint q w, x, y, z).
-    ``c``: the flight's constants as ``flight_constants`` lays them out (a tuple, or a numpy array when
-    compiled: one argument to unbox instead of two dozen floats).
+def advance_py(n: int, s: Any, thrust_sp_n: float, q_sp: tuple[float, float, float, float], c: Any,
+               obstacles: Any) -> tuple[int, int, float]:
+    """Up to ``n`` airborne steps; returns ``(status, steps_taken, min_clearance)``, the state in ``s``.
+
+    ``s``: the work array (``work_array``; the layout in ``STATE`` and the indices beside it), read at the
+    start and overwritten with the state after the steps taken.
+    ``thrust_sp_n``: the motor lag's target in N (``thrust_setpoint_n``); ``q_sp``: the attitude setpoint
+    (w, x, y, z).
+    ``c``: the flight's constants as ``flight_constants`` lays them out (the time step among them).
     ``obstacles``: rows (centre NED ×3, radius); ``min_clearance`` is +inf without any.
     """
     a_rate, a_motor, gain_p, gain_yaw_p, rp, ry, m, drag, g, ground_z = c[0], c[1], c[2], c[3], c[4], c[5], c[6], \
         c[7], c[8], c[9]
     w0, w1, w2, gust, period, u0, u1, u2 = c[10], c[11], c[12], c[13], c[14], c[15], c[16], c[17]
-    t0, t1, t2, check_d2, vehicle_radius_m = c[18], c[19], c[20], c[21], c[22]
-    t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n = s
-    thrust_sp_n, bw, bx, by, bz = cmd
+    t0, t1, t2, check_d2, vehicle_radius_m, dt = c[18], c[19], c[20], c[21], c[22], c[23]
+    t, px, py, pz, vx, vy, vz = s[0], s[1], s[2], s[3], s[4], s[5], s[6]
+    w, x, y, z, r0, r1, r2, thrust_n = s[7], s[8], s[9], s[10], s[11], s[12], s[13], s[14]
+    bw, bx, by, bz = q_sp
     n_obs = len(obstacles)
     min_clear = math.inf
     status = RAN
@@ -140,7 +148,32 @@ def advance_py(n: int, dt: float, s: tuple[Any, ...], cmd: tuple[float, float, f
         if e_x * e_x + e_y * e_y + e_z * e_z > check_d2:
             status = CHECK
             break
-    return (status, taken, min_clear, (t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), thrust_n))
+    if taken:
+        s[0], s[1], s[2], s[3], s[4], s[5], s[6] = t, px, py, pz, vx, vy, vz
+        s[7], s[8], s[9], s[10], s[11], s[12], s[13], s[14] = w, x, y, z, r0, r1, r2, thrust_n
+    return status, taken, min_clear
+
+
+def work_array(compiled: bool | None = None) -> Any:
+    """A work array for ``advance`` (zeros): float64 numpy when compiled, a list of floats otherwise."""
+    if not (COMPILED if compiled is None else compiled):
+        return [0.0] * STATE
+    return np.zeros(STATE)
+
+
+def load_state(s: Any, time_s: float, position_ned_m: tuple[float, float, float],
+               velocity_ned_m_s: tuple[float, float, float], attitude_q: tuple[float, float, float, float],
+               rate_body_rad_s: tuple[float, float, float], thrust_n: float) -> None:
+    """Write an airborne state's fields into the work array ``s``."""
+    s[0:STATE] = (time_s, *position_ned_m, *velocity_ned_m_s, *attitude_q, *rate_body_rad_s, thrust_n)
+
+
+def state_fields(s: Any) -> tuple[float, tuple[float, float, float], tuple[float, float, float],
+                                  tuple[float, float, float, float], tuple[float, float, float], float]:
+    """The work array's state as (time_s, position, velocity, attitude_q, rate, thrust_n), Python floats
+    (a VehicleState's fields: ``sitl_mock.vehicle.airborne_state(*state_fields(s))``)."""
+    t, px, py, pz, vx, vy, vz, w, x, y, z, r0, r1, r2, th = s.tolist() if isinstance(s, np.ndarray) else s
+    return t, (px, py, pz), (vx, vy, vz), (w, x, y, z), (r0, r1, r2), th
 
 
 def flight_constants(params: Any, dt_s: float, wind: Any, target_ned_m: tuple[float, float, float],
@@ -148,7 +181,7 @@ def flight_constants(params: Any, dt_s: float, wind: Any, target_ned_m: tuple[fl
     """``advance``'s ``c``: ``step``'s cached constants and the params it reads (a_rate, a_motor, gain,
     gain_yaw, max_rate_roll_pitch, max_rate_yaw, mass_kg, drag_n_s_m, gravity_m_s2, ground_z); the wind as
     ``Wind.at`` computes it (steady NED ×3, gust amplitude, gust period, gust direction ×3); the target NED;
-    the squared distance from it beyond which a state is handed to the monitor; the vehicle's radius."""
+    the squared distance from it beyond which a state is handed to the monitor; the vehicle's radius; dt."""
     from sitl_mock.vehicle import _constants
 
     k = _constants(params, dt_s)
@@ -156,7 +189,8 @@ def flight_constants(params: Any, dt_s: float, wind: Any, target_ned_m: tuple[fl
     out = (k.a_rate, k.a_motor, k.gain, k.gain_yaw, k.rp, k.ry, params.mass_kg, params.drag_n_s_m,
            params.gravity_m_s2, -params.gear_height_m,
            v[0], v[1], v[2], wind.gust_amplitude_m_s, wind.gust_period_s, *wind.gust_direction(),
-           target_ned_m[0], target_ned_m[1], target_ned_m[2], check_radius_m * check_radius_m, params.radius_m)
+           target_ned_m[0], target_ned_m[1], target_ned_m[2], check_radius_m * check_radius_m, params.radius_m,
+           dt_s)
     if not (COMPILED if compiled is None else compiled):
         return tuple(float(x) for x in out)
     return np.array(out, dtype=np.float64)
@@ -172,12 +206,24 @@ def obstacle_rows(spheres: Sequence[Any], compiled: bool | None = None) -> Any:
 
 
 # The import-time compile and check (sitl_mock/jit.py): a level hover beside an obstacle, with a gust.
-_EXAMPLE = (5, 0.004, (0.0, (0.0, 0.0, -5.0), (0.1, 0.0, 0.2), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 10.0),
-            (14.0, 1.0, 0.0, 0.0, 0.0),
+_EXAMPLE_START = (0.0, 0.0, 0.0, -5.0, 0.1, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0)
+_EXAMPLE_STATE = np.array(_EXAMPLE_START)
+_EXAMPLE = (5, _EXAMPLE_STATE, 14.0, (1.0, 0.0, 0.0, 0.0),
             np.array([0.1, 0.2, 13.0, 6.0, 3.8, 1.0, 1.5, 0.1, 9.8, -0.1, 0.5, 0.0, 0.0, 0.3, 4.0, 1.0, 0.0, 0.0,
-                      0.0, 0.0, 0.0, 1e4, 0.3]),
+                      0.0, 0.0, 0.0, 1e4, 0.3, 0.004]),
             np.array([[3.0, 0.0, -4.0, 1.0]]))
-advance, COMPILED = jit(advance_py, *_EXAMPLE)
+
+
+def _same_advance(compiled: Any, python: Any) -> bool:
+    """jit's check for advance, which writes the state into its work array: both runs from the same start."""
+    _EXAMPLE_STATE[:] = _EXAMPLE_START
+    a = compiled(), _EXAMPLE_STATE.tolist()
+    _EXAMPLE_STATE[:] = _EXAMPLE_START
+    b = python(), _EXAMPLE_STATE.tolist()
+    return bool(a == b)
+
+
+advance, COMPILED = jit(advance_py, *_EXAMPLE, same=_same_advance, direct=True)
 
 
 def thrust_setpoint_n(params: Any, thrust: float) -> float:

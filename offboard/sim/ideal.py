@@ -69,6 +69,7 @@ class NormalStream(random.Random):
     def __init__(self, seed: int) -> None:
         super().__init__(seed)
         self._block: list[float] = []
+        self._arr: Any = self._block  # the block as a compiled kernel reads it: a numpy copy, or the list itself
         self._i = 0
         self._np: Any = None  # numpy's generator, started at the first refill (a stream may never be drawn)
 
@@ -80,7 +81,7 @@ class NormalStream(random.Random):
                 self._np.set_state(("MT19937", np.array(keys[:624], dtype=np.uint32), keys[624]))
                 self._out = np.empty(COMPILED_BLOCK)
             box_muller(self._np.random_sample(COMPILED_BLOCK), self._out)
-            self._block, self._i = self._out.tolist(), 0
+            self._block, self._arr, self._i = self._out.tolist(), self._out, 0
             return
         r, cos, sin, sqrt, log = self.random, math.cos, math.sin, math.sqrt, math.log
         block: list[float] = []
@@ -89,7 +90,7 @@ class NormalStream(random.Random):
             g2rad = sqrt(-2.0 * log(1.0 - r()))
             block.append(cos(x2pi) * g2rad)
             block.append(sin(x2pi) * g2rad)
-        self._block, self._i = block, 0
+        self._block, self._arr, self._i = block, np.array(block) if TARGET_AND_FLOW_COMPILED else block, 0
 
     def __del__(self) -> None:
         # A numpy generator costs ~0.2 ms to make (its seeding), a flight's worth of arithmetic: the next
@@ -115,12 +116,25 @@ class NormalStream(random.Random):
     def peek(self, k: int) -> list[float]:
         """The next k standard normals without consuming them (``skip`` consumes)."""
         if self._i + k > len(self._block):
-            rest = self._block[self._i:]
-            while len(rest) < k:
-                self._refill()
-                rest += self._block
-            self._block, self._i = rest, 0
+            self._gather(k)
         return self._block[self._i:self._i + k]
+
+    def ahead(self, k: int) -> tuple[Any, int]:
+        """(block, i): the next k standard normals are block[i], …, block[i + k − 1], not consumed (``skip``
+        consumes). The block is a float64 numpy array where ``target_and_flow`` is compiled (for it to read),
+        else a list; it is valid until the next draw."""
+        if self._i + k > len(self._block):
+            self._gather(k)
+        return self._arr, self._i
+
+    def _gather(self, k: int) -> None:
+        """Make the next k normals one block from the current index (the rest of this one, then new ones)."""
+        rest = self._block[self._i:]
+        while len(rest) < k:
+            self._refill()
+            rest += self._block
+        self._block, self._i = rest, 0
+        self._arr = np.array(rest) if TARGET_AND_FLOW_COMPILED else rest
 
     def skip(self, k: int) -> None:
         """Consume k normals (at most as many as the last ``peek`` showed)."""
@@ -162,56 +176,53 @@ def perturbed_py(u0: float, u1: float, u2: float, sigma_rad: float, z0: float, z
 perturbed, _ = jit(perturbed_py, 0.0, 0.6, 0.8, 0.01, 0.5, -1.0, 2.0)
 
 
-def target_and_flow_py(p: tuple[float, float, float], v: tuple[float, float, float],
-                       q: tuple[float, float, float, float], t: tuple[float, float, float], cos_half_fov: float,
-                       bearing_sigma_rad: float, w_relative: float, w_floor_1_s: float, z: Any
-                       ) -> tuple[int, int, float, float, float, float, float, float]:
-    """The bearing and flow part of ``IdealSource.measure`` on the next normals ``z`` (at least 9 of them):
-    (status, normals used, bearing, w). Status: 1 bearing seen, 0 out of view, −1 the camera at the target,
-    −2 a perturbed bearing that cannot be normalized (``measure`` raises ValueError for both)."""
-    p0, p1, p2 = p
-    qw, qx, qy, qz = q
+def target_and_flow_py(s: Any, c: Any, z: Any, zi: int
+                       ) -> tuple[int, int, float, float, float, float, float, float, float]:
+    """The bearing and flow part of ``IdealSource.measure``: (status, normals used, time_s, bearing, w).
+
+    ``s``: the vehicle's state as the vehicle kernel's work array lays it out (sitl_mock/vehicle_kernel.py:
+    position, velocity and attitude are read); ``c``: (target NED ×3, cos of the half field of view, bearing
+    σ rad, w's relative σ, w's floor σ 1/s); the normals are z[zi], z[zi + 1], … (at least 9 of them).
+    Status: 1 bearing seen, 0 out of view, −1 the camera at the target, −2 a perturbed bearing that cannot be
+    normalized (``measure`` raises ValueError for both)."""
+    t, p0, p1, p2, v0, v1, v2 = s[0], s[1], s[2], s[3], s[4], s[5], s[6]
+    qw, qx, qy, qz = s[7], s[8], s[9], s[10]
+    cos_half_fov, bearing_sigma_rad, w_relative, w_floor_1_s = c[3], c[4], c[5], c[6]
     a0, a1, a2 = 2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy)
-    d0, d1, d2 = t[0] - p0, t[1] - p1, t[2] - p2
+    d0, d1, d2 = c[0] - p0, c[1] - p1, c[2] - p2
     dn = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if not dn > 0.0:
-        return -1, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        return -1, 0, t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     b0, b1, b2 = d0 / dn, d1 / dn, d2 / dn
     status, used = 0, 0
     if b0 * a0 + b1 * a1 + b2 * a2 >= cos_half_fov:
         status = 1
         if bearing_sigma_rad > 0.0:
-            ok, b0, b1, b2 = perturbed(b0, b1, b2, bearing_sigma_rad, z[0], z[1], z[2])
+            ok, b0, b1, b2 = perturbed(b0, b1, b2, bearing_sigma_rad, z[zi], z[zi + 1], z[zi + 2])
             used = 3
             if not ok:
-                return -2, used, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+                return -2, used, t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     inv_h = 1.0 / -p2
-    w0, w1, w2 = inv_h * v[0], inv_h * v[1], inv_h * v[2]
+    w0, w1, w2 = inv_h * v0, inv_h * v1, inv_h * v2
     wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * w_relative
     wf = w_floor_1_s
-    z0, z1, z2, z3, z4, z5 = z[used], z[used + 1], z[used + 2], z[used + 3], z[used + 4], z[used + 5]
-    return (status, used + 6, b0, b1, b2, w0 + (0.0 + z0 * wn) + (0.0 + z1 * wf),
+    j = zi + used
+    z0, z1, z2, z3, z4, z5 = z[j], z[j + 1], z[j + 2], z[j + 3], z[j + 4], z[j + 5]
+    return (status, used + 6, t, b0, b1, b2, w0 + (0.0 + z0 * wn) + (0.0 + z1 * wf),
             w1 + (0.0 + z2 * wn) + (0.0 + z3 * wf), w2 + (0.0 + z4 * wn) + (0.0 + z5 * wf))
 
 
-target_and_flow, _ = jit(target_and_flow_py, (1.0, 2.0, -5.0), (0.1, 0.0, 0.3), (1.0, 0.0, 0.0, 0.0),
-                         (0.0, 0.0, 0.0), -2.0, 0.01, 0.05, 0.01, (0.1, -0.2, 0.3, 1.0, -1.0, 0.5, 0.2, 0.0, 2.0))
+# Compiled with the direct entry point (sitl_mock/jit.py): its callers pass float64 arrays only — the
+# vehicle kernel's work array (or IdealSource.measure's copy of a state), IdealSource's constants, the
+# NormalStream's block — and an int.
+target_and_flow, TARGET_AND_FLOW_COMPILED = jit(
+    target_and_flow_py, np.array([0.0, 1.0, 2.0, -5.0, 0.1, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    np.array([0.0, 0.0, 0.0, -2.0, 0.01, 0.05, 0.01]),
+    np.array([9.0, 0.1, -0.2, 0.3, 1.0, -1.0, 0.5, 0.2, 0.0, 2.0]), 1, direct=True)
 
 
 _new = object.__new__
 _SET_M = tuple(Measurements.__dict__[f].__set__ for f in ("time_s", "target_bearing_ned", "w_ned_1_s", "obstacles"))
-
-
-def _measurements(time_s: float, bearing: Vec3 | None, w: Vec3) -> Measurements:
-    """Measurements(time_s, bearing, w) without the frozen dataclass's __init__ (built every tick): the same
-    object, field for field."""
-    m = _new(Measurements)
-    s0, s1, s2, s3 = _SET_M
-    s0(m, time_s)
-    s1(m, bearing)
-    s2(m, w)
-    s3(m, ())
-    return m
 
 
 @dataclass
@@ -229,45 +240,61 @@ class IdealSource:
         self._cos_half_fov = math.cos(math.radians(fov / 2.0)) if fov is not None and fov < 360.0 else -2.0
         self._bearing_sigma_rad = math.radians(self.noise.bearing_deg)
         self._obstacle_sigma_rad = math.radians(self.noise.obstacle_bearing_deg)
+        c = (*self.scenario.target_ned_m, self._cos_half_fov, self._bearing_sigma_rad, self.noise.w_relative,
+             self.noise.w_floor_1_s)
+        self._c = np.array(c, dtype=np.float64) if TARGET_AND_FLOW_COMPILED else tuple(float(x) for x in c)
 
     def _visible(self, direction: Vec3, axis: Vec3) -> bool:
         return dot(direction, axis) >= self._cos_half_fov
 
     def measure(self, state: VehicleState, gyro_body_rad_s: Vec3) -> Measurements:
-        """The measurements at the state's instant (the gyro is not needed: this model is derotated).
+        """The measurements at the state's instant (the gyro is not needed: this model is derotated)."""
+        p, v, q = state.position_ned_m, state.velocity_ned_m_s, state.attitude_q
+        s = (state.time_s, *p, *v, *q)
+        return self._measure(np.array(s, dtype=np.float64) if TARGET_AND_FLOW_COMPILED else s)
 
-        Runs every measurement instant of every flight of a sweep, so the vector helpers are written out,
-        with the same operations in the same order (the bundled ideal sweep's JSON is byte-identical to the
-        helper version's).
-        """
-        n, rng = self.noise, self._rng
-        gauss = rng.gauss
-        p = state.position_ned_m
-        p0, p1, p2 = p
-        v = state.velocity_ned_m_s
-        q = state.attitude_q
-        status, used, b0, b1, b2, w0, w1, w2 = target_and_flow(
-            p, v, q, self.scenario.target_ned_m, self._cos_half_fov, self._bearing_sigma_rad, n.w_relative,
-            n.w_floor_1_s, tuple(rng.peek(9)))
+    def kernel_measure(self) -> Callable[[Any], Measurements]:
+        """``measure`` on the lockstep's vehicle-kernel work array instead of a VehicleState (the same
+        measurements: the same arithmetic on the same floats; sitl_mock/vehicle_kernel.py's layout)."""
+        return self._measure
+
+    def _measure(self, s: Any) -> Measurements:
+        """Runs every measurement instant of every flight of a sweep: the bearing and flow in one kernel, the
+        vector helpers written out for the obstacles, with the same operations in the same order as the
+        helper version (the bundled ideal sweep's JSON is byte-identical to it)."""
+        rng = self._rng
+        z, zi = rng.ahead(9)
+        status, used, time_s, b0, b1, b2, w0, w1, w2 = target_and_flow(s, self._c, z, zi)
         rng.skip(used)
         if status < 0:
             raise ValueError("cannot normalize a zero or non-finite vector")
-        bearing: Vec3 | None = (b0, b1, b2) if status == 1 else None
-        w = (w0, w1, w2)
         if not self.scenario.obstacles:
-            return _measurements(state.time_s, bearing, w)
-        qw, qx, qy, qz = q
+            # Measurements(time_s, bearing, w) without the frozen dataclass's __init__: the same object.
+            m = _new(Measurements)
+            s0, s1, s2, s3 = _SET_M
+            s0(m, time_s)
+            s1(m, (b0, b1, b2) if status == 1 else None)
+            s2(m, (w0, w1, w2))
+            s3(m, ())
+            return m
+        bearing: Vec3 | None = (b0, b1, b2) if status == 1 else None
+        return Measurements(time_s, bearing, (w0, w1, w2), self._obstacles(s, rng))
+
+    def _obstacles(self, s: Any, rng: NormalStream) -> tuple[ObstacleMeasurement, ...]:
+        n, gauss = self.noise, rng.gauss
+        p0, p1, p2, v0, v1, v2, qw, qx, qy, qz = (s.tolist() if isinstance(s, np.ndarray) else s)[1:11]
+        v = (v0, v1, v2)
         axis = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
         obstacles: list[ObstacleMeasurement] = []
-        for i, s in enumerate(self.scenario.obstacles):
-            c = s.center_ned_m
+        for i, sph in enumerate(self.scenario.obstacles):
+            c = sph.center_ned_m
             to_c = (c[0] - p0, c[1] - p1, c[2] - p2)
             dist_c = length(to_c)
             p_i = scale(1.0 / dist_c, to_c)
             if not self._visible(p_i, axis):
                 continue
-            d_i = dist_c - s.radius_m
+            d_i = dist_c - sph.radius_m
             rate = -dot(v, p_i) / d_i  # ḋ_i/d_i, with ḋ_i = −v·p_i
             rate *= 1.0 + gauss(0.0, n.divergence_relative)
             obstacles.append(ObstacleMeasurement(i, _perturb_direction(p_i, self._obstacle_sigma_rad, rng), rate))
-        return Measurements(state.time_s, bearing, w, tuple(obstacles))
+        return tuple(obstacles)

@@ -27,7 +27,7 @@ from offboard.flightlog import FlightLogWriter, tick_record
 from offboard.hover import HoverConfig, HoverThrustEstimator
 from offboard.law import LawMode
 from offboard.measurements import Measurements
-from offboard.pipeline import Phase, Pipeline, PipelineConfig
+from offboard.pipeline import Phase, Pipeline, PipelineConfig, Tick
 from offboard.setpoint import AttitudeSetpoint, SetpointError
 from offboard.sim.ideal import NormalStream
 from offboard.vec import Vec3
@@ -42,8 +42,11 @@ from sitl_mock.vehicle_kernel import (
     RAN,
     advance,
     flight_constants,
+    load_state,
     obstacle_rows,
+    state_fields,
     thrust_setpoint_n,
+    work_array,
 )
 
 
@@ -150,26 +153,31 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     first_command = VehicleCommand(thrust=hover, attitude_q=state.attitude_q)
     command: VehicleCommand | None = first_command
     sp: AttitudeSetpoint | None = None
-    mode_of: LawMode | Phase = LawMode.BLIND
     result: LandingResult | None = None
     writer = FlightLogWriter(cfg.flight_log) if cfg.flight_log is not None else None
-    # The loop runs ~5,000 times a flight: names bound once, the wind looked up only when it has gusts.
+    # The loop runs ~1,100 times a flight: names bound once, the wind looked up only when it has gusts.
     measure, control, observe, step_fn = source.measure, pipeline.control, monitor.observe, step
     wind_model = scenario.wind
     steady_wind = wind_model.velocity_ned_m_s if wind_model.gust_amplitude_m_s == 0.0 else None
-    diagnostics: Callable[[], Any] = ((lambda: getattr(source, "last_diagnostics", None)) if writer is not None
-                                      else (lambda: None))
+    diagnostics: Callable[[], Any] | None = ((lambda: getattr(source, "last_diagnostics", None))
+                                            if writer is not None else None)
     # Physics between two events (measurement, control tick, IMU sample, trajectory sample) runs in the
     # vehicle kernel (sitl_mock/vehicle_kernel.py) when it can: several airborne steps in one call, with the
     # monitor's tests; ``step`` and ``observe`` take the steps it hands back (ground contact, a possible end).
+    # The kernel keeps the state in its work array ``work``; ``state`` (the VehicleState) is built from it only
+    # when something needs one (``fresh`` False: ``state`` is behind the work array; ``synced`` False: the work
+    # array is behind ``state``), and a source that measures from the work array (the ideal one) needs none.
     everies = [e for e in (ctrl_every, meas_every, imu_every, rec_every) if e is not None]
     fast = FAST_PHYSICS
     consts = flight_constants(params, dt, wind_model, scenario.target_ned_m,
                               monitor.divergence_radius_m * DIVERGENCE_CHECK_FRACTION)
     obstacles = obstacle_rows(scenario.obstacles)
-    cmd_k = (thrust_setpoint_n(params, first_command.thrust), *state.attitude_q)
+    thrust_sp_n, q_sp = thrust_setpoint_n(params, first_command.thrust), state.attitude_q
     max_thrust_n = params.max_thrust_n
-    kin: tuple[Any, ...] | None = None  # ``state`` as the kernel takes it (its last output), None: build it
+    work = work_array()
+    fresh, synced, on_ground = True, False, state.on_ground
+    measure_work = source.kernel_measure() if fast and hasattr(source, "kernel_measure") else None
+    tick: Tick | None = None
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
     take3 = rng.take
     uses_gyro = getattr(source, "uses_gyro", True)
@@ -178,67 +186,88 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         if imu_every is not None and i % imu_every == 0:
             # The accelerometer at this instant (the thrust and drag of the step that led here), before the
             # control tick: the estimator pairs it with the setpoint that was acting.
+            if not fresh:
+                state, fresh = airborne_state(*state_fields(work)), True
             wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
             pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
         if i % meas_every == 0:
-            if uses_gyro:
-                z0, z1, z2 = take3(3)
-                latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
+            if synced and measure_work is not None:
+                latest = measure_work(work)
             else:
-                latest = measure(state, state.rate_body_rad_s)
+                if not fresh:
+                    state, fresh = airborne_state(*state_fields(work)), True
+                if uses_gyro:
+                    z0, z1, z2 = take3(3)
+                    latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
+                else:
+                    latest = measure(state, state.rate_body_rad_s)
         if i % ctrl_every == 0 and latest is not None:
             try:
-                tick = control(latest, diagnostics())
+                tick = control(latest) if diagnostics is None else control(latest, diagnostics())
             except SetpointError as exc:
+                if not fresh:
+                    state, fresh = airborne_state(*state_fields(work)), True
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
             if writer is not None:
+                if not fresh:
+                    state, fresh = airborne_state(*state_fields(work)), True
                 writer.write(tick_record(tick, math.nan, math.nan, (state.time_s - latest.time_s) * 1e3,
                                          hover_estimator, pipeline.drag))
-            mode_of = tick.law.mode if tick.law is not None else tick.phase
             sp = tick.setpoint
             command = None  # built when needed: ``step`` and the trajectory take it
-            cmd_k = (max(0.0, min(1.0, sp.thrust)) * max_thrust_n, *sp.q_wxyz)  # thrust_setpoint_n, inline
+            # thrust_setpoint_n, inline (max(0, min(1, thrust)), the same value)
+            thrust = sp.thrust
+            thrust = thrust if thrust < 1.0 else 1.0
+            thrust_sp_n, q_sp = (thrust if thrust > 0.0 else 0.0) * max_thrust_n, sp.q_wxyz
         if rec_every is not None and i % rec_every == 0:
             if command is None and sp is not None:
                 command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
             assert command is not None
+            if not fresh:
+                state, fresh = airborne_state(*state_fields(work)), True
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
-                                               command.thrust, mode_of.value))
+                                               command.thrust, _mode(tick).value))
         next_event = (min(n_steps, i + chunk) if chunk is not None
                       else min(n_steps, min((i // e + 1) * e for e in everies)))
         while i < next_event:
-            if fast and not state.on_ground:
-                if kin is None:
-                    kin = (state.time_s, state.position_ned_m, state.velocity_ned_m_s, state.attitude_q,
-                           state.rate_body_rad_s, state.thrust_n)
-                status, taken, nearest, new = advance(next_event - i, dt, kin, cmd_k, consts, obstacles)
+            if fast and not on_ground:
+                if not synced:
+                    load_state(work, state.time_s, state.position_ned_m, state.velocity_ned_m_s, state.attitude_q,
+                               state.rate_body_rad_s, state.thrust_n)
+                    synced = True
+                status, taken, nearest = advance(next_event - i, work, thrust_sp_n, q_sp, consts, obstacles)
                 if nearest != INF:
                     monitor.note_clearance(nearest)
                 if taken:
                     i += taken
-                    state = airborne_state(*new)
-                    kin = new
+                    fresh = False
                 if status == RAN:
                     continue
+                if not fresh:
+                    state, fresh = airborne_state(*state_fields(work)), True
                 if status == CHECK:
                     result = observe(state, None)
                     if result is not None:
                         break
                     continue
                 # NEEDS_STEP: the ground; ``step`` takes this one.
+            if not fresh:
+                state, fresh = airborne_state(*state_fields(work)), True
             wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
             if command is None and sp is not None:
                 command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
             assert command is not None
             state, event = step_fn(params, state, command, dt, wind)
-            kin = None
+            synced, on_ground = False, state.on_ground
             i += 1
             result = observe(state, event)
             if result is not None:
                 break
         if result is not None:
             break
+    if not fresh:
+        state = airborne_state(*state_fields(work))
     if writer is not None:
         writer.close()
     if result is None:
@@ -246,6 +275,13 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                                              f"still flying after {scenario.time_limit_s:g} s")
     thrust = command.thrust if command is not None else sp.thrust if sp is not None else hover
     trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, thrust,
-                                       mode_of.value))
+                                       _mode(tick).value))
     result = replace(result, law=law.name, measurements=source.name, source=scenario.source)
     return Flight(result, tuple(trajectory))
+
+
+def _mode(tick: Tick | None) -> LawMode | Phase:
+    """What a trajectory sample records as the mode: the law's, or the pipeline's phase once it has none."""
+    if tick is None:
+        return LawMode.BLIND
+    return tick.law.mode if tick.law is not None else tick.phase
