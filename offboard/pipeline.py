@@ -176,6 +176,11 @@ class Tick:
     diagnostics: Diagnostics | None = None
 
 
+_new = object.__new__
+_SET_TICK = tuple(Tick.__dict__[f].__set__ for f in ("time_s", "phase", "measurements", "law", "setpoint",
+                                                      "hover_thrust", "diagnostics"))
+
+
 def level_setpoint(yaw_deg: float, thrust: float) -> AttitudeSetpoint:
     """Roll and pitch zero at the given heading, with the given normalized thrust (may be 0)."""
     q = attitude_from_body_z((0.0, 0.0, 1.0), math.radians(yaw_deg))
@@ -304,7 +309,18 @@ class Pipeline:
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)
         self.last_setpoint = sp
-        return Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics)
+        # Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics) without the frozen dataclass's __init__
+        # (its per-field object.__setattr__ was a seventh of the tick): the same object, field for field.
+        tick = _new(Tick)
+        t0, t1, t2, t3, t4, t5, t6 = _SET_TICK
+        t0(tick, m.time_s)
+        t1(tick, self.phase)
+        t2(tick, m)
+        t3(tick, out)
+        t4(tick, sp)
+        t5(tick, hover)
+        t6(tick, diagnostics)
+        return tick
 
     def on_frame(self, frame: NDArray[np.uint8], time_s: float) -> Tick:
         """Estimate, then control: one call per camera frame."""

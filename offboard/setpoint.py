@@ -132,31 +132,39 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     ``accel_ned_m_s2`` excludes gravity (the law's a); ``yaw_deg`` is the heading to hold.
 
     This runs every control tick of every flight, so it is ``acceleration_to_setpoint_reference`` (the
-    helpers: specific_force, attitude_from_body_z, euler_deg) with the helpers written out and the limits'
-    constants computed once per ``ThrustLimits``: the same floating-point operations in the same order
-    (tests/unit/test_setpoint.py checks the two bit for bit).
+    helpers: specific_force, attitude_from_body_z, euler_deg) with the helpers written out, the limits'
+    constants computed once per ``ThrustLimits``, the math functions bound as globals and builtin min/max
+    spelled as comparisons that pick the same operand: the same floating-point operations in the same order
+    (tests/unit/test_setpoint.py and tests/scale/test_speed.py check the two bit for bit).
     """
     a0, a1, a2 = accel_ned_m_s2
-    if not math.isfinite(a0 + a1 + a2 + yaw_deg):
+    if not _isfinite(a0 + a1 + a2 + yaw_deg):
         # The sum is not finite for any NaN or ±inf, and (rarely) for finite values that overflow it.
         return acceleration_to_setpoint_reference(accel_ned_m_s2, yaw_deg, limits)
-    k = _constants(limits)
-    g, f_min, f_max, f_max2, tan_tilt = k
-    # specific_force
+    last_limits, k = _last_constants
+    if last_limits is not limits:
+        k = _constants(limits)
+    g, f_min, f_max, f_max2, tan_tilt, hover_thrust = k
+    # specific_force; min(b, max(a, x)) written out: max(a, x) is x if x > a else a, min(b, y) is y if y < b
+    # else b (the operand builtin min/max return, ties included).
     fx, fy, fz = a0, a1, a2 - g
     saturated = False
     up = -fz
     if up < f_min or up > f_max:
-        up = min(f_max, max(f_min, up))
+        up = up if up > f_min else f_min
+        up = up if up < f_max else f_max
         saturated = True
-    horiz = math.hypot(fx, fy)
-    horiz_max = min(up * tan_tilt, math.sqrt(max(0.0, f_max2 - up**2)))
+    horiz = _hypot(fx, fy)
+    room = f_max2 - up**2
+    room = _sqrt(room if room > 0.0 else 0.0)
+    horiz_max = up * tan_tilt
+    horiz_max = room if room < horiz_max else horiz_max
     if horiz > horiz_max:
         sc = horiz_max / horiz
         fx, fy = fx * sc, fy * sc
         saturated = True
     fz = -up
-    mag = math.sqrt(fx * fx + fy * fy + fz * fz)
+    mag = _sqrt(fx * fx + fy * fy + fz * fz)
     z0, z1, z2 = -fx / mag, -fy / mag, -fz / mag
     # attitude_from_body_z (the yaw's trigonometry kept for the same float object — exactly the same value,
     # signed zero included — since a pipeline passes its one heading every tick)
@@ -165,14 +173,14 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     if last[0] is yaw_deg:
         _, yaw_rad, c0, c1 = last
     else:
-        yaw_rad = math.radians(yaw_deg)
-        c0, c1 = -math.sin(yaw_rad), math.cos(yaw_rad)  # y_c = (c0, c1, 0)
+        yaw_rad = _radians(yaw_deg)
+        c0, c1 = -_sin(yaw_rad), _cos(yaw_rad)  # y_c = (c0, c1, 0)
         _last_yaw = (yaw_deg, yaw_rad, c0, c1)
     x0, x1, x2 = c1 * z2 - 0.0 * z1, 0.0 * z0 - c0 * z2, c0 * z1 - c1 * z0
-    if math.hypot(x0, x1, x2) < 1e-9:
-        q = attitude_from_body_z((z0, z1, z2), yaw_rad)
+    if _hypot(x0, x1, x2) < 1e-9:
+        qw, qx, qy, qz = attitude_from_body_z((z0, z1, z2), yaw_rad)
     else:
-        xn = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        xn = _sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         if not xn > 0.0:
             raise ValueError("cannot normalize a zero or non-finite vector")
         m00, m10, m20 = x0 / xn, x1 / xn, x2 / xn
@@ -180,65 +188,57 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
         m02, m12, m22 = z0, z1, z2
         tr = m00 + m11 + m22
         if tr > 0.0:
-            s = 2.0 * math.sqrt(tr + 1.0)
-            q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+            s = 2.0 * _sqrt(tr + 1.0)
+            qw, qx, qy, qz = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
         elif m00 > m11 and m00 > m22:
-            s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-            q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+            s = 2.0 * _sqrt(1.0 + m00 - m11 - m22)
+            qw, qx, qy, qz = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
         elif m11 > m22:
-            s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-            q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+            s = 2.0 * _sqrt(1.0 + m11 - m00 - m22)
+            qw, qx, qy, qz = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
         else:
-            s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-            q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
-        if q[0] < 0.0:
-            q = (-q[0], -q[1], -q[2], -q[3])
-    # euler_deg
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    thrust = mag * limits.hover_thrust / limits.gravity_m_s2
-    return _setpoint(q, math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust, saturated)
+            s = 2.0 * _sqrt(1.0 + m22 - m00 - m11)
+            qw, qx, qy, qz = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+        if qw < 0.0:
+            qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    # euler_deg; max(-1, min(1, x)) written out as above
+    sin_pitch = 2.0 * (qw * qy - qz * qx)
+    sin_pitch = sin_pitch if sin_pitch < 1.0 else 1.0
+    sin_pitch = sin_pitch if sin_pitch > -1.0 else -1.0
+    # AttitudeSetpoint(...) without the frozen dataclass's __init__ (its per-field object.__setattr__ is a
+    # tenth of the conversion): the same object, field for field.
+    sp = _new(AttitudeSetpoint)
+    s0, s1, s2, s3, s4, s5 = _SET
+    s0(sp, (qw, qx, qy, qz))
+    s1(sp, _degrees(_atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))))
+    s2(sp, _degrees(_asin(sin_pitch)))
+    s3(sp, _degrees(_atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))))
+    s4(sp, mag * hover_thrust / g)
+    s5(sp, saturated)
+    return sp
 
 
+_isfinite, _hypot, _sqrt, _sin, _cos = math.isfinite, math.hypot, math.sqrt, math.sin, math.cos
+_atan2, _asin, _degrees, _radians = math.atan2, math.asin, math.degrees, math.radians
 _new = object.__new__
 _SET = tuple(AttitudeSetpoint.__dict__[f].__set__
              for f in ("q_wxyz", "roll_deg", "pitch_deg", "yaw_deg", "thrust", "saturated"))
 
 
-def _setpoint(q: tuple[float, float, float, float], roll_deg: float, pitch_deg: float, yaw_deg: float,
-              thrust: float, saturated: bool) -> AttitudeSetpoint:
-    """AttitudeSetpoint(...) without the frozen dataclass's __init__ (its per-field object.__setattr__ is a
-    tenth of the conversion): the same object, field for field."""
-    sp = _new(AttitudeSetpoint)
-    s0, s1, s2, s3, s4, s5 = _SET
-    s0(sp, q)
-    s1(sp, roll_deg)
-    s2(sp, pitch_deg)
-    s3(sp, yaw_deg)
-    s4(sp, thrust)
-    s5(sp, saturated)
-    return sp
-
-
 _last_yaw: tuple[float, float, float, float] = (math.nan, math.nan, math.nan, math.nan)
 
 
-_last_constants: tuple[ThrustLimits | None, tuple[float, float, float, float, float]] = (None, (0.0,) * 5)
+_last_constants: tuple[ThrustLimits | None, tuple[float, float, float, float, float, float]] = (None, (0.0,) * 6)
 
 
-def _constants(limits: ThrustLimits) -> tuple[float, float, float, float, float]:
-    """(g, f_min, f_max, f_max², tan(max tilt)) of a ThrustLimits, as specific_force computes them; kept for
-    the last limits object (a pipeline passes the same one every tick)."""
+def _constants(limits: ThrustLimits) -> tuple[float, float, float, float, float, float]:
+    """(g, f_min, f_max, f_max², tan(max tilt), hover_thrust) of a ThrustLimits, as specific_force computes
+    them; kept for the last limits object (a pipeline passes the same one every tick)."""
     global _last_constants
-    last, k = _last_constants
-    if last is limits:
-        return k
     g = limits.gravity_m_s2
     f_per_thrust = g / limits.hover_thrust
     f_min, f_max = limits.min_thrust * f_per_thrust, limits.max_thrust * f_per_thrust
-    k = (g, f_min, f_max, f_max**2, math.tan(math.radians(limits.max_tilt_deg)))
+    k = (g, f_min, f_max, f_max**2, math.tan(math.radians(limits.max_tilt_deg)), limits.hover_thrust)
     _last_constants = (limits, k)
     return k
 

@@ -48,6 +48,10 @@ class GaussOnly(random.Random):
             self._ahead.append(super().gauss())
         return self._ahead[:k]
 
+    def ahead(self, k: int):
+        block = self.peek(k)
+        return (np.array(block) if ideal.TARGET_AND_FLOW_COMPILED else block), 0
+
     def skip(self, k: int) -> None:
         del self._ahead[:k]
 
@@ -138,17 +142,21 @@ def test_that_the_vehicle_kernel_is_step_bit_for_bit(kernel: str):
         wind = Wind((rng.uniform(-3, 3), rng.uniform(-3, 3), 0.0), rng.choice([0.0, 0.0, 1.5]), rng.uniform(1, 5))
         dt = rng.choice([0.004, 0.02])
         n = rng.randint(1, 12)
-        kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
         compiled = kernel == "compiled"
-        out = fn(n, dt, kst, (vk.thrust_setpoint_n(params, cmd.thrust), *cmd.attitude_q),
+        work = vk.work_array(compiled)
+        vk.load_state(work, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s,
+                      st.thrust_n)
+        out = fn(n, work, vk.thrust_setpoint_n(params, cmd.thrust), cmd.attitude_q,
                  vk.flight_constants(params, dt, wind, (0.0, 0.0, 0.0), 1e6, compiled), vk.obstacle_rows((), compiled))
         status, taken = out[0], out[1]
         ref = st
         for _ in range(taken):
             ref, event = step(params, ref, cmd, dt, wind.at(ref.time_s))
             assert event is None and not ref.on_ground
-        assert out[3] == (ref.time_s, ref.position_ned_m, ref.velocity_ned_m_s, ref.attitude_q,
+        fields = vk.state_fields(work)
+        assert fields == (ref.time_s, ref.position_ned_m, ref.velocity_ned_m_s, ref.attitude_q,
                           ref.rate_body_rad_s, ref.thrust_n)
+        assert all(type(x) is float for x in (fields[0], *fields[1], *fields[2], *fields[3], *fields[4], fields[5]))
         if status == vk.NEEDS_STEP:
             nxt, _ = step(params, ref, cmd, dt, wind.at(ref.time_s))
             assert nxt.on_ground  # it stops exactly before the ground
@@ -165,18 +173,24 @@ def test_that_the_compiled_kernel_is_the_python_one_with_obstacles():
                     for _ in range(4))
     for _ in range(300):
         st, cmd = _random_airborne(rng, p)
-        kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
         wind = Wind((1.0, 0.5, 0.0), 0.7, 3.0)
         check_m = rng.uniform(1, 15)
-        args = (8, 0.004, kst, (vk.thrust_setpoint_n(p, cmd.thrust), *cmd.attitude_q))
-        a = vk.advance_py(*args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, False),
+        works = []
+        for compiled in (False, True):
+            work = vk.work_array(compiled)
+            vk.load_state(work, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q,
+                          st.rate_body_rad_s, st.thrust_n)
+            works.append(work)
+        args = (vk.thrust_setpoint_n(p, cmd.thrust), cmd.attitude_q)
+        a = vk.advance_py(8, works[0], *args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, False),
                           vk.obstacle_rows(spheres, False))
-        b = vk.advance(*args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, True),
+        b = vk.advance(8, works[1], *args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, True),
                        vk.obstacle_rows(spheres, True))
         assert a == b
+        assert vk.state_fields(works[0]) == vk.state_fields(works[1])
         # The clearance is the monitor's, of the states taken.
         if a[1] and a[2] != math.inf:
-            assert a[2] <= clearance_m(a[3][1], spheres, p.radius_m)
+            assert a[2] <= clearance_m(vk.state_fields(works[0])[1], spheres, p.radius_m)
 
 
 def test_that_take_gives_gauss_s_normals():
@@ -210,11 +224,14 @@ def test_that_the_compiled_ideal_measurement_is_the_python_one():
     rng = random.Random(4)
     for _ in range(3000):
         q = quat_from_euler(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3))
-        args = ((rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(-20, -0.1)),
-                tuple(rng.uniform(-3, 3) for _ in range(3)), q, (rng.uniform(-1, 1), 0.0, 0.0),
-                rng.choice([-2.0, 0.5, 0.9]), rng.choice([0.0, 0.02]), 0.05, 0.01,
-                tuple(rng.gauss(0.0, 1.0) for _ in range(9)))
-        assert ideal.target_and_flow(*args) == ideal.target_and_flow_py(*args)
+        state = (rng.uniform(0, 30), rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(-20, -0.1),
+                 *(rng.uniform(-3, 3) for _ in range(3)), *q, *(rng.uniform(-3, 3) for _ in range(3)), 12.0)
+        c = (rng.uniform(-1, 1), 0.0, 0.0, rng.choice([-2.0, 0.5, 0.9]), rng.choice([0.0, 0.02]), 0.05, 0.01)
+        z = [rng.gauss(0.0, 1.0) for _ in range(12)]
+        zi = rng.randint(0, 3)
+        compiled = ideal.target_and_flow(np.array(state), np.array(c), np.array(z), zi)
+        assert compiled == ideal.target_and_flow_py(state, c, z, zi)
+        assert type(compiled[2]) is float and type(compiled[5]) is float
     box = [rng.random() for _ in range(64)]
     a, b = [0.0] * 64, np.zeros(64)
     ideal.box_muller_py(box, a)
@@ -242,3 +259,36 @@ def test_that_a_kernel_numba_cannot_compile_stays_python():
 
     fn, compiled = jit.jit(needs_objects, 1.0)
     assert fn is needs_objects and not compiled
+
+
+def test_that_the_ideal_source_measures_the_work_array_as_it_measures_a_state():
+    """The lockstep's ideal measurements from the vehicle kernel's work array are ``measure``'s, draw for draw
+    (with obstacles in view, out of view, and a narrow field of view)."""
+    for path in SCENARIOS:
+        scenario = load_scenario(REPO / path)
+        for noise in (scenario.noise, replace(scenario.noise, field_of_view_deg=40.0)):
+            by_state, by_work = ideal.IdealSource(scenario, noise), ideal.IdealSource(scenario, noise)
+            measure_work = by_work.kernel_measure()
+            rng = random.Random(6)
+            work = vk.work_array()
+            for _ in range(400):  # past a block of normals
+                st, _ = _random_airborne(rng, load_vehicle_params())
+                vk.load_state(work, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q,
+                              st.rate_body_rad_s, st.thrust_n)
+                a, b = by_state.measure(st, st.rate_body_rad_s), measure_work(work)
+                assert a == b and repr(a) == repr(b)
+
+
+def test_that_the_control_tick_is_the_dataclass_s_own():
+    """Pipeline.control builds its Tick without the dataclass's __init__: the same object, every field set."""
+    from dataclasses import fields
+
+    from offboard.measurements import Measurements
+    from offboard.pipeline import Pipeline, PipelineConfig, Tick
+
+    pipe = Pipeline(PipelineConfig(load_law("product"), 0.5, 30.0))
+    for k in range(20):
+        m = Measurements(0.02 * k, (0.1, 0.0, 0.99), (0.05, 0.0, -0.1 + 0.01 * k))
+        tick = pipe.control(m)
+        ref = Tick(*(getattr(tick, f.name) for f in fields(Tick)))
+        assert tick == ref and repr(tick) == repr(ref)
