@@ -17,7 +17,9 @@ Any non-finite input raises SetpointError; a finite input always yields a finite
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from offboard.vec import Vec3, cross, finite, unit
 
@@ -132,10 +134,12 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     ``accel_ned_m_s2`` excludes gravity (the law's a); ``yaw_deg`` is the heading to hold.
 
     This runs every control tick of every flight, so it is ``acceleration_to_setpoint_reference`` (the
-    helpers: specific_force, attitude_from_body_z, euler_deg) with the helpers written out, the limits'
-    constants computed once per ``ThrustLimits``, the math functions bound as globals and builtin min/max
-    spelled as comparisons that pick the same operand: the same floating-point operations in the same order
-    (tests/unit/test_setpoint.py and tests/scale/test_speed.py check the two bit for bit).
+    helpers: specific_force, attitude_from_body_z, euler_deg) written out: the limits' constants computed
+    once per ``ThrustLimits``, the heading's trigonometry once per heading, builtin min/max spelled as
+    comparisons that pick the same operand, and the arithmetic after the vertical clamp in
+    ``attitude_kernel`` (which a simulator may compile: ``compile_kernel``) — the same floating-point
+    operations in the same order (tests/unit/test_setpoint.py and tests/scale/test_speed.py check the two
+    bit for bit).
     """
     a0, a1, a2 = accel_ned_m_s2
     if not _isfinite(a0 + a1 + a2 + yaw_deg):
@@ -145,29 +149,16 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
     if last_limits is not limits:
         k = _constants(limits)
     g, f_min, f_max, f_max2, tan_tilt, hover_thrust = k
-    # specific_force; min(b, max(a, x)) written out: max(a, x) is x if x > a else a, min(b, y) is y if y < b
-    # else b (the operand builtin min/max return, ties included).
-    fx, fy, fz = a0, a1, a2 - g
-    saturated = False
-    up = -fz
+    # specific_force, 1.: min(b, max(a, x)) written out: max(a, x) is x if x > a else a, min(b, y) is y if
+    # y < b else b (the operand builtin min/max return, ties included).
+    up = -(a2 - g)
+    clamped = False
     if up < f_min or up > f_max:
         up = up if up > f_min else f_min
         up = up if up < f_max else f_max
-        saturated = True
-    horiz = _hypot(fx, fy)
-    room = f_max2 - up**2
-    room = _sqrt(room if room > 0.0 else 0.0)
-    horiz_max = up * tan_tilt
-    horiz_max = room if room < horiz_max else horiz_max
-    if horiz > horiz_max:
-        sc = horiz_max / horiz
-        fx, fy = fx * sc, fy * sc
-        saturated = True
-    fz = -up
-    mag = _sqrt(fx * fx + fy * fy + fz * fz)
-    z0, z1, z2 = -fx / mag, -fy / mag, -fz / mag
-    # attitude_from_body_z (the yaw's trigonometry kept for the same float object — exactly the same value,
-    # signed zero included — since a pipeline passes its one heading every tick)
+        clamped = True
+    # The heading's y axis, kept for the same float object (exactly the same value, signed zero included):
+    # a pipeline passes its one heading every tick.
     global _last_yaw
     last = _last_yaw
     if last[0] is yaw_deg:
@@ -176,50 +167,107 @@ def acceleration_to_setpoint(accel_ned_m_s2: Vec3, yaw_deg: float, limits: Thrus
         yaw_rad = _radians(yaw_deg)
         c0, c1 = -_sin(yaw_rad), _cos(yaw_rad)  # y_c = (c0, c1, 0)
         _last_yaw = (yaw_deg, yaw_rad, c0, c1)
-    x0, x1, x2 = c1 * z2 - 0.0 * z1, 0.0 * z0 - c0 * z2, c0 * z1 - c1 * z0
-    if _hypot(x0, x1, x2) < 1e-9:
-        qw, qx, qy, qz = attitude_from_body_z((z0, z1, z2), yaw_rad)
-    else:
-        xn = _sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-        if not xn > 0.0:
-            raise ValueError("cannot normalize a zero or non-finite vector")
-        m00, m10, m20 = x0 / xn, x1 / xn, x2 / xn
-        m01, m11, m21 = z1 * m20 - z2 * m10, z2 * m00 - z0 * m20, z0 * m10 - z1 * m00
-        m02, m12, m22 = z0, z1, z2
-        tr = m00 + m11 + m22
-        if tr > 0.0:
-            s = 2.0 * _sqrt(tr + 1.0)
-            qw, qx, qy, qz = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-        elif m00 > m11 and m00 > m22:
-            s = 2.0 * _sqrt(1.0 + m00 - m11 - m22)
-            qw, qx, qy, qz = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-        elif m11 > m22:
-            s = 2.0 * _sqrt(1.0 + m11 - m00 - m22)
-            qw, qx, qy, qz = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-        else:
-            s = 2.0 * _sqrt(1.0 + m22 - m00 - m11)
-            qw, qx, qy, qz = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
-        if qw < 0.0:
-            qw, qx, qy, qz = -qw, -qx, -qy, -qz
-    # euler_deg; max(-1, min(1, x)) written out as above
-    sin_pitch = 2.0 * (qw * qy - qz * qx)
-    sin_pitch = sin_pitch if sin_pitch < 1.0 else 1.0
-    sin_pitch = sin_pitch if sin_pitch > -1.0 else -1.0
+    # up**2 (pow) and hypot here, in CPython's own functions: numba's x**2 is x*x and its hypot is the C
+    # library's, either of which could round otherwise.
+    ok, qw, qx, qy, qz, roll, pitch, yaw, thrust, scaled = _attitude(
+        a0, a1, up, _hypot(a0, a1), f_max2 - up**2, c0, c1, tan_tilt, hover_thrust, g)
+    if not ok:
+        # Body z (nearly) along the heading's y axis: the reference's fallback x axis decides.
+        return acceleration_to_setpoint_reference(accel_ned_m_s2, yaw_deg, limits)
     # AttitudeSetpoint(...) without the frozen dataclass's __init__ (its per-field object.__setattr__ is a
     # tenth of the conversion): the same object, field for field.
     sp = _new(AttitudeSetpoint)
     s0, s1, s2, s3, s4, s5 = _SET
     s0(sp, (qw, qx, qy, qz))
-    s1(sp, _degrees(_atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))))
-    s2(sp, _degrees(_asin(sin_pitch)))
-    s3(sp, _degrees(_atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))))
-    s4(sp, mag * hover_thrust / g)
-    s5(sp, saturated)
+    s1(sp, roll)
+    s2(sp, pitch)
+    s3(sp, yaw)
+    s4(sp, thrust)
+    s5(sp, clamped or scaled)
     return sp
 
 
-_isfinite, _hypot, _sqrt, _sin, _cos = math.isfinite, math.hypot, math.sqrt, math.sin, math.cos
-_atan2, _asin, _degrees, _radians = math.atan2, math.asin, math.degrees, math.radians
+def attitude_kernel(fx: float, fy: float, up: float, horiz: float, room2: float, c0: float, c1: float,
+                    tan_tilt: float, hover_thrust: float, g: float
+                    ) -> tuple[bool, float, float, float, float, float, float, float, float, bool]:
+    """``acceleration_to_setpoint``'s arithmetic after the vertical clamp, on floats only (in the subset of
+    Python numba compiles; ``compile_kernel``).
+
+    In: the horizontal specific force (fx, fy, m/s²), the clamped upward one ``up``, |(fx, fy)| as
+    ``math.hypot`` gives it, f_max² − up² (``room2``), the heading's y axis (c0, c1, 0), tan(max tilt), the hover
+    thrust and g. Out: (ok, q w, x, y, z, roll, pitch, yaw in degrees, normalized thrust, whether the tilt or
+    total-thrust limit scaled the horizontal part); ok False when the body z axis is within 2e-9 (sine) of the
+    heading's y axis, where the reference's hypot test (1e-9) decides the axis: the caller then asks it.
+    """
+    # specific_force, 2. and 3.
+    room = math.sqrt(room2 if room2 > 0.0 else 0.0)
+    horiz_max = up * tan_tilt
+    horiz_max = room if room < horiz_max else horiz_max
+    scaled = False
+    if horiz > horiz_max:
+        sc = horiz_max / horiz
+        fx, fy = fx * sc, fy * sc
+        scaled = True
+    fz = -up
+    mag = math.sqrt(fx * fx + fy * fy + fz * fz)
+    z0, z1, z2 = -fx / mag, -fy / mag, -fz / mag
+    # attitude_from_body_z: x = y_c × z, unit; y = z × x; the rotation matrix's columns → quaternion
+    # (Shepperd's method), w ≥ 0.
+    x0, x1, x2 = c1 * z2 - 0.0 * z1, 0.0 * z0 - c0 * z2, c0 * z1 - c1 * z0
+    xn = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if xn < 2e-9:  # hypot(x) < 1e-9 implies this: the reference decides near the threshold
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, scaled
+    m00, m10, m20 = x0 / xn, x1 / xn, x2 / xn
+    m01, m11, m21 = z1 * m20 - z2 * m10, z2 * m00 - z0 * m20, z0 * m10 - z1 * m00
+    m02, m12, m22 = z0, z1, z2
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        qw, qx, qy, qz = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        qw, qx, qy, qz = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        qw, qx, qy, qz = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        qw, qx, qy, qz = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    if qw < 0.0:
+        qw, qx, qy, qz = -qw, -qx, -qy, -qz
+    # euler_deg; max(-1, min(1, x)) written out as in acceleration_to_setpoint
+    sin_pitch = 2.0 * (qw * qy - qz * qx)
+    sin_pitch = sin_pitch if sin_pitch < 1.0 else 1.0
+    sin_pitch = sin_pitch if sin_pitch > -1.0 else -1.0
+    roll = math.degrees(math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy)))
+    pitch = math.degrees(math.asin(sin_pitch))
+    yaw = math.degrees(math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+    return True, qw, qx, qy, qz, roll, pitch, yaw, mag * hover_thrust / g, scaled
+
+
+# The kernel ``acceleration_to_setpoint`` calls: the Python function, or what ``compile_kernel`` made of it.
+_attitude: Callable[..., tuple[bool, float, float, float, float, float, float, float, float, bool]] = \
+    attitude_kernel
+# A tilted, saturating example (the import-time check of a compiled kernel against this function).
+_KERNEL_EXAMPLE = (3.0, -14.0, 15.0, 14.317821063276353, 100.0, -0.5, 0.8660254037844386, 0.7, 0.5, 9.80665)
+
+
+def compile_kernel(compiler: Callable[..., tuple[Callable[..., Any], bool]]) -> bool:
+    """Use ``compiler(attitude_kernel, *example, direct=True)``'s function as the kernel; True if compiled.
+
+    A simulator's composition root passes sitl_mock.jit.jit (offboard does not import sitl_mock; the live
+    client never compiles it): numba's sqrt, sin, atan2, asin and multiplications are the C library's and
+    IEEE's, as CPython's math module's are, so the setpoints are the same (checked on an example by the
+    compiler, and against the reference by tests/scale/test_speed.py); hypot and x**2, whose numba versions
+    could round differently, stay in ``acceleration_to_setpoint``.
+    """
+    global _attitude
+    fn, compiled = compiler(attitude_kernel, *_KERNEL_EXAMPLE, direct=True)
+    _attitude = fn
+    return compiled
+
+
+_isfinite, _hypot, _sin, _cos, _radians = math.isfinite, math.hypot, math.sin, math.cos, math.radians
 _new = object.__new__
 _SET = tuple(AttitudeSetpoint.__dict__[f].__set__
              for f in ("q_wxyz", "roll_deg", "pitch_deg", "yaw_deg", "thrust", "saturated"))

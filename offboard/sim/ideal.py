@@ -62,27 +62,33 @@ class NormalStream(random.Random):
     branch for the next call; ``_refill`` is that arithmetic, a block at a time (the ideal source draws a
     dozen normals per measurement, the gyro three). With numba (sitl_mock/jit.py) the uniforms come from
     numpy's Mersenne Twister started in this generator's state (the same 53-bit doubles as ``random()``)
-    and the arithmetic is compiled. Only ``gauss``, ``take``, ``peek`` and ``skip`` may be used on it: the
-    other methods would consume the underlying stream out of order. tests/scale/test_speed.py checks it against gauss.
+    and the arithmetic is compiled. Only ``gauss``, ``take``, ``peek``, ``ahead`` and ``skip`` may be used on
+    it: the other methods would consume the underlying stream out of order. tests/scale/test_speed.py checks it
+    against gauss.
+
+    The block is a float64 numpy array where ``target_and_flow`` is compiled (the ideal source's kernel reads
+    its normals there, ``ahead``), else a list; ``take``, ``peek`` and ``gauss`` read a list copy of it, made
+    when first needed (a flight of the ideal source never needs one).
     """
 
     def __init__(self, seed: int) -> None:
         super().__init__(seed)
-        self._block: list[float] = []
-        self._arr: Any = self._block  # the block as a compiled kernel reads it: a numpy copy, or the list itself
-        self._i = 0
+        self._arrays = TARGET_AND_FLOW_COMPILED
+        self._arr: Any = np.empty(0) if self._arrays else []  # the block
+        self._list: list[float] | None = None if self._arrays else self._arr  # ... as a list, once needed
+        self._n = 0  # its length
+        self._i = 0  # the next normal's index in it
         self._np: Any = None  # numpy's generator, started at the first refill (a stream may never be drawn)
 
-    def _refill(self) -> None:
+    def _new_block(self) -> Any:
         if BOX_MULLER_COMPILED:
             if self._np is None:
-                keys = self.getstate()[1]  # untouched so far: only gauss and take draw, from the blocks
+                keys = self.getstate()[1]  # untouched so far: only the blocks draw
                 self._np = _SPARE_GENERATORS.pop() if _SPARE_GENERATORS else np.random.RandomState(0)
                 self._np.set_state(("MT19937", np.array(keys[:624], dtype=np.uint32), keys[624]))
-                self._out = np.empty(COMPILED_BLOCK)
-            box_muller(self._np.random_sample(COMPILED_BLOCK), self._out)
-            self._block, self._arr, self._i = self._out.tolist(), self._out, 0
-            return
+            out = np.empty(COMPILED_BLOCK)
+            box_muller(self._np.random_sample(COMPILED_BLOCK), out)
+            return out if self._arrays else out.tolist()
         r, cos, sin, sqrt, log = self.random, math.cos, math.sin, math.sqrt, math.log
         block: list[float] = []
         for _ in range(NORMAL_BLOCK // 2):
@@ -90,7 +96,18 @@ class NormalStream(random.Random):
             g2rad = sqrt(-2.0 * log(1.0 - r()))
             block.append(cos(x2pi) * g2rad)
             block.append(sin(x2pi) * g2rad)
-        self._block, self._arr, self._i = block, np.array(block) if TARGET_AND_FLOW_COMPILED else block, 0
+        return np.array(block) if self._arrays else block
+
+    def _refill(self) -> None:
+        """The next block, from its start."""
+        self._arr = self._new_block()
+        self._list = None if self._arrays else self._arr
+        self._n, self._i = len(self._arr), 0
+
+    def _as_list(self) -> list[float]:
+        if self._list is None:
+            self._list = self._arr.tolist()
+        return self._list
 
     def __del__(self) -> None:
         # A numpy generator costs ~0.2 ms to make (its seeding), a flight's worth of arithmetic: the next
@@ -100,51 +117,56 @@ class NormalStream(random.Random):
 
     def take(self, k: int) -> list[float]:
         """The next k standard normals (what k calls of ``gauss()`` return), as a list."""
-        i, block = self._i, self._block
+        i = self._i
         j = i + k
-        if j <= len(block):
+        if j <= self._n:
             self._i = j
-            return block[i:j]
-        out = block[i:]
+            return self._as_list()[i:j]
+        out = self._as_list()[i:]
         while len(out) < k:
             self._refill()
-            need = min(k - len(out), len(self._block))
-            out += self._block[:need]
+            need = min(k - len(out), self._n)
+            out += self._as_list()[:need]
             self._i = need
         return out
 
     def peek(self, k: int) -> list[float]:
         """The next k standard normals without consuming them (``skip`` consumes)."""
-        if self._i + k > len(self._block):
+        if self._i + k > self._n:
             self._gather(k)
-        return self._block[self._i:self._i + k]
+        return self._as_list()[self._i:self._i + k]
 
     def ahead(self, k: int) -> tuple[Any, int]:
         """(block, i): the next k standard normals are block[i], …, block[i + k − 1], not consumed (``skip``
-        consumes). The block is a float64 numpy array where ``target_and_flow`` is compiled (for it to read),
-        else a list; it is valid until the next draw."""
-        if self._i + k > len(self._block):
+        consumes); the block as the class's docstring says, valid until the next draw."""
+        if self._i + k > self._n:
             self._gather(k)
         return self._arr, self._i
 
     def _gather(self, k: int) -> None:
-        """Make the next k normals one block from the current index (the rest of this one, then new ones)."""
-        rest = self._block[self._i:]
-        while len(rest) < k:
+        """Make the next k normals one block from index 0 (the rest of this one, then new ones)."""
+        parts = [self._arr[self._i:]]  # a view of the old block where it is an array: a refill makes a new one
+        have = len(parts[0])
+        while have < k:
             self._refill()
-            rest += self._block
-        self._block, self._i = rest, 0
-        self._arr = np.array(rest) if TARGET_AND_FLOW_COMPILED else rest
+            parts.append(self._arr)
+            have += self._n
+        if self._arrays:
+            self._arr, self._list = np.concatenate(parts), None
+        else:
+            self._arr = self._list = [z for part in parts for z in part]
+        self._n, self._i = len(self._arr), 0
 
     def skip(self, k: int) -> None:
-        """Consume k normals (at most as many as the last ``peek`` showed)."""
+        """Consume k normals (at most as many as the last ``peek`` or ``ahead`` showed)."""
         self._i += k
 
     def gauss(self, mu: float = 0.0, sigma: float = 1.0) -> float:
         """One sample of N(mu, sigma²), as ``random.Random.gauss(mu, sigma)`` computes it."""
-        if self._i >= len(self._block):
+        if self._i >= self._n:
             self._refill()
-        z = self._block[self._i]
+        block = self._list if self._list is not None else self._as_list()
+        z = block[self._i]
         self._i += 1
         return mu + z * sigma
 
@@ -255,8 +277,34 @@ class IdealSource:
 
     def kernel_measure(self) -> Callable[[Any], Measurements]:
         """``measure`` on the lockstep's vehicle-kernel work array instead of a VehicleState (the same
-        measurements: the same arithmetic on the same floats; sitl_mock/vehicle_kernel.py's layout)."""
-        return self._measure
+        measurements: the same arithmetic on the same floats; sitl_mock/vehicle_kernel.py's layout).
+
+        Without obstacles (a campaign's usual flight) it is ``_measure`` with every name bound once and the
+        normal stream's ``ahead`` and ``skip`` written out: this runs every tick of every flight.
+        tests/scale/test_speed.py checks it against ``measure``.
+        """
+        if self.scenario.obstacles:
+            return self._measure
+        rng, c, kernel, new, measurements = self._rng, self._c, target_and_flow, _new, Measurements
+        set_time, set_bearing, set_w, set_obstacles = _SET_M
+
+        def measure_work(s: Any) -> Measurements:
+            zi = rng._i
+            if zi + 9 > rng._n:
+                rng._gather(9)
+                zi = 0
+            status, used, time_s, b0, b1, b2, w0, w1, w2 = kernel(s, c, rng._arr, zi)
+            rng._i = zi + used
+            if status < 0:
+                raise ValueError("cannot normalize a zero or non-finite vector")
+            m = new(measurements)
+            set_time(m, time_s)
+            set_bearing(m, (b0, b1, b2) if status == 1 else None)
+            set_w(m, (w0, w1, w2))
+            set_obstacles(m, ())
+            return m
+
+        return measure_work
 
     def _measure(self, s: Any) -> Measurements:
         """Runs every measurement instant of every flight of a sweep: the bearing and flow in one kernel, the

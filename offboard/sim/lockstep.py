@@ -28,10 +28,11 @@ from offboard.hover import HoverConfig, HoverThrustEstimator
 from offboard.law import LawMode
 from offboard.measurements import Measurements
 from offboard.pipeline import Phase, Pipeline, PipelineConfig, Tick
-from offboard.setpoint import AttitudeSetpoint, SetpointError
+from offboard.setpoint import AttitudeSetpoint, SetpointError, compile_kernel
 from offboard.sim.ideal import NormalStream
 from offboard.vec import Vec3
 from sitl_mock.config import ConfigError
+from sitl_mock.jit import jit
 from sitl_mock.result import EndReason, LandingMonitor, LandingResult
 from sitl_mock.scenario import Scenario
 from sitl_mock.sensors import accel_body_frd_m_s2, gyro_from_normals
@@ -113,6 +114,9 @@ INF = math.inf
 
 # False: every physics step through ``step`` and ``observe`` (the reference the tests compare the kernel with).
 FAST_PHYSICS = True
+# The setpoint conversion's arithmetic compiled like the vehicle kernel, for every pipeline in this process
+# (offboard/setpoint.py: compile_kernel; the same setpoints, in a fraction of the time).
+SETPOINT_COMPILED = compile_kernel(jit)
 
 
 def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: SimConfig | None = None) -> Flight:
@@ -175,7 +179,9 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     thrust_sp_n, q_sp = thrust_setpoint_n(params, first_command.thrust), state.attitude_q
     max_thrust_n = params.max_thrust_n
     work = work_array()
-    fresh, synced, on_ground = True, False, state.on_ground
+    # kernel: the next steps go to the vehicle kernel (in the air); fresh: ``state`` is the current state
+    # (else the work array holds a newer one); synced: the work array holds the current state.
+    fresh, synced, kernel = True, False, fast and not state.on_ground
     measure_work = source.kernel_measure() if fast and hasattr(source, "kernel_measure") else None
     tick: Tick | None = None
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
@@ -228,10 +234,13 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                 state, fresh = airborne_state(*state_fields(work)), True
             trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
                                                command.thrust, _mode(tick).value))
-        next_event = (min(n_steps, i + chunk) if chunk is not None
-                      else min(n_steps, min((i // e + 1) * e for e in everies)))
+        if chunk is not None:
+            next_event = i + chunk
+            next_event = next_event if next_event < n_steps else n_steps
+        else:
+            next_event = min(n_steps, min((i // e + 1) * e for e in everies))
         while i < next_event:
-            if fast and not on_ground:
+            if kernel:
                 if not synced:
                     load_state(work, state.time_s, state.position_ned_m, state.velocity_ned_m_s, state.attitude_q,
                                state.rate_body_rad_s, state.thrust_n)
@@ -259,7 +268,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                 command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
             assert command is not None
             state, event = step_fn(params, state, command, dt, wind)
-            synced, on_ground = False, state.on_ground
+            synced, kernel = False, fast and not state.on_ground
             i += 1
             result = observe(state, event)
             if result is not None:

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 import offboard.pipeline as pipeline
+import offboard.setpoint as setpoint
+import offboard.vec as vec
 import offboard.sim.ideal as ideal
 import offboard.sim.lockstep as lockstep
 from offboard.config import load_law
@@ -201,13 +203,37 @@ def test_that_take_gives_gauss_s_normals():
         assert fast.gauss(0.0, 0.3) == ref.gauss(0.0, 0.3)
 
 
-def test_that_the_written_out_setpoint_is_the_helper_one_bit_for_bit():
+@pytest.mark.parametrize("kernel", ["python", "compiled"])
+def test_that_the_written_out_setpoint_is_the_helper_one_bit_for_bit(kernel: str, monkeypatch):
+    if kernel == "compiled" and not lockstep.SETPOINT_COMPILED:
+        pytest.skip("numba not installed (the fast extra)")
+    if kernel == "python":
+        monkeypatch.setattr(setpoint, "_attitude", setpoint.attitude_kernel)
     rng = random.Random(2)
     for _ in range(20000):
         lim = ThrustLimits(rng.uniform(0.2, 0.8), 0.08, 0.95, rng.choice([20.0, 35.0, 60.0]))
         accel = tuple(rng.uniform(-30, 30) if rng.random() < 0.5 else rng.uniform(-2, 2) for _ in range(3))
         yaw = rng.uniform(-360, 360)
-        assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
+        sp = acceleration_to_setpoint(accel, yaw, lim)
+        assert sp == acceleration_to_setpoint_reference(accel, yaw, lim)
+        assert type(sp.saturated) is bool and all(type(x) is float for x in (*sp.q_wxyz, sp.roll_deg, sp.thrust))
+    # Body z within ~1e-9 of the heading's y axis, where the reference's hypot test picks the fallback x axis
+    # (limits that validate but tilt to nearly 90° with almost no vertical thrust), and tiny and huge commands.
+    fallback = 0
+    for yaw in (0.0, 90.0, -37.0):
+        r = math.radians(yaw)
+        for k in range(60):  # |x| = |y_c × z| from ~5e-11 to ~5e-8
+            lim = ThrustLimits(min_thrust=10.0 ** (-11.0 + k / 20.0), max_tilt_deg=90.0 - 1e-9)
+            lim.validate()
+            accel = (-math.sin(r) * 2.0, math.cos(r) * 2.0, lim.gravity_m_s2 + 5.0)  # along y_c, no up force
+            assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
+            f, _ = setpoint.specific_force(accel, lim)
+            x = vec.cross((-math.sin(r), math.cos(r), 0.0), vec.unit((-f[0], -f[1], -f[2])))
+            fallback += math.hypot(*x) < 1e-9
+        assert 0 < fallback < 180  # both sides of the reference's threshold
+        for accel in [(1e-300, -1e-300, 0.0), (1e300, 1e300, -1e300), (5e-324, 0.0, 3.0)]:
+            lim = ThrustLimits()
+            assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
     # Body z along the yaw's y axis (the fallback x axis), and inputs that are not finite.
     lim = ThrustLimits()
     with pytest.raises(SetpointError):
