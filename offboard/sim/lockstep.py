@@ -187,58 +187,78 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     chunk = everies[0] if len(set(everies)) == 1 else None  # the usual case: every event at one rate
     take3 = rng.take
     uses_gyro = getattr(source, "uses_gyro", True)
+    # The usual flight takes a short way through each tick: every event at one rate, the source measuring from
+    # the work array, no IMU, log or trajectory (the general way's calls for that case, in the same order).
+    lane = chunk is not None and measure_work is not None and imu_every is None and writer is None \
+        and rec_every is None
     i = 0
     while i < n_steps:
-        if imu_every is not None and i % imu_every == 0:
-            # The accelerometer at this instant (the thrust and drag of the step that led here), before the
-            # control tick: the estimator pairs it with the setpoint that was acting.
-            if not fresh:
-                state, fresh = airborne_state(*state_fields(work)), True
-            wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
-            pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
-        if i % meas_every == 0:
-            if synced and measure_work is not None:
-                latest = measure_work(work)
-            else:
-                if not fresh:
-                    state, fresh = airborne_state(*state_fields(work)), True
-                if uses_gyro:
-                    z0, z1, z2 = take3(3)
-                    latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
-                else:
-                    latest = measure(state, state.rate_body_rad_s)
-        if i % ctrl_every == 0 and latest is not None:
+        if lane and synced:
+            latest = measure_work(work)
             try:
-                tick = control(latest) if diagnostics is None else control(latest, diagnostics())
+                tick = control(latest)
             except SetpointError as exc:
-                if not fresh:
-                    state, fresh = airborne_state(*state_fields(work)), True
+                state, fresh = airborne_state(*state_fields(work)), True
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
-            if writer is not None:
-                if not fresh:
-                    state, fresh = airborne_state(*state_fields(work)), True
-                writer.write(tick_record(tick, math.nan, math.nan, (state.time_s - latest.time_s) * 1e3,
-                                         hover_estimator, pipeline.drag))
             sp = tick.setpoint
-            command = None  # built when needed: ``step`` and the trajectory take it
-            # thrust_setpoint_n, inline (max(0, min(1, thrust)), the same value)
+            command = None
             thrust = sp.thrust
             thrust = thrust if thrust < 1.0 else 1.0
             thrust_sp_n, q_sp = (thrust if thrust > 0.0 else 0.0) * max_thrust_n, sp.q_wxyz
-        if rec_every is not None and i % rec_every == 0:
-            if command is None and sp is not None:
-                command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
-            assert command is not None
-            if not fresh:
-                state, fresh = airborne_state(*state_fields(work)), True
-            trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
-                                               command.thrust, _mode(tick).value))
-        if chunk is not None:
             next_event = i + chunk
             next_event = next_event if next_event < n_steps else n_steps
         else:
-            next_event = min(n_steps, min((i // e + 1) * e for e in everies))
+            if imu_every is not None and i % imu_every == 0:
+                # The accelerometer at this instant (the thrust and drag of the step that led here), before the
+                # control tick: the estimator pairs it with the setpoint that was acting.
+                if not fresh:
+                    state, fresh = airborne_state(*state_fields(work)), True
+                wind = steady_wind if steady_wind is not None else wind_model.at(state.time_s)
+                pipeline.add_imu(state.time_s, accel_body_frd_m_s2(params, state, imu_rng, wind), state.attitude_q)
+            if i % meas_every == 0:
+                if synced and measure_work is not None:
+                    latest = measure_work(work)
+                else:
+                    if not fresh:
+                        state, fresh = airborne_state(*state_fields(work)), True
+                    if uses_gyro:
+                        z0, z1, z2 = take3(3)
+                        latest = measure(state, gyro_from_normals(params, state, z0, z1, z2))
+                    else:
+                        latest = measure(state, state.rate_body_rad_s)
+            if i % ctrl_every == 0 and latest is not None:
+                try:
+                    tick = control(latest) if diagnostics is None else control(latest, diagnostics())
+                except SetpointError as exc:
+                    if not fresh:
+                        state, fresh = airborne_state(*state_fields(work)), True
+                    result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
+                    break
+                if writer is not None:
+                    if not fresh:
+                        state, fresh = airborne_state(*state_fields(work)), True
+                    writer.write(tick_record(tick, math.nan, math.nan, (state.time_s - latest.time_s) * 1e3,
+                                             hover_estimator, pipeline.drag))
+                sp = tick.setpoint
+                command = None  # built when needed: ``step`` and the trajectory take it
+                # thrust_setpoint_n, inline (max(0, min(1, thrust)), the same value)
+                thrust = sp.thrust
+                thrust = thrust if thrust < 1.0 else 1.0
+                thrust_sp_n, q_sp = (thrust if thrust > 0.0 else 0.0) * max_thrust_n, sp.q_wxyz
+            if rec_every is not None and i % rec_every == 0:
+                if command is None and sp is not None:
+                    command = VehicleCommand(thrust=sp.thrust, attitude_q=sp.q_wxyz)
+                assert command is not None
+                if not fresh:
+                    state, fresh = airborne_state(*state_fields(work)), True
+                trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s,
+                                                   command.thrust, _mode(tick).value))
+            if chunk is not None:
+                next_event = i + chunk
+                next_event = next_event if next_event < n_steps else n_steps
+            else:
+                next_event = min(n_steps, min((i // e + 1) * e for e in everies))
         while i < next_event:
             if kernel:
                 if not synced:
