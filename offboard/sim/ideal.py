@@ -75,7 +75,7 @@ class NormalStream(random.Random):
         super().__init__(seed)
         self._arrays = TARGET_AND_FLOW_COMPILED
         self._arr: Any = np.empty(0) if self._arrays else []  # the block
-        self._list: list[float] | None = None if self._arrays else self._arr  # ... as a list, once needed
+        self._list: Any = None if self._arrays else self._arr  # ... as a list (list[float]), once needed
         self._n = 0  # its length
         self._i = 0  # the next normal's index in it
         self._np: Any = None  # numpy's generator, started at the first refill (a stream may never be drawn)
@@ -107,7 +107,8 @@ class NormalStream(random.Random):
     def _as_list(self) -> list[float]:
         if self._list is None:
             self._list = self._arr.tolist()
-        return self._list
+        block: list[float] = self._list
+        return block
 
     def __del__(self) -> None:
         # A numpy generator costs ~0.2 ms to make (its seeding), a flight's worth of arithmetic: the next

@@ -19,7 +19,7 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 from offboard.config import LawConfig, with_gain_overrides
 from offboard.drag import DragConfig
@@ -191,10 +191,11 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     # the work array, no IMU, log or trajectory (the general way's calls for that case, in the same order).
     lane = chunk is not None and measure_work is not None and imu_every is None and writer is None \
         and rec_every is None
+    lane_measure, lane_chunk = cast("Callable[[Any], Measurements]", measure_work), cast(int, chunk)  # where lane
     i = 0
     while i < n_steps:
         if lane and synced:
-            latest = measure_work(work)
+            latest = lane_measure(work)
             try:
                 tick = control(latest)
             except SetpointError as exc:
@@ -206,7 +207,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
             thrust = sp.thrust
             thrust = thrust if thrust < 1.0 else 1.0
             thrust_sp_n, q_sp = (thrust if thrust > 0.0 else 0.0) * max_thrust_n, sp.q_wxyz
-            next_event = i + chunk
+            next_event = i + lane_chunk
             next_event = next_event if next_event < n_steps else n_steps
         else:
             if imu_every is not None and i % imu_every == 0:

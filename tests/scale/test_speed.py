@@ -13,9 +13,9 @@ import pytest
 
 import offboard.pipeline as pipeline
 import offboard.setpoint as setpoint
-import offboard.vec as vec
 import offboard.sim.ideal as ideal
 import offboard.sim.lockstep as lockstep
+import offboard.vec as vec
 from offboard.config import load_law
 from offboard.setpoint import (
     SetpointError,
