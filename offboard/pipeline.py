@@ -52,6 +52,12 @@ class Phase(StrEnum):
     LANDED = "landed"  # thrust at zero, level: waiting for the autopilot to disarm
 
 
+# Enum members read once for the control tick: in CPython 3.11 ``Phase.FLY`` is looked up through EnumType's
+# __getattr__ hook, ~0.17 µs a read (a fiftieth of an ideal lockstep tick), a module global ~0.02 µs.
+_FLY = Phase.FLY
+_TRACK = LawMode.TRACK
+
+
 class HoverEstimator(Protocol):
     """An in-flight estimate of the normalized thrust that holds the vehicle (PX4's MPC_THR_HOVER)."""
 
@@ -130,7 +136,7 @@ class TouchdownDetector:
         c = self.config
         w = m.w_ned_1_s
         cmd_down = out.accel_ned_m_s2[2]
-        still = (c.enabled and out.mode is LawMode.TRACK and w is not None and accel_down_m_s2 is not None
+        still = (c.enabled and out.mode is _TRACK and w is not None and accel_down_m_s2 is not None
                  and w[2] < c.max_w_z_1_s
                  and cmd_down >= c.min_command_down_m_s2
                  # |a| small: neither following the command down nor climbing against it (a vehicle lighter
@@ -288,7 +294,7 @@ class Pipeline:
         hover = self.hover_thrust
         if self.drag is not None:
             self.drag.add_flow(m.time_s, m.w_ned_1_s)
-        if self.phase is not Phase.FLY:
+        if self.phase is not _FLY:
             return self._cutting(m, hover, diagnostics)
         # The law's wind integral holds while the last setpoint was limited (anti-windup: the command it asked
         # for was not flown) and while ground contact is suspected (on the ground the flow says "still" whatever

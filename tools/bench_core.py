@@ -6,17 +6,19 @@ per-frame cost of camera mode split into render and estimate.
 
 Prints the machine, then:
 - the real-time factor (simulated seconds per wall second) of a landing that lasts about 22 s, ideal
-  measurements, the paper's law, in this process: best and median of --repeat runs, and the best per second
-  of this process's CPU time. On a shared machine the best is the figure to compare (other loads only ever
-  slow a run down), and the CPU-time figure the steadier one; pin it to one core with ``taskset -c 1`` and
-  run the other checkout's tools/bench_core.py the same way, alternately, to get a ratio;
+  measurements, the paper's law, in this process: best and median of --repeat runs, and the best and median
+  per second of this process's CPU time. On a shared machine the best is the figure to compare (other loads
+  only ever slow a run down), and the CPU-time figures the steadier ones; pin it to one core with
+  ``taskset -c 1`` and run the other checkout's tools/bench_core.py the same way, alternately, to get a ratio
+  (64530ea's prints the wall-clock median only);
 - the wall time of --sweep-size random landings (starts 1–20 m high, up to 15 m out, speeds up to 2 m/s,
   the product's law) through the campaign machinery (offboard/sim/campaign.py) on the chosen executor —
   every core of this machine by default — and flights per second;
 - with --camera: one camera-mode landing (fig1-v1-x-5-h7), its real-time factor and the median and p90
   milliseconds per frame of the renderer and of the estimator, and the rest of the loop per frame.
 Targets (issue 11): ≥ 1000× for the single landing; 10⁴ landings (``--sweep-size 10000``) < 60 s on 2 cores.
-It says whether the kernels ran compiled (numba, the ``fast`` extra) or as plain Python (``OFLOW_JIT=0``).
+It says whether the kernels (the vehicle's physics, the ideal measurement, the setpoint conversion's
+arithmetic) ran compiled (numba, the ``fast`` extra) or as plain Python (``OFLOW_JIT=0``).
 """
 
 from __future__ import annotations
@@ -59,9 +61,9 @@ def kernels() -> str:
     return f"compiled with numba {numba.__version__} (OFLOW_JIT=0 for plain Python)"
 
 
-def bench_single(repeat: int) -> tuple[float, float, float, float]:
-    """(best and median wall-clock real-time factor, best per CPU second, simulated seconds) of the long
-    landing with the paper's law."""
+def bench_single(repeat: int) -> tuple[float, float, float, float, float]:
+    """(best and median wall-clock real-time factor, best and median per CPU second, simulated seconds) of
+    the long landing with the paper's law."""
     s = parse_scenario(LONG_START, "<bench>")
     law = load_law("paper")
     make, rate = source_factory("ideal")
@@ -72,7 +74,7 @@ def bench_single(repeat: int) -> tuple[float, float, float, float]:
         factors.append(r.time_s / (time.perf_counter() - t0))
         cpu_factors.append(r.time_s / (time.process_time() - c0))
         sim_s = r.time_s
-    return max(factors), statistics.median(factors), max(cpu_factors), sim_s
+    return max(factors), statistics.median(factors), max(cpu_factors), statistics.median(cpu_factors), sim_s
 
 
 def random_flights(n: int) -> list[FlightSpec]:
@@ -175,9 +177,10 @@ def main() -> int:
     args = parser.parse_args()
     print(f"machine: {describe()}")
     print(f"kernels: {kernels()}")
-    best, median, best_cpu, sim_s = bench_single(args.repeat)
+    best, median, best_cpu, median_cpu, sim_s = bench_single(args.repeat)
     print(f"single landing: {sim_s:.1f} s simulated, real-time factor best {best:.0f}x, median {median:.0f}x "
-          f"of {args.repeat}, best per CPU second {best_cpu:.0f}x (one process; target >= 1000x)", flush=True)
+          f"of {args.repeat}, per CPU second best {best_cpu:.0f}x, median {median_cpu:.0f}x (one process; "
+          f"target >= 1000x)", flush=True)
     if args.camera:
         c = bench_camera()
         print(f"camera landing: {c['sim_s']:.1f} s simulated in {c['wall_s']:.1f} s ({c['factor']:.1f}x; "
