@@ -3,8 +3,8 @@ with the landing monitor's stop tests (sitl_mock.result.LandingMonitor) between 
 
 Between two control ticks the command is held (zero-order hold), so the five 250 Hz physics steps of a 50 Hz
 tick need no Python object per step: ``advance`` takes the state in a work array (``work_array``: the
-fields of an airborne VehicleState as floats, ``STATE`` indexes them), runs up to ``n`` steps and leaves the
-new state there. It is ``step``'s airborne case with an attitude setpoint — the same floating-point
+fields of an airborne VehicleState as ``STATE`` floats, in their order), runs up to ``n`` steps and leaves
+the new state there. It is ``step``'s airborne case with an attitude setpoint — the same floating-point
 operations in the same order, so the same numbers (tests/scale/test_speed.py checks it against ``step`` bit
 for bit, state by state) — and it stops early, without taking the step:
 - ``NEEDS_STEP``: the next step is not a plain airborne one (it would touch the ground): the caller takes
@@ -41,17 +41,17 @@ RAN, NEEDS_STEP, CHECK = 0, 1, 2
 # CPython's is pow(x, 2)) can never hide a state the monitor would call diverged: it only adds a check.
 DIVERGENCE_CHECK_FRACTION = 1.0 - 1e-9
 
-# The work array: time_s, position NED ×3, velocity NED ×3, attitude q (w, x, y, z), body rate ×3, thrust_n.
+# The work array's length: time_s, position NED ×3, velocity NED ×3, attitude q (w, x, y, z), body rate ×3,
+# thrust_n (0, 1–3, 4–6, 7–10, 11–13, 14).
 STATE = 15
-TIME, POSITION, VELOCITY, ATTITUDE, RATE, THRUST = 0, 1, 4, 7, 11, 14
 
 
 def advance_py(n: int, s: Any, thrust_sp_n: float, q_sp: tuple[float, float, float, float], c: Any,
                obstacles: Any) -> tuple[int, int, float]:
     """Up to ``n`` airborne steps; returns ``(status, steps_taken, min_clearance)``, the state in ``s``.
 
-    ``s``: the work array (``work_array``; the layout in ``STATE`` and the indices beside it), read at the
-    start and overwritten with the state after the steps taken.
+    ``s``: the work array (``work_array``; its layout beside ``STATE``), read at the start and overwritten
+    with the state after the steps taken.
     ``thrust_sp_n``: the motor lag's target in N (``thrust_setpoint_n``); ``q_sp``: the attitude setpoint
     (w, x, y, z).
     ``c``: the flight's constants as ``flight_constants`` lays them out (the time step among them).

@@ -18,6 +18,7 @@ import numpy as np
 
 from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vec import Vec3, dot, length, scale
+from sitl_mock import vehicle_kernel
 from sitl_mock.jit import jit
 from sitl_mock.scenario import MeasurementNoise, Scenario
 from sitl_mock.vehicle import VehicleState
@@ -276,14 +277,17 @@ class IdealSource:
         s = (state.time_s, *p, *v, *q)
         return self._measure(np.array(s, dtype=np.float64) if TARGET_AND_FLOW_COMPILED else s)
 
-    def kernel_measure(self) -> Callable[[Any], Measurements]:
+    def kernel_measure(self) -> Callable[[Any], Measurements] | None:
         """``measure`` on the lockstep's vehicle-kernel work array instead of a VehicleState (the same
-        measurements: the same arithmetic on the same floats; sitl_mock/vehicle_kernel.py's layout).
+        measurements: the same arithmetic on the same floats; sitl_mock/vehicle_kernel.py's layout), or None
+        where the work array is not the kind of array this source's kernel takes.
 
         Without obstacles (a campaign's usual flight) it is ``_measure`` with every name bound once and the
         normal stream's ``ahead`` and ``skip`` written out: this runs every tick of every flight.
         tests/scale/test_speed.py checks it against ``measure``.
         """
+        if vehicle_kernel.COMPILED != TARGET_AND_FLOW_COMPILED:
+            return None  # (one of the two kernels did not compile) their arrays would not be the same kind
         if self.scenario.obstacles:
             return self._measure
         rng, c, kernel, new, measurements = self._rng, self._c, target_and_flow, _new, Measurements

@@ -295,6 +295,7 @@ def test_that_the_ideal_source_measures_the_work_array_as_it_measures_a_state():
         for noise in (scenario.noise, replace(scenario.noise, field_of_view_deg=40.0)):
             by_state, by_work = ideal.IdealSource(scenario, noise), ideal.IdealSource(scenario, noise)
             measure_work = by_work.kernel_measure()
+            assert measure_work is not None
             rng = random.Random(6)
             work = vk.work_array()
             for _ in range(400):  # past a block of normals
