@@ -13,6 +13,11 @@ arrays) instead of ~0.5–1 µs more for typing them and choosing the compiled v
 the arithmetic of a lockstep tick's kernels. The price: nothing checks the types at the call. The callers
 must pass exactly the example's types — the arrays the kernel modules build themselves (float64, the same
 dimensions), ints where the example has an int (a float there would be truncated).
+
+The kernels hold the GIL (``nogil=False``): they last a microsecond, and releasing the GIL for one lets any
+other thread of the process take it for up to a switch interval (5 ms) before the caller gets it back — with
+the setpoint kernel compiled, the live client's control loop (which shares its process with MAVSDK's threads
+and the watchdog) landed 11–46 cm off instead of a few mm under load, measured.
 """
 
 from __future__ import annotations
@@ -61,7 +66,7 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     # cannot be written (a read-only install), compiled in every process instead.
     for cache in (True, False):
         try:
-            compiled = _NUMBA.njit(cache=cache, nogil=True, fastmath=False)(fn)
+            compiled = _NUMBA.njit(cache=cache, nogil=False, fastmath=False)(fn)
             if same is not None:
                 agrees = same(lambda c=compiled: c(*example), lambda: fn(*example))
             else:
