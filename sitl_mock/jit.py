@@ -17,7 +17,7 @@ dimensions), ints where the example has an int (a float there would be truncated
 The kernels hold the GIL (``nogil=False``): they last a microsecond, and releasing the GIL for one lets any
 other thread of the process take it for up to a switch interval (5 ms) before the caller gets it back — with
 the setpoint kernel compiled, the live client's control loop (which shares its process with MAVSDK's threads
-and the watchdog) landed 11–46 cm off instead of a few mm under load, measured.
+and the watchdog) landed 11–46 cm off under load, measured, and 0.3 mm off with the GIL held.
 """
 
 from __future__ import annotations
