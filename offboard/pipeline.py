@@ -52,6 +52,12 @@ class Phase(StrEnum):
     LANDED = "landed"  # thrust at zero, level: waiting for the autopilot to disarm
 
 
+# Enum members read once for the control tick: in CPython 3.11 ``Phase.FLY`` is looked up through EnumType's
+# __getattr__ hook, ~0.17 µs a read (a fiftieth of an ideal lockstep tick), a module global ~0.02 µs.
+_FLY = Phase.FLY
+_TRACK = LawMode.TRACK
+
+
 class HoverEstimator(Protocol):
     """An in-flight estimate of the normalized thrust that holds the vehicle (PX4's MPC_THR_HOVER)."""
 
@@ -130,7 +136,7 @@ class TouchdownDetector:
         c = self.config
         w = m.w_ned_1_s
         cmd_down = out.accel_ned_m_s2[2]
-        still = (c.enabled and out.mode is LawMode.TRACK and w is not None and accel_down_m_s2 is not None
+        still = (c.enabled and out.mode is _TRACK and w is not None and accel_down_m_s2 is not None
                  and w[2] < c.max_w_z_1_s
                  and cmd_down >= c.min_command_down_m_s2
                  # |a| small: neither following the command down nor climbing against it (a vehicle lighter
@@ -174,6 +180,11 @@ class Tick:
     setpoint: AttitudeSetpoint
     hover_thrust: float
     diagnostics: Diagnostics | None = None
+
+
+_new = object.__new__
+_SET_TICK = tuple(Tick.__dict__[f].__set__ for f in ("time_s", "phase", "measurements", "law", "setpoint",
+                                                      "hover_thrust", "diagnostics"))
 
 
 def level_setpoint(yaw_deg: float, thrust: float) -> AttitudeSetpoint:
@@ -283,7 +294,7 @@ class Pipeline:
         hover = self.hover_thrust
         if self.drag is not None:
             self.drag.add_flow(m.time_s, m.w_ned_1_s)
-        if self.phase is not Phase.FLY:
+        if self.phase is not _FLY:
             return self._cutting(m, hover, diagnostics)
         # The law's wind integral holds while the last setpoint was limited (anti-windup: the command it asked
         # for was not flown) and while ground contact is suspected (on the ground the flow says "still" whatever
@@ -304,7 +315,18 @@ class Pipeline:
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)
         self.last_setpoint = sp
-        return Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics)
+        # Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics) without the frozen dataclass's __init__
+        # (its per-field object.__setattr__ was a seventh of the tick): the same object, field for field.
+        tick = _new(Tick)
+        t0, t1, t2, t3, t4, t5, t6 = _SET_TICK
+        t0(tick, m.time_s)
+        t1(tick, self.phase)
+        t2(tick, m)
+        t3(tick, out)
+        t4(tick, sp)
+        t5(tick, hover)
+        t6(tick, diagnostics)
+        return tick
 
     def on_frame(self, frame: NDArray[np.uint8], time_s: float) -> Tick:
         """Estimate, then control: one call per camera frame."""

@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 import offboard.pipeline as pipeline
+import offboard.setpoint as setpoint
 import offboard.sim.ideal as ideal
 import offboard.sim.lockstep as lockstep
+import offboard.vec as vec
 from offboard.config import load_law
 from offboard.setpoint import (
     SetpointError,
@@ -47,6 +49,10 @@ class GaussOnly(random.Random):
         while len(self._ahead) < k:
             self._ahead.append(super().gauss())
         return self._ahead[:k]
+
+    def ahead(self, k: int):
+        block = self.peek(k)
+        return (np.array(block) if ideal.TARGET_AND_FLOW_COMPILED else block), 0
 
     def skip(self, k: int) -> None:
         del self._ahead[:k]
@@ -138,17 +144,21 @@ def test_that_the_vehicle_kernel_is_step_bit_for_bit(kernel: str):
         wind = Wind((rng.uniform(-3, 3), rng.uniform(-3, 3), 0.0), rng.choice([0.0, 0.0, 1.5]), rng.uniform(1, 5))
         dt = rng.choice([0.004, 0.02])
         n = rng.randint(1, 12)
-        kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
         compiled = kernel == "compiled"
-        out = fn(n, dt, kst, (vk.thrust_setpoint_n(params, cmd.thrust), *cmd.attitude_q),
+        work = vk.work_array(compiled)
+        vk.load_state(work, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s,
+                      st.thrust_n)
+        out = fn(n, work, vk.thrust_setpoint_n(params, cmd.thrust), cmd.attitude_q,
                  vk.flight_constants(params, dt, wind, (0.0, 0.0, 0.0), 1e6, compiled), vk.obstacle_rows((), compiled))
         status, taken = out[0], out[1]
         ref = st
         for _ in range(taken):
             ref, event = step(params, ref, cmd, dt, wind.at(ref.time_s))
             assert event is None and not ref.on_ground
-        assert out[3] == (ref.time_s, ref.position_ned_m, ref.velocity_ned_m_s, ref.attitude_q,
+        fields = vk.state_fields(work)
+        assert fields == (ref.time_s, ref.position_ned_m, ref.velocity_ned_m_s, ref.attitude_q,
                           ref.rate_body_rad_s, ref.thrust_n)
+        assert all(type(x) is float for x in (fields[0], *fields[1], *fields[2], *fields[3], *fields[4], fields[5]))
         if status == vk.NEEDS_STEP:
             nxt, _ = step(params, ref, cmd, dt, wind.at(ref.time_s))
             assert nxt.on_ground  # it stops exactly before the ground
@@ -165,18 +175,24 @@ def test_that_the_compiled_kernel_is_the_python_one_with_obstacles():
                     for _ in range(4))
     for _ in range(300):
         st, cmd = _random_airborne(rng, p)
-        kst = (st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s, st.thrust_n)
         wind = Wind((1.0, 0.5, 0.0), 0.7, 3.0)
         check_m = rng.uniform(1, 15)
-        args = (8, 0.004, kst, (vk.thrust_setpoint_n(p, cmd.thrust), *cmd.attitude_q))
-        a = vk.advance_py(*args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, False),
+        works = []
+        for compiled in (False, True):
+            work = vk.work_array(compiled)
+            vk.load_state(work, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q,
+                          st.rate_body_rad_s, st.thrust_n)
+            works.append(work)
+        args = (vk.thrust_setpoint_n(p, cmd.thrust), cmd.attitude_q)
+        a = vk.advance_py(8, works[0], *args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, False),
                           vk.obstacle_rows(spheres, False))
-        b = vk.advance(*args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, True),
+        b = vk.advance(8, works[1], *args, vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), check_m, True),
                        vk.obstacle_rows(spheres, True))
         assert a == b
+        assert vk.state_fields(works[0]) == vk.state_fields(works[1])
         # The clearance is the monitor's, of the states taken.
         if a[1] and a[2] != math.inf:
-            assert a[2] <= clearance_m(a[3][1], spheres, p.radius_m)
+            assert a[2] <= clearance_m(vk.state_fields(works[0])[1], spheres, p.radius_m)
 
 
 def test_that_take_gives_gauss_s_normals():
@@ -187,13 +203,37 @@ def test_that_take_gives_gauss_s_normals():
         assert fast.gauss(0.0, 0.3) == ref.gauss(0.0, 0.3)
 
 
-def test_that_the_written_out_setpoint_is_the_helper_one_bit_for_bit():
+@pytest.mark.parametrize("kernel", ["python", "compiled"])
+def test_that_the_written_out_setpoint_is_the_helper_one_bit_for_bit(kernel: str, monkeypatch):
+    if kernel == "compiled" and not lockstep.SETPOINT_COMPILED:
+        pytest.skip("numba not installed (the fast extra)")
+    if kernel == "python":
+        monkeypatch.setattr(setpoint, "_attitude", setpoint.attitude_kernel)
     rng = random.Random(2)
     for _ in range(20000):
         lim = ThrustLimits(rng.uniform(0.2, 0.8), 0.08, 0.95, rng.choice([20.0, 35.0, 60.0]))
         accel = tuple(rng.uniform(-30, 30) if rng.random() < 0.5 else rng.uniform(-2, 2) for _ in range(3))
         yaw = rng.uniform(-360, 360)
-        assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
+        sp = acceleration_to_setpoint(accel, yaw, lim)
+        assert sp == acceleration_to_setpoint_reference(accel, yaw, lim)
+        assert type(sp.saturated) is bool and all(type(x) is float for x in (*sp.q_wxyz, sp.roll_deg, sp.thrust))
+    # Body z within ~1e-9 of the heading's y axis, where the reference's hypot test picks the fallback x axis
+    # (limits that validate but tilt to nearly 90° with almost no vertical thrust), and tiny and huge commands.
+    fallback = 0
+    for yaw in (0.0, 90.0, -37.0):
+        r = math.radians(yaw)
+        for k in range(60):  # |x| = |y_c × z| from ~5e-11 to ~5e-8
+            lim = ThrustLimits(min_thrust=10.0 ** (-11.0 + k / 20.0), max_tilt_deg=90.0 - 1e-9)
+            lim.validate()
+            accel = (-math.sin(r) * 2.0, math.cos(r) * 2.0, lim.gravity_m_s2 + 5.0)  # along y_c, no up force
+            assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
+            f, _ = setpoint.specific_force(accel, lim)
+            x = vec.cross((-math.sin(r), math.cos(r), 0.0), vec.unit((-f[0], -f[1], -f[2])))
+            fallback += math.hypot(*x) < 1e-9
+        assert 0 < fallback < 180  # both sides of the reference's threshold
+        for accel in [(1e-300, -1e-300, 0.0), (1e300, 1e300, -1e300), (5e-324, 0.0, 3.0)]:
+            lim = ThrustLimits()
+            assert acceleration_to_setpoint(accel, yaw, lim) == acceleration_to_setpoint_reference(accel, yaw, lim)
     # Body z along the yaw's y axis (the fallback x axis), and inputs that are not finite.
     lim = ThrustLimits()
     with pytest.raises(SetpointError):
@@ -210,11 +250,14 @@ def test_that_the_compiled_ideal_measurement_is_the_python_one():
     rng = random.Random(4)
     for _ in range(3000):
         q = quat_from_euler(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3))
-        args = ((rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(-20, -0.1)),
-                tuple(rng.uniform(-3, 3) for _ in range(3)), q, (rng.uniform(-1, 1), 0.0, 0.0),
-                rng.choice([-2.0, 0.5, 0.9]), rng.choice([0.0, 0.02]), 0.05, 0.01,
-                tuple(rng.gauss(0.0, 1.0) for _ in range(9)))
-        assert ideal.target_and_flow(*args) == ideal.target_and_flow_py(*args)
+        state = (rng.uniform(0, 30), rng.uniform(-9, 9), rng.uniform(-9, 9), rng.uniform(-20, -0.1),
+                 *(rng.uniform(-3, 3) for _ in range(3)), *q, *(rng.uniform(-3, 3) for _ in range(3)), 12.0)
+        c = (rng.uniform(-1, 1), 0.0, 0.0, rng.choice([-2.0, 0.5, 0.9]), rng.choice([0.0, 0.02]), 0.05, 0.01)
+        z = [rng.gauss(0.0, 1.0) for _ in range(12)]
+        zi = rng.randint(0, 3)
+        compiled = ideal.target_and_flow(np.array(state), np.array(c), np.array(z), zi)
+        assert compiled == ideal.target_and_flow_py(state, c, z, zi)
+        assert type(compiled[2]) is float and type(compiled[5]) is float
     box = [rng.random() for _ in range(64)]
     a, b = [0.0] * 64, np.zeros(64)
     ideal.box_muller_py(box, a)
@@ -242,3 +285,37 @@ def test_that_a_kernel_numba_cannot_compile_stays_python():
 
     fn, compiled = jit.jit(needs_objects, 1.0)
     assert fn is needs_objects and not compiled
+
+
+def test_that_the_ideal_source_measures_the_work_array_as_it_measures_a_state():
+    """The lockstep's ideal measurements from the vehicle kernel's work array are ``measure``'s, draw for draw
+    (with obstacles in view, out of view, and a narrow field of view)."""
+    for path in SCENARIOS:
+        scenario = load_scenario(REPO / path)
+        for noise in (scenario.noise, replace(scenario.noise, field_of_view_deg=40.0)):
+            by_state, by_work = ideal.IdealSource(scenario, noise), ideal.IdealSource(scenario, noise)
+            measure_work = by_work.kernel_measure()
+            assert measure_work is not None
+            rng = random.Random(6)
+            work = vk.work_array()
+            for _ in range(400):  # past a block of normals
+                st, _ = _random_airborne(rng, load_vehicle_params())
+                vk.load_state(work, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q,
+                              st.rate_body_rad_s, st.thrust_n)
+                a, b = by_state.measure(st, st.rate_body_rad_s), measure_work(work)
+                assert a == b and repr(a) == repr(b)
+
+
+def test_that_the_control_tick_is_the_dataclass_s_own():
+    """Pipeline.control builds its Tick without the dataclass's __init__: the same object, every field set."""
+    from dataclasses import fields
+
+    from offboard.measurements import Measurements
+    from offboard.pipeline import Pipeline, PipelineConfig, Tick
+
+    pipe = Pipeline(PipelineConfig(load_law("product"), 0.5, 30.0))
+    for k in range(20):
+        m = Measurements(0.02 * k, (0.1, 0.0, 0.99), (0.05, 0.0, -0.1 + 0.01 * k))
+        tick = pipe.control(m)
+        ref = Tick(*(getattr(tick, f.name) for f in fields(Tick)))
+        assert tick == ref and repr(tick) == repr(ref)
