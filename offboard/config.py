@@ -56,6 +56,7 @@ class _GainsFile:
     search_leg_h: float
     search_s: float
     k_i_m_s2: float
+    k_i_track_m_s2: float
     integral_max_m_s2: float
     integral_error_max_1_s: float
     integral_settle_s: float

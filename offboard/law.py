@@ -68,6 +68,11 @@ from offboard.vec import ZERO, Vec3, add, dot, finite, scale
 
 MAX_INTEGRATION_STEP_S = 0.25  # a longer gap between measurements integrates only this long (no jump on a gap)
 SEARCH_LEG_TIMEOUT_FACTOR = 2.0  # a search leg that has not been flown in this many times its nominal time ends
+# After a turn of the search the integral holds this long: the vehicle still moves along the last leg, slowing
+# with its drag's time constant (mass / drag: 1 kg / 0.3 N/(m/s) ≈ 3.3 s for the default vehicle), and that
+# motion is across the new leg, where the integral learns. Measured (ideal measurements, 3 m/s wind with gusts,
+# 30 searches 3-35 m up): the farthest point from the start 34 m with the mode change's 1 s, 31 m with 3 s.
+SEARCH_TURN_SETTLE_S = 3.0
 
 
 class LostTarget(StrEnum):
@@ -123,7 +128,8 @@ class LawGains:
     search_speed_1_s: float = 0.4  # ground speed over height along a leg (1/s)
     search_leg_h: float = 1.5  # the square's step: legs of 1, 1, 2, 2, ... times this many heights
     search_s: float = 60.0  # search time over the whole flight, then the lost_target behaviour
-    k_i_m_s2: float = 0.0  # wind integral: a_I = -k_I ∫ sat(e_xy) dt (0: off)
+    k_i_m_s2: float = 0.0  # wind integral: a_I = -k_I ∫ sat(e_xy) dt holding, climbing, searching (0: off)
+    k_i_track_m_s2: float = 0.0  # its gain while tracking (0: held while tracking)
     integral_max_m_s2: float = 2.0  # |a_I| bound
     integral_error_max_1_s: float = 0.3  # the integrand's clamp (1/s)
     integral_settle_s: float = 1.0  # the integral holds this long after every mode change
@@ -139,17 +145,15 @@ class LawGains:
             raise ValueError(f"acquire_climb_max_ratio must be a finite number >= 1, "
                              f"got {self.acquire_climb_max_ratio}")
         for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction", "acquire_climb_1_s", "acquire_climb_s",
-                     "search_s", "k_i_m_s2", "integral_max_m_s2", "integral_settle_s"):
+                     "search_s", "k_i_m_s2", "k_i_track_m_s2", "integral_max_m_s2", "integral_settle_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
 
 
-# Where the wind integral learns: where the vehicle should be still over the ground, so that a steady error is a
-# disturbance. Moving over the ground (tracking, searching) the error is also the drag of its own motion and the
-# law's own transient, which it must not learn: measured, learning while tracking doubled the nominal worst
-# touchdown error and put two fast descents with drag 1 N/(m/s) 14 cm off (the learned push outlasted the
-# motion). There it holds the value learned before, a feed-forward of the wind.
+# Where the wind integral learns the whole horizontal error at k_I: where the vehicle should be still over the
+# ground, so that a steady error is a disturbance. Searching it learns the error across the leg only (along it
+# the error is also the drag of the leg's own speed), tracking at its own gain k_I,track (LandingLaw._learn).
 INTEGRAL_LEARNS_IN = frozenset({LawMode.HOLD, LawMode.ACQUIRE, LawMode.DESCEND})
 
 
@@ -213,7 +217,7 @@ class LandingLaw:
     _climb_log_h: float = 0.0  # ln(h/h0) climbed so far in the acquisition climb, −∫ w_z dt
     _integral_xy: tuple[float, float] = (0.0, 0.0)  # a_I, NED x and y, m/s²
     _mode: LawMode | None = None  # the last mode, and since when
-    _mode_since_s: float = 0.0
+    _learn_since_s: float = 0.0  # since when the integral may learn (mode change, search turn)
 
     def __post_init__(self) -> None:
         self.gains.validate()
@@ -231,7 +235,7 @@ class LandingLaw:
         self._climb_log_h = 0.0
         self._integral_xy = (0.0, 0.0)
         self._mode = None
-        self._mode_since_s = 0.0
+        self._learn_since_s = 0.0
 
     def gamma(self, obstacle_id: int) -> float:
         """γ_i = min(0, γ̄_i) for a tracked obstacle, 0 for an unknown one."""
@@ -289,18 +293,19 @@ class LandingLaw:
         if b is not None or acquiring:
             self._search = None  # a sight ends a search; the next one starts afresh (its time budget does not)
         elif g.search is Search.EXPANDING_SQUARE and self._search_used_s < g.search_s:
-            search_ref = self._search_reference(w, dt)
-        integral = self.integral_ned_m_s2 if g.k_i_m_s2 > 0.0 else ZERO
+            search_ref = self._search_reference(w, dt, m.time_s)
+        integral_on = g.k_i_m_s2 > 0.0 or g.k_i_track_m_s2 > 0.0
+        integral = self.integral_ned_m_s2 if integral_on else ZERO
         out = acceleration(g, m, {i: t.gamma_bar for i, t in self._tracks.items()}, acquiring, search_ref, integral)
         if out.mode is not self._mode:
             # A new mode: the integral holds for a while (the law's own transient of the switch is no disturbance).
-            self._mode, self._mode_since_s = out.mode, m.time_s
-        if (g.k_i_m_s2 > 0.0 and dt > 0.0 and out.mode in INTEGRAL_LEARNS_IN and not freeze_integral
-                and m.time_s - self._mode_since_s >= g.integral_settle_s and not _obstacle_in_view(g, m)):
-            self._integrate(out, dt)
+            self._mode, self._learn_since_s = out.mode, m.time_s
+        if (integral_on and dt > 0.0 and not freeze_integral
+                and m.time_s - self._learn_since_s >= g.integral_settle_s):
+            self._learn(out, m, dt)
         return out
 
-    def _search_reference(self, w: Vec3 | None, dt: float) -> tuple[float, float]:
+    def _search_reference(self, w: Vec3 | None, dt: float, time_s: float) -> tuple[float, float]:
         """Advance the expanding square by ``dt`` and return this instant's w_xy reference, u·d (1/s)."""
         g = self.gains
         if self._search is None:
@@ -313,26 +318,62 @@ class LandingLaw:
         length_h = search_leg_length_h(g, s.leg)
         if s.flown_h >= length_h or s.leg_time_s >= SEARCH_LEG_TIMEOUT_FACTOR * length_h / g.search_speed_1_s:
             self._search = s = _Search(s.leg + 1, _turn_clockwise(s.direction))
+            # A turn: the vehicle still moves along the last leg for a while, which the integral must not learn.
+            self._learn_since_s = time_s + max(0.0, SEARCH_TURN_SETTLE_S - self.gains.integral_settle_s)
         u = g.search_speed_1_s
         return (u * s.direction[0], u * s.direction[1])
 
-    def _integrate(self, out: LawOutput, dt: float) -> None:
+    def _learn(self, out: LawOutput, m: Measurements, dt: float) -> None:
+        """Advance the wind integral by ``dt`` on the part of this instant's error that is a disturbance."""
         g = self.gains
+        if out.mode in INTEGRAL_LEARNS_IN or out.mode is LawMode.SEARCH:
+            gain = g.k_i_m_s2
+        elif out.mode is LawMode.TRACK:
+            gain = g.k_i_track_m_s2
+        else:
+            return  # blind: no error to learn from
+        if gain == 0.0:
+            return
         # The law's horizontal error e = w − r is −(landing term)/k in every mode that has one.
         ex, ey = -out.landing_ned_m_s2[0] / g.k_m_s, -out.landing_ned_m_s2[1] / g.k_m_s
+        if out.mode is LawMode.SEARCH and self._search is not None:
+            # Only across the leg: along it the error is mostly the drag of the leg's own speed (which the leg's
+            # flow-measured length and its timeout already allow for); across it, it is the wind.
+            dx, dy = self._search.direction
+            along = ex * dx + ey * dy
+            ex, ey = ex - along * dx, ey - along * dy
+        if g.use_damping or g.use_repulsion:
+            ex, ey = _across_obstacles(ex, ey, m)
         n = math.hypot(ex, ey)
         if n > g.integral_error_max_1_s:
             ex, ey = ex * g.integral_error_max_1_s / n, ey * g.integral_error_max_1_s / n
-        ix, iy = self._integral_xy[0] - g.k_i_m_s2 * ex * dt, self._integral_xy[1] - g.k_i_m_s2 * ey * dt
+        ix, iy = self._integral_xy[0] - gain * ex * dt, self._integral_xy[1] - gain * ey * dt
         n = math.hypot(ix, iy)
         if n > g.integral_max_m_s2:
             ix, iy = ix * g.integral_max_m_s2 / n, iy * g.integral_max_m_s2 / n
         self._integral_xy = (ix, iy)
 
 
-def _obstacle_in_view(g: LawGains, m: Measurements) -> bool:
-    return (g.use_damping or g.use_repulsion) and any(
-        finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s) for ob in m.obstacles)
+def _across_obstacles(ex: float, ey: float, m: Measurements) -> tuple[float, float]:
+    """The horizontal error less its part along the horizontal bearing of any obstacle in view: there the
+    obstacle terms push (and the vehicle's answer to the push is no disturbance to learn away). Two obstacles
+    in different directions leave nothing; one straight below or above (no horizontal bearing) removes nothing."""
+    first: tuple[float, float] | None = None
+    for ob in m.obstacles:
+        if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
+            continue
+        n = math.hypot(ob.bearing_ned[0], ob.bearing_ned[1])
+        if n < 1e-6:
+            continue
+        px, py = ob.bearing_ned[0] / n, ob.bearing_ned[1] / n
+        if first is None:
+            first = (px, py)
+        elif abs(first[0] * py - first[1] * px) > 1e-3:
+            return (0.0, 0.0)  # two directions span the plane
+    if first is None:
+        return (ex, ey)
+    along = ex * first[0] + ey * first[1]
+    return (ex - along * first[0], ey - along * first[1])
 
 
 def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float],

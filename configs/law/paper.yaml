@@ -21,6 +21,7 @@ gains:
   search_leg_h: 1.5
   search_s: 60.0
   k_i_m_s2: 0.0                  # the paper's law has no integral term (the product's wind integral is off)
+  k_i_track_m_s2: 0.0            # (unused without the integral)
   integral_max_m_s2: 3.0
   integral_error_max_1_s: 0.5
   integral_settle_s: 1.0

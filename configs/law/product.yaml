@@ -29,7 +29,8 @@ gains:
   search_speed_1_s: 0.4          # search ground speed over height (0.4 h m/s)
   search_leg_h: 1.5              # the square's step: legs of 1, 1, 2, 2, ... x 1.5 heights
   search_s: 60.0                 # search time over the whole flight, then lost_target (the give-up)
-  k_i_m_s2: 0.5                  # wind integral gain: a_I = -k_I * integral of the horizontal error (0: off)
+  k_i_m_s2: 3.0                  # wind integral gain holding, climbing, searching: a_I = -k_I * integral of the error (0: off)
+  k_i_track_m_s2: 0.5            # its gain while tracking (0: held)
   integral_max_m_s2: 3.0         # |a_I| bound (anti-windup)
   integral_error_max_1_s: 0.5    # the integrand's clamp, 1/s
   integral_settle_s: 1.0         # the integral holds this long after a mode change

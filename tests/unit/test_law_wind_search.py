@@ -88,7 +88,7 @@ def test_that_tracking_holds_the_learned_value_and_applies_it():
     assert out.accel_ned_m_s2 == pytest.approx((expected[0] + learned[0], expected[1], expected[2]))
 
 
-def test_that_the_integral_holds_after_a_mode_change_without_flow_when_told_and_with_an_obstacle_in_view():
+def test_that_the_integral_holds_after_a_mode_change_without_flow_and_when_told():
     lw = wind_law()
     t = hold_for(lw, 0.0, 2.0, (0.2, 0.0, 0.0))
     v0 = lw.integral_ned_m_s2
@@ -103,10 +103,6 @@ def test_that_the_integral_holds_after_a_mode_change_without_flow_when_told_and_
     # Frozen by the caller (suspected contact, a limited setpoint).
     for i in range(50):
         lw.step(Measurements(t + i * 0.02, None, (0.2, 0.0, 0.0)), freeze_integral=True)
-    assert lw.integral_ned_m_s2 == v0
-    # An obstacle in view: held.
-    ob = (ObstacleMeasurement(3, (0.0, 1.0, 0.0), 0.1),)
-    hold_for(lw, t + 1.0, 2.0, (0.2, 0.0, 0.0), obstacles=ob)
     assert lw.integral_ned_m_s2 == v0
 
 
