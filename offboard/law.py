@@ -40,20 +40,36 @@ flight, then the ``lost_target`` behaviour (hold, or descend) — the give-up, w
 
 Wind (``k_i_m_s2`` > 0; 0 in the paper's preset): a bounded integral of the law's horizontal error,
 a_I = −k_I ∫ sat(e_xy) dt, e = −(landing term)/k = w − r with the mode's reference r (Λb tracking, u d
-searching, 0 holding or climbing), added to the command in every mode. A steady horizontal force (wind on the
-drag, a tilted thrust axis) leaves the proportional law with a steady error e = d/k — a vehicle holding on the
-flow drifts downwind at a speed that grows with its height, and a tracking one lags the target — and the
-integral removes it: at rest e → 0 and a_I → −d. It learns only where the vehicle should be still over the
-ground — holding, climbing, descending in place (``INTEGRAL_LEARNS_IN``) — and holds its value while tracking
-and searching, where the error is also the drag of the vehicle's own motion and the law's transient: the wind
-learned in a hover is then a feed-forward for the approach. Horizontal only: the vertical is the hover-thrust
-estimate's (offboard/hover.py) and the touchdown detector's. Anti-windup: |a_I| ≤ ``integral_max_m_s2``, the
-integrand clamped to ``integral_error_max_1_s``, and the integration frozen (the value held) without valid
-flow, for ``integral_settle_s`` after every mode change (the switch's own transient is no disturbance), while
-any obstacle is in view (the obstacle terms' push is an "error" it must not learn away), and when the caller
-says so (``step(freeze_integral=True)``: the pipeline freezes it while ground contact is suspected and when
-the last setpoint was limited). The part of a_I that points towards an obstacle in view is removed, so it
-never pushes into one. ``reset`` zeroes it.
+searching, 0 holding or climbing), added to the command in every mode. A steady horizontal force d (wind on
+the drag, a tilted thrust axis) leaves the proportional law with a steady error — a vehicle holding on the
+flow drifts downwind at v = d/(k/h + c) (c the drag per mass: 1.8 m/s at 10 m in 3 m/s), a tracking one lags
+the target by the bearing offset d/(k λ_xy) — and the integral removes it: e → 0 and a_I → −d. Since ∫ w dt is
+the ground covered in heights, a hold's integral is a spring of stiffness k_I/h: the vehicle gives about
+|d|/k_I heights before it holds, so k_I must be large for a hold high up (the default vehicle in 3 m/s,
+d = 0.9 m/s²: 1.8 heights at 0.5 m/s², 72 m at 40 m up; 0.3 heights at the product's 3 m/s²). Where it
+learns, and what:
+- holding, climbing, descending in place (``INTEGRAL_LEARNS_IN``): the whole error, at ``k_i_m_s2``;
+- searching: the error across the leg only, at ``k_i_m_s2`` — along it the error is mostly the drag of the
+  leg's own speed (the leg's flow-measured length and its timeout allow for that), and learning it would
+  fly the legs at their nominal ground speed u·h, a pattern several times larger; across it, it is the wind.
+  It holds for ``SEARCH_TURN_SETTLE_S`` after each turn, while the vehicle still runs along the last leg;
+- tracking: the whole error at ``k_i_track_m_s2`` (0: held, a feed-forward of what was learned before). A
+  small gain: tracking, a_I = −k_I ∫ (v + λ ξ)/h dt adds a third state to the loop, which stays stable at
+  every height for k_I < c k λ_xy/(λ_xy − c) (0.68 m/s² with the default drag, 0.3 /s) and, without drag,
+  below h ≈ k²/k_I + k/λ_xy (8.8 m at 0.5; the descent halves h about every second). Its cost is the drag of
+  the approach itself, learned and then outlasting the motion: measured (tools/robustness.py, ideal
+  measurements) the worst nominal error 0.6 → 0.9 cm and with SIH's drag 1 N/(m/s) 0.3 → 2.0 cm, against
+  5.2 → 3.4 cm in 3 m/s wind with gusts, 11.3 → 6.8 cm in 6 m/s, 41.5 → 13.7 cm with drag 1 in 3 m/s;
+- never along an obstacle in view: the error's part along the horizontal bearing of an obstacle (where the
+  obstacle terms push) is removed, all of it with two obstacles in different directions;
+- not blind (no valid flow), for ``integral_settle_s`` after every mode change (the switch's own transient is
+  no disturbance), and when the caller says so (``step(freeze_integral=True)``: the pipeline freezes it while
+  ground contact is suspected and when the last setpoint was limited).
+Horizontal only: the vertical is the hover-thrust estimate's (offboard/hover.py) and the touchdown detector's.
+Anti-windup: |a_I| ≤ ``integral_max_m_s2`` and the integrand clamped to ``integral_error_max_1_s``. The part
+of a_I that points towards an obstacle in view is removed from the command, so it never pushes into one.
+``reset`` zeroes it. ``acceleration()`` with its defaults (no integral) is the paper's law, which the theorem
+tests fly.
 """
 
 from __future__ import annotations

@@ -9,8 +9,10 @@ description: >
   accelerates at k*lambda_xy = 5 m/s2 too late (configs/ideal/cluttered: 6/6 collide with k_D = 1, 6/6
   land with k_D = 6, 0.29 m clearance). Before the target's first sight it climbs on the flow for up to
   30 s to look over what hides it and see it less obliquely; if it is still unseen, or is lost later, it
-  searches in an expanding square on the flow (at most 60 s), then holds. A bounded wind integral, learned
-  while holding or climbing and held while tracking and searching, keeps a hover from drifting downwind.
+  searches in an expanding square on the flow (at most 60 s), then holds. A bounded wind integral keeps a hover
+  and the search from drifting downwind (k_I = 3 m/s2 holding, climbing and across the search's legs) and
+  takes most of the wind's lag out of the final approach (k_I = 0.5 m/s2 while tracking); it learns nothing
+  along an obstacle's bearing.
 gains:
   k_m_s: 2.0
   lambda_xy_1_s: 2.5
