@@ -58,8 +58,10 @@ learns, and what:
   every height for k_I < c k λ_xy/(λ_xy − c) (0.68 m/s² with the default drag, 0.3 /s) and, without drag,
   below h ≈ k²/k_I + k/λ_xy (8.8 m at 0.5; the descent halves h about every second). Its cost is the drag of
   the approach itself, learned and then outlasting the motion: measured (tools/robustness.py, ideal
-  measurements) the worst nominal error 0.6 → 0.9 cm and with SIH's drag 1 N/(m/s) 0.3 → 2.0 cm, against
-  5.2 → 3.4 cm in 3 m/s wind with gusts, 11.3 → 6.8 cm in 6 m/s, 41.5 → 13.7 cm with drag 1 in 3 m/s;
+  measurements, the product's 0.25) the worst nominal error 0.6 → 0.7 cm and with SIH's drag 1 N/(m/s)
+  0.3 → 1.5 cm, against 5.2 → 4.1 cm in 3 m/s wind with gusts, 11.3 → 8.3 cm in 6 m/s, 41.5 → 19.2 cm with
+  drag 1 in 3 m/s (at 0.5: 3.4, 6.8, 13.7 cm, but a far approach in camera mode, regression-0036 found from
+  21 m up, learned enough of its own motion to overshoot into a sphere beside the pad);
 - never along an obstacle in view: the error's part along the horizontal bearing of an obstacle (where the
   obstacle terms push) is removed, all of it with two obstacles in different directions;
 - not blind (no valid flow), for ``integral_settle_s`` after every mode change (the switch's own transient is

@@ -11,7 +11,7 @@ description: >
   30 s to look over what hides it and see it less obliquely; if it is still unseen, or is lost later, it
   searches in an expanding square on the flow (at most 60 s), then holds. A bounded wind integral keeps a hover
   and the search from drifting downwind (k_I = 3 m/s2 holding, climbing and across the search's legs) and
-  takes most of the wind's lag out of the final approach (k_I = 0.5 m/s2 while tracking); it learns nothing
+  takes most of the wind's lag out of the final approach (k_I = 0.25 m/s2 while tracking); it learns nothing
   along an obstacle's bearing.
 gains:
   k_m_s: 2.0
@@ -32,7 +32,7 @@ gains:
   search_leg_h: 1.5              # the square's step: legs of 1, 1, 2, 2, ... x 1.5 heights
   search_s: 60.0                 # search time over the whole flight, then lost_target (the give-up)
   k_i_m_s2: 3.0                  # wind integral gain holding, climbing, searching: a_I = -k_I * integral of the error (0: off)
-  k_i_track_m_s2: 0.5            # its gain while tracking (0: held)
+  k_i_track_m_s2: 0.25           # its gain while tracking (0: held)
   integral_max_m_s2: 3.0         # |a_I| bound (anti-windup)
   integral_error_max_1_s: 0.5    # the integrand's clamp, 1/s
   integral_settle_s: 1.0         # the integral holds this long after a mode change

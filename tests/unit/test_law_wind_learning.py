@@ -190,5 +190,5 @@ def test_that_in_a_steady_wind_the_final_approach_does_not_lag_the_pad():
     held = toy_landing(replace(PRODUCT, k_i_track_m_s2=0.0))
     learnt = toy_landing(PRODUCT)
     assert held > 0.03  # the lag: the wind's drag balanced by the bearing term, h d / (k λ) at touchdown
-    assert learnt < held / 3.0
+    assert learnt < held / 2.0
     assert toy_landing(PRODUCT, wind=(0.0, 0.0)) < 0.005  # and in still air it lands on the point
