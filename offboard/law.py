@@ -40,20 +40,38 @@ flight, then the ``lost_target`` behaviour (hold, or descend) — the give-up, w
 
 Wind (``k_i_m_s2`` > 0; 0 in the paper's preset): a bounded integral of the law's horizontal error,
 a_I = −k_I ∫ sat(e_xy) dt, e = −(landing term)/k = w − r with the mode's reference r (Λb tracking, u d
-searching, 0 holding or climbing), added to the command in every mode. A steady horizontal force (wind on the
-drag, a tilted thrust axis) leaves the proportional law with a steady error e = d/k — a vehicle holding on the
-flow drifts downwind at a speed that grows with its height, and a tracking one lags the target — and the
-integral removes it: at rest e → 0 and a_I → −d. It learns only where the vehicle should be still over the
-ground — holding, climbing, descending in place (``INTEGRAL_LEARNS_IN``) — and holds its value while tracking
-and searching, where the error is also the drag of the vehicle's own motion and the law's transient: the wind
-learned in a hover is then a feed-forward for the approach. Horizontal only: the vertical is the hover-thrust
-estimate's (offboard/hover.py) and the touchdown detector's. Anti-windup: |a_I| ≤ ``integral_max_m_s2``, the
-integrand clamped to ``integral_error_max_1_s``, and the integration frozen (the value held) without valid
-flow, for ``integral_settle_s`` after every mode change (the switch's own transient is no disturbance), while
-any obstacle is in view (the obstacle terms' push is an "error" it must not learn away), and when the caller
-says so (``step(freeze_integral=True)``: the pipeline freezes it while ground contact is suspected and when
-the last setpoint was limited). The part of a_I that points towards an obstacle in view is removed, so it
-never pushes into one. ``reset`` zeroes it.
+searching, 0 holding or climbing), added to the command in every mode. A steady horizontal force d (wind on
+the drag, a tilted thrust axis) leaves the proportional law with a steady error — a vehicle holding on the
+flow drifts downwind at v = d/(k/h + c) (c the drag per mass: 1.8 m/s at 10 m in 3 m/s), a tracking one lags
+the target by the bearing offset d/(k λ_xy) — and the integral removes it: e → 0 and a_I → −d. Since ∫ w dt is
+the ground covered in heights, a hold's integral is a spring of stiffness k_I/h: the vehicle gives about
+|d|/k_I heights before it holds, so k_I must be large for a hold high up (the default vehicle in 3 m/s,
+d = 0.9 m/s²: 1.8 heights at 0.5 m/s², 72 m at 40 m up; 0.3 heights at the product's 3 m/s²). Where it
+learns, and what:
+- holding, climbing, descending in place (``INTEGRAL_LEARNS_IN``): the whole error, at ``k_i_m_s2``;
+- searching: the error across the leg only, at ``k_i_m_s2`` — along it the error is mostly the drag of the
+  leg's own speed (the leg's flow-measured length and its timeout allow for that), and learning it would
+  fly the legs at their nominal ground speed u·h, a pattern several times larger; across it, it is the wind.
+  It holds for ``SEARCH_TURN_SETTLE_S`` after each turn, while the vehicle still runs along the last leg;
+- tracking: the whole error at ``k_i_track_m_s2`` (0: held, a feed-forward of what was learned before). A
+  small gain: tracking, a_I = −k_I ∫ (v + λ ξ)/h dt adds a third state to the loop, which stays stable at
+  every height for k_I < c k λ_xy/(λ_xy − c) (0.68 m/s² with the default drag, 0.3 /s) and, without drag,
+  below h ≈ k²/k_I + k/λ_xy (8.8 m at 0.5; the descent halves h about every second). Its cost is the drag of
+  the approach itself, learned and then outlasting the motion: measured (tools/robustness.py, ideal
+  measurements, the product's 0.25) the worst nominal error 0.6 → 0.7 cm and with SIH's drag 1 N/(m/s)
+  0.3 → 1.5 cm, against 5.2 → 4.1 cm in 3 m/s wind with gusts, 11.3 → 8.3 cm in 6 m/s, 41.5 → 19.2 cm with
+  drag 1 in 3 m/s (at 0.5: 3.4, 6.8, 13.7 cm, but a far approach in camera mode, regression-0036 found from
+  21 m up, learned enough of its own motion to overshoot into a sphere beside the pad);
+- never along an obstacle in view: the error's part along the horizontal bearing of an obstacle (where the
+  obstacle terms push) is removed, all of it with two obstacles in different directions;
+- not blind (no valid flow), for ``integral_settle_s`` after every mode change (the switch's own transient is
+  no disturbance), and when the caller says so (``step(freeze_integral=True)``: the pipeline freezes it while
+  ground contact is suspected and when the last setpoint was limited).
+Horizontal only: the vertical is the hover-thrust estimate's (offboard/hover.py) and the touchdown detector's.
+Anti-windup: |a_I| ≤ ``integral_max_m_s2`` and the integrand clamped to ``integral_error_max_1_s``. The part
+of a_I that points towards an obstacle in view is removed from the command, so it never pushes into one.
+``reset`` zeroes it. ``acceleration()`` with its defaults (no integral) is the paper's law, which the theorem
+tests fly.
 """
 
 from __future__ import annotations
@@ -68,6 +86,11 @@ from offboard.vec import ZERO, Vec3, add, dot, finite, scale
 
 MAX_INTEGRATION_STEP_S = 0.25  # a longer gap between measurements integrates only this long (no jump on a gap)
 SEARCH_LEG_TIMEOUT_FACTOR = 2.0  # a search leg that has not been flown in this many times its nominal time ends
+# After a turn of the search the integral holds this long: the vehicle still moves along the last leg, slowing
+# with its drag's time constant (mass / drag: 1 kg / 0.3 N/(m/s) ≈ 3.3 s for the default vehicle), and that
+# motion is across the new leg, where the integral learns. Measured (ideal measurements, 3 m/s wind with gusts,
+# 30 searches 3-35 m up): the farthest point from the start 34 m with the mode change's 1 s, 31 m with 3 s.
+SEARCH_TURN_SETTLE_S = 3.0
 
 
 class LostTarget(StrEnum):
@@ -123,7 +146,8 @@ class LawGains:
     search_speed_1_s: float = 0.4  # ground speed over height along a leg (1/s)
     search_leg_h: float = 1.5  # the square's step: legs of 1, 1, 2, 2, ... times this many heights
     search_s: float = 60.0  # search time over the whole flight, then the lost_target behaviour
-    k_i_m_s2: float = 0.0  # wind integral: a_I = -k_I ∫ sat(e_xy) dt (0: off)
+    k_i_m_s2: float = 0.0  # wind integral: a_I = -k_I ∫ sat(e_xy) dt holding, climbing, searching (0: off)
+    k_i_track_m_s2: float = 0.0  # its gain while tracking (0: held while tracking)
     integral_max_m_s2: float = 2.0  # |a_I| bound
     integral_error_max_1_s: float = 0.3  # the integrand's clamp (1/s)
     integral_settle_s: float = 1.0  # the integral holds this long after every mode change
@@ -139,17 +163,15 @@ class LawGains:
             raise ValueError(f"acquire_climb_max_ratio must be a finite number >= 1, "
                              f"got {self.acquire_climb_max_ratio}")
         for name in ("k_d_m_s", "k_r_m_s2", "lost_descent_fraction", "acquire_climb_1_s", "acquire_climb_s",
-                     "search_s", "k_i_m_s2", "integral_max_m_s2", "integral_settle_s"):
+                     "search_s", "k_i_m_s2", "k_i_track_m_s2", "integral_max_m_s2", "integral_settle_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
 
 
-# Where the wind integral learns: where the vehicle should be still over the ground, so that a steady error is a
-# disturbance. Moving over the ground (tracking, searching) the error is also the drag of its own motion and the
-# law's own transient, which it must not learn: measured, learning while tracking doubled the nominal worst
-# touchdown error and put two fast descents with drag 1 N/(m/s) 14 cm off (the learned push outlasted the
-# motion). There it holds the value learned before, a feed-forward of the wind.
+# Where the wind integral learns the whole horizontal error at k_I: where the vehicle should be still over the
+# ground, so that a steady error is a disturbance. Searching it learns the error across the leg only (along it
+# the error is also the drag of the leg's own speed), tracking at its own gain k_I,track (LandingLaw._learn).
 INTEGRAL_LEARNS_IN = frozenset({LawMode.HOLD, LawMode.ACQUIRE, LawMode.DESCEND})
 
 
@@ -213,7 +235,7 @@ class LandingLaw:
     _climb_log_h: float = 0.0  # ln(h/h0) climbed so far in the acquisition climb, −∫ w_z dt
     _integral_xy: tuple[float, float] = (0.0, 0.0)  # a_I, NED x and y, m/s²
     _mode: LawMode | None = None  # the last mode, and since when
-    _mode_since_s: float = 0.0
+    _learn_since_s: float = 0.0  # since when the integral may learn (mode change, search turn)
 
     def __post_init__(self) -> None:
         self.gains.validate()
@@ -231,7 +253,7 @@ class LandingLaw:
         self._climb_log_h = 0.0
         self._integral_xy = (0.0, 0.0)
         self._mode = None
-        self._mode_since_s = 0.0
+        self._learn_since_s = 0.0
 
     def gamma(self, obstacle_id: int) -> float:
         """γ_i = min(0, γ̄_i) for a tracked obstacle, 0 for an unknown one."""
@@ -289,18 +311,19 @@ class LandingLaw:
         if b is not None or acquiring:
             self._search = None  # a sight ends a search; the next one starts afresh (its time budget does not)
         elif g.search is Search.EXPANDING_SQUARE and self._search_used_s < g.search_s:
-            search_ref = self._search_reference(w, dt)
-        integral = self.integral_ned_m_s2 if g.k_i_m_s2 > 0.0 else ZERO
+            search_ref = self._search_reference(w, dt, m.time_s)
+        integral_on = g.k_i_m_s2 > 0.0 or g.k_i_track_m_s2 > 0.0
+        integral = self.integral_ned_m_s2 if integral_on else ZERO
         out = acceleration(g, m, {i: t.gamma_bar for i, t in self._tracks.items()}, acquiring, search_ref, integral)
         if out.mode is not self._mode:
             # A new mode: the integral holds for a while (the law's own transient of the switch is no disturbance).
-            self._mode, self._mode_since_s = out.mode, m.time_s
-        if (g.k_i_m_s2 > 0.0 and dt > 0.0 and out.mode in INTEGRAL_LEARNS_IN and not freeze_integral
-                and m.time_s - self._mode_since_s >= g.integral_settle_s and not _obstacle_in_view(g, m)):
-            self._integrate(out, dt)
+            self._mode, self._learn_since_s = out.mode, m.time_s
+        if (integral_on and dt > 0.0 and not freeze_integral
+                and m.time_s - self._learn_since_s >= g.integral_settle_s):
+            self._learn(out, m, dt)
         return out
 
-    def _search_reference(self, w: Vec3 | None, dt: float) -> tuple[float, float]:
+    def _search_reference(self, w: Vec3 | None, dt: float, time_s: float) -> tuple[float, float]:
         """Advance the expanding square by ``dt`` and return this instant's w_xy reference, u·d (1/s)."""
         g = self.gains
         if self._search is None:
@@ -313,26 +336,62 @@ class LandingLaw:
         length_h = search_leg_length_h(g, s.leg)
         if s.flown_h >= length_h or s.leg_time_s >= SEARCH_LEG_TIMEOUT_FACTOR * length_h / g.search_speed_1_s:
             self._search = s = _Search(s.leg + 1, _turn_clockwise(s.direction))
+            # A turn: the vehicle still moves along the last leg for a while, which the integral must not learn.
+            self._learn_since_s = time_s + max(0.0, SEARCH_TURN_SETTLE_S - self.gains.integral_settle_s)
         u = g.search_speed_1_s
         return (u * s.direction[0], u * s.direction[1])
 
-    def _integrate(self, out: LawOutput, dt: float) -> None:
+    def _learn(self, out: LawOutput, m: Measurements, dt: float) -> None:
+        """Advance the wind integral by ``dt`` on the part of this instant's error that is a disturbance."""
         g = self.gains
+        if out.mode in INTEGRAL_LEARNS_IN or out.mode is LawMode.SEARCH:
+            gain = g.k_i_m_s2
+        elif out.mode is LawMode.TRACK:
+            gain = g.k_i_track_m_s2
+        else:
+            return  # blind: no error to learn from
+        if gain == 0.0:
+            return
         # The law's horizontal error e = w − r is −(landing term)/k in every mode that has one.
         ex, ey = -out.landing_ned_m_s2[0] / g.k_m_s, -out.landing_ned_m_s2[1] / g.k_m_s
+        if out.mode is LawMode.SEARCH and self._search is not None:
+            # Only across the leg: along it the error is mostly the drag of the leg's own speed (which the leg's
+            # flow-measured length and its timeout already allow for); across it, it is the wind.
+            dx, dy = self._search.direction
+            along = ex * dx + ey * dy
+            ex, ey = ex - along * dx, ey - along * dy
+        if g.use_damping or g.use_repulsion:
+            ex, ey = _across_obstacles(ex, ey, m)
         n = math.hypot(ex, ey)
         if n > g.integral_error_max_1_s:
             ex, ey = ex * g.integral_error_max_1_s / n, ey * g.integral_error_max_1_s / n
-        ix, iy = self._integral_xy[0] - g.k_i_m_s2 * ex * dt, self._integral_xy[1] - g.k_i_m_s2 * ey * dt
+        ix, iy = self._integral_xy[0] - gain * ex * dt, self._integral_xy[1] - gain * ey * dt
         n = math.hypot(ix, iy)
         if n > g.integral_max_m_s2:
             ix, iy = ix * g.integral_max_m_s2 / n, iy * g.integral_max_m_s2 / n
         self._integral_xy = (ix, iy)
 
 
-def _obstacle_in_view(g: LawGains, m: Measurements) -> bool:
-    return (g.use_damping or g.use_repulsion) and any(
-        finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s) for ob in m.obstacles)
+def _across_obstacles(ex: float, ey: float, m: Measurements) -> tuple[float, float]:
+    """The horizontal error less its part along the horizontal bearing of any obstacle in view: there the
+    obstacle terms push (and the vehicle's answer to the push is no disturbance to learn away). Two obstacles
+    in different directions leave nothing; one straight below or above (no horizontal bearing) removes nothing."""
+    first: tuple[float, float] | None = None
+    for ob in m.obstacles:
+        if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
+            continue
+        n = math.hypot(ob.bearing_ned[0], ob.bearing_ned[1])
+        if n < 1e-6:
+            continue
+        px, py = ob.bearing_ned[0] / n, ob.bearing_ned[1] / n
+        if first is None:
+            first = (px, py)
+        elif abs(first[0] * py - first[1] * px) > 1e-3:
+            return (0.0, 0.0)  # two directions span the plane
+    if first is None:
+        return (ex, ey)
+    along = ex * first[0] + ey * first[1]
+    return (ex - along * first[0], ey - along * first[1])
 
 
 def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float],
