@@ -157,6 +157,21 @@ class DragEstimator:
             return None
         return self._w
 
+    def flow_z_1_s(self, time_s: float) -> float | None:
+        """The low-passed vertical flow w_z (NED, 1/s, positive descending) the vertical drag is computed from,
+        None without a recent flow measurement."""
+        if self._w_lpf is None or self._flow(time_s) is None:
+            return None
+        return float(self._w_lpf[2])
+
+    def vertical_beta(self) -> tuple[float, float] | None:
+        """(β_v, its variance) = (``vertical_ratio``·β, ratio²·var β) when valid, else None: the vertical drag
+        per unit of w_z (m/s; the drag's specific force is −β_v·w_z) for the hover-thrust estimator."""
+        if not self.valid:
+            return None
+        r = self.config.vertical_ratio
+        return r * float(self.x[0]), r * r * float(self.p[0, 0])
+
     def vertical_drag_m_s2(self, time_s: float) -> float:
         """The vertical drag's specific force now (NED z, m/s²; negative in a descent) from the low-passed
         flow, 0 when not valid or without a recent flow measurement."""

@@ -92,17 +92,30 @@ class HoverConfig:
     max_accel_z_m_s2: float = 6.0  # |a_z| above this is an impact or a bad sample
     max_specific_force_m_s2: float = 40.0
     max_dt_s: float = 0.5  # a longer gap between samples restarts the clock only
+    # The vertical drag β_v (m/s: the drag's specific force is −β_v·w_z), a second state fitted jointly with θ
+    # when the caller gives the vertical flow (see the module docstring). Its prior is no drag, ±initial std.
+    beta_initial_std_m_s: float = 10.0  # like offboard/drag.py's β: up to ~20 m/s at 20 m with SIH's 1/s
+    beta_noise_rel_1_sqrt_s: float = 0.01  # relative random walk of β_v per √s (its height part is predicted)
+    beta_noise_abs_m_s_sqrt_s: float = 0.01  # and an absolute floor
+    max_beta_m_s: float = 200.0
+    # Once θ is valid, while the vertical drag is uncertain — its spread σ(β_v)·|w_z| above
+    # ``drag_uncertain_m_s2`` — θ's random walk is ``held_process_noise_1_sqrt_s`` and the recovery bump is off:
+    # a climb's drag then teaches β_v instead of θ (θ does not change because the vehicle climbs).
+    drag_uncertain_m_s2: float = 0.1
+    held_process_noise_1_sqrt_s: float = 0.001
 
     def validate(self) -> None:
         """Raise ValueError naming the first value out of range."""
         positive = ("gravity_m_s2", "initial_std", "gate_sd", "accel_var_init_m2_s4", "accel_var_min_m2_s4",
                     "noise_time_constant_s", "residual_time_constant_s", "recovery_ratio", "valid_variance",
-                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s")
+                    "max_accel_z_m_s2", "max_specific_force_m_s2", "max_dt_s", "beta_initial_std_m_s",
+                    "max_beta_m_s", "drag_uncertain_m_s2")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v}")
-        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s"):
+        for name in ("process_noise_1_sqrt_s", "recovery_bump", "valid_hold_s", "beta_noise_rel_1_sqrt_s",
+                     "beta_noise_abs_m_s_sqrt_s", "held_process_noise_1_sqrt_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v}")
@@ -166,15 +179,18 @@ class HoverThrustEstimator:
     """The EKF and its bookkeeping. Feed ``update`` every IMU sample in time order (100–250 Hz).
 
     ``estimate`` (normalized thrust) is always finite and within the bounds; use it when ``valid``, the
-    seed (MPC_THR_HOVER) otherwise. ``variance`` is P (normalized thrust²). ``innovation`` (m/s²),
-    ``test_ratio`` (ν²/(gate² S), < 1 passes) and ``accel_var_m2_s4`` (R) are the last sample's.
-    ``fused``, ``rejected`` (gated out) and ``skipped`` (by reason) count samples since the last reset.
+    seed (MPC_THR_HOVER) otherwise. ``variance`` is θ's variance (normalized thrust²); ``beta_m_s`` and
+    ``beta_var`` the vertical drag's (m/s, m²/s²; its prior until samples with a vertical flow come).
+    ``innovation`` (m/s²), ``test_ratio`` (ν²/(gate² S), < 1 passes) and ``accel_var_m2_s4`` (R) are the last
+    sample's. ``fused``, ``rejected`` (gated out) and ``skipped`` (by reason) count samples since the last reset.
     """
 
     seed: float
     config: HoverConfig = field(default_factory=HoverConfig)
     estimate: float = field(init=False)
     variance: float = field(init=False)
+    beta_m_s: float = field(init=False)
+    beta_var: float = field(init=False)
     valid: bool = field(init=False)
     innovation: float = field(init=False)
     test_ratio: float = field(init=False)
@@ -182,6 +198,7 @@ class HoverThrustEstimator:
     fused: int = field(init=False)
     rejected: int = field(init=False)
     skipped: dict[str, int] = field(init=False)
+    _cov_theta_beta: float = field(init=False)
     _last_time_s: float | None = field(init=False)
     _residual_lpf: float = field(init=False)
     _signed_ratio_lpf: float = field(init=False)
@@ -192,13 +209,17 @@ class HoverThrustEstimator:
         self.reset(self.seed)
 
     def reset(self, seed: float) -> None:
-        """Start again from ``seed`` (clamped to the bounds) with the initial uncertainty; invalid."""
+        """Start again from ``seed`` (clamped to the bounds) with the initial uncertainty, no vertical drag
+        learnt; invalid."""
         if not (math.isfinite(seed) and 0.0 < seed < 1.0):
             raise ValueError(f"hover thrust seed must be a finite number in (0, 1), got {seed}")
         c = self.config
         self.seed = seed
         self.estimate = min(c.max_estimate, max(c.min_estimate, seed))
         self.variance = c.initial_std**2
+        self.beta_m_s = 0.0
+        self.beta_var = c.beta_initial_std_m_s**2
+        self._cov_theta_beta = 0.0
         self.valid = False
         self.innovation = 0.0
         self.test_ratio = 0.0
@@ -214,18 +235,39 @@ class HoverThrustEstimator:
     def _skip(self, reason: str) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
-    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True) -> None:
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True,
+               w_z_1_s: float | None = None, known_beta: tuple[float, float] | None = None) -> None:
         """One IMU sample: ``time_s`` (s, any monotonic clock), ``thrust_z`` (the commanded normalized thrust's
         upward component, see vertical_thrust) and the accelerometer's specific force rotated into NED (m/s²,
         see specific_force_ned). ``in_air``: the land detector's verdict (False: do not learn, invalid).
+
+        ``w_z_1_s``: the vertical flow w_z = v_z/h now (1/s, NED: positive descending), or None: then the
+        vertical drag is not in the model (the sample is explained by θ alone) and β_v is held.
+        ``known_beta``: (β_v, its variance) from a better source (offboard/drag.py's horizontal fit, once
+        valid), which replaces this filter's own before the sample is fused.
         """
         c = self.config
         self._last_time_s, dt, skip = sample_interval(self._last_time_s, time_s, c.max_dt_s)
         if dt is None:
             self._skip(skip)
             return
-        # Predict: θ is a random walk.
-        self.variance = min(1.0, self.variance + c.process_noise_1_sqrt_s**2 * dt)
+        # Predict: β_v = (c/m)·h follows the height, ḣ/h = −w_z, so β_v · exp(−w_z dt); θ is a random walk.
+        w_z = w_z_1_s if w_z_1_s is not None and math.isfinite(w_z_1_s) else None
+        if w_z is not None:
+            decay = math.exp(max(-1.0, min(1.0, -w_z * dt)))
+            self.beta_m_s = min(c.max_beta_m_s, self.beta_m_s * decay)
+            self.beta_var *= decay * decay
+            self._cov_theta_beta *= decay
+        self.beta_var = min(c.beta_initial_std_m_s**2,
+                            self.beta_var + (c.beta_noise_rel_1_sqrt_s * self.beta_m_s
+                                             + c.beta_noise_abs_m_s_sqrt_s) ** 2 * dt)
+        if known_beta is not None and all(math.isfinite(v) for v in known_beta) and known_beta[1] >= 0.0:
+            self.beta_m_s = min(c.max_beta_m_s, max(0.0, known_beta[0]))
+            self.beta_var = known_beta[1]
+            self._cov_theta_beta = 0.0
+        held = self.valid and w_z is not None and math.sqrt(self.beta_var) * abs(w_z) > c.drag_uncertain_m_s2
+        q = c.held_process_noise_1_sqrt_s if held else c.process_noise_1_sqrt_s
+        self.variance = min(1.0, self.variance + q * q * dt)
         if not in_air:
             self._skip("on_ground")
             self.valid = False
@@ -242,26 +284,40 @@ class HoverThrustEstimator:
         if not c.min_thrust_z <= thrust_z <= c.max_thrust_z:
             self._skip("thrust_range")
             return
-        self._fuse(time_s, dt, thrust_z, a_z)
+        self._fuse(time_s, dt, thrust_z, a_z, 0.0 if w_z is None else w_z, held)
 
-    def _fuse(self, time_s: float, dt: float, thrust_z: float, a_z: float) -> None:
+    def _predicted(self, thrust_z: float, w_z: float) -> float:
+        g = self.config.gravity_m_s2
+        return g - g * thrust_z / self.estimate - self.beta_m_s * w_z
+
+    def _fuse(self, time_s: float, dt: float, thrust_z: float, a_z: float, w_z: float, held: bool) -> None:
         c = self.config
-        g, theta, p = c.gravity_m_s2, self.estimate, self.variance
-        h = g * thrust_z / (theta * theta)
+        g, theta = c.gravity_m_s2, self.estimate
+        p_tt, p_tb, p_bb = self.variance, self._cov_theta_beta, self.beta_var
+        # H = [∂a_z/∂θ, ∂a_z/∂β_v] = [g T_z/θ², −w_z]; with w_z = 0 the scalar EKF of θ.
+        h_t, h_b = g * thrust_z / (theta * theta), -w_z
         r = self.accel_var_m2_s4
-        s = max(h * p * h + r, r)
-        nu = a_z - (g - g * thrust_z / theta)
+        php = h_t * h_t * p_tt + 2.0 * h_t * h_b * p_tb + h_b * h_b * p_bb
+        s = max(php + r, r)
+        nu = a_z - self._predicted(thrust_z, w_z)
         ratio = nu * nu / (c.gate_sd * c.gate_sd * s)
         residual = nu
         if ratio < 1.0:
-            k = p * h / s
-            self.estimate = min(c.max_estimate, max(c.min_estimate, theta + k * nu))
-            self.variance = min(1.0, max(1e-10, (1.0 - k * h) * p))
-            residual = a_z - (g - g * thrust_z / self.estimate)  # after the update θ has moved
+            ph_t = p_tt * h_t + p_tb * h_b  # P Hᵀ
+            ph_b = p_tb * h_t + p_bb * h_b
+            k_t, k_b = ph_t / s, ph_b / s
+            self.estimate = min(c.max_estimate, max(c.min_estimate, theta + k_t * nu))
+            self.beta_m_s = min(c.max_beta_m_s, max(0.0, self.beta_m_s + k_b * nu))  # drag never pushes
+            # P − K S Kᵀ, kept symmetric and positive.
+            self.variance = min(1.0, max(1e-10, p_tt - k_t * ph_t))
+            self.beta_var = max(1e-8, p_bb - k_b * ph_b)
+            lim = 0.999 * math.sqrt(self.variance * self.beta_var)
+            self._cov_theta_beta = max(-lim, min(lim, p_tb - k_t * ph_b))
+            residual = a_z - self._predicted(thrust_z, w_z)  # after the update θ has moved
             self.fused += 1
         else:
             self.rejected += 1
-        if abs(self._signed_ratio_lpf) > c.recovery_ratio:
+        if abs(self._signed_ratio_lpf) > c.recovery_ratio and not held:
             # Innovations persistently of one sign: θ has changed (or the filter is off); let it follow again.
             self.variance = min(1.0, self.variance + c.recovery_bump * c.process_noise_1_sqrt_s**2 * dt)
         a_lpf = dt / (c.residual_time_constant_s + dt)
@@ -271,9 +327,9 @@ class HoverThrustEstimator:
         # Adaptive R (the residual about its own mean, plus what P explains).
         a_noise = dt / (c.noise_time_constant_s + dt)
         dev = residual - self._residual_lpf
-        p = self.variance
-        h = g * thrust_z / (self.estimate * self.estimate)
-        r_new = (1.0 - a_noise) * self.accel_var_m2_s4 + a_noise * (dev * dev + h * p * h)
+        h_t = g * thrust_z / (self.estimate * self.estimate)
+        php = h_t * h_t * self.variance + 2.0 * h_t * h_b * self._cov_theta_beta + h_b * h_b * self.beta_var
+        r_new = (1.0 - a_noise) * self.accel_var_m2_s4 + a_noise * (dev * dev + max(0.0, php))
         self.accel_var_m2_s4 = min(c.accel_var_max_m2_s4, max(c.accel_var_min_m2_s4, r_new))
         self.innovation = nu
         self.test_ratio = ratio

@@ -58,9 +58,12 @@ class HoverEstimator(Protocol):
     @property
     def estimate(self) -> float: ...
 
-    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True) -> None:
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True,
+               w_z_1_s: float | None = None, known_beta: tuple[float, float] | None = None) -> None:
         """One IMU sample: the vertical part of the commanded normalized thrust (positive up) and the
-        measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn."""
+        measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn.
+        ``w_z_1_s``: the vertical flow (1/s), for a vertical drag −β_v·w_z fitted with the hover thrust (None:
+        no drag in the model); ``known_beta``: (β_v in m/s, its variance) when another filter knows it."""
         ...
 
 
@@ -243,12 +246,17 @@ class Pipeline:
             # law's downward command, is not still (|a| is large) and keeps learning.
             rz = float(r[2, 2])
             in_air = not self.touchdown.suspected
-            if self.drag is not None:
-                # The vertical drag is not thrust: without this a climb or a descent is learnt as a wrong
-                # hover thrust, which cancels the vertical drag but not the horizontal (offboard/drag.py).
+            if self.drag is None:
+                self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
+            else:
+                # The vertical drag is not thrust: learnt as hover thrust, a climb or a descent makes a thrust
+                # that cancels the vertical drag (and with it the vertical damping: a climb that does not stop)
+                # but not the horizontal. The hover-thrust estimator fits the vertical drag −β_v·w_z with θ,
+                # and takes β_v from the drag filter (offboard/drag.py) once that one's horizontal fit is valid;
+                # before, in a straight climb, it learns β_v from the vertical channel itself (offboard/hover.py).
                 self.drag.update(time_s, accel_body_frd_m_s2, r, in_air=in_air)
-                f_ned = (f_ned[0], f_ned[1], f_ned[2] - self.drag.vertical_drag_m_s2(time_s))
-            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
+                self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air, w_z_1_s=self.drag.flow_z_1_s(time_s),
+                                  known_beta=self.drag.vertical_beta())
 
     # -- the two halves ---------------------------------------------------------------------------------------
 

@@ -1,0 +1,107 @@
+"""The hover-thrust estimator in a straight climb with drag (offboard/hover.py's vertical-drag state).
+
+In a straight climb the drag filter (offboard/drag.py) sees no horizontal motion and cannot learn β, so before
+the vertical-drag state the climb's drag was learnt as extra hover thrust: the thrust then cancelled the
+vertical drag, the vehicle's only strong vertical damping high up, and it kept climbing after the law's climb
+ended (issue 10's hover campaign: 36 of 200 diverged). Here a one-dimensional loop with the law's vertical
+channel (a = −k (w_z + c) while climbing, −k w_z after), the setpoint's thrust T = θ̂ (g − a)/g, linear drag
+and the accelerometer's noise: pure, no simulator.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+import pytest
+
+from offboard.hover import HoverThrustEstimator
+
+G = 9.80665
+K_M_S = 2.0  # the product law's k
+CLIMB_1_S = 0.1  # acquire_climb_1_s
+CLIMB_RATIO = 3.0  # acquire_climb_max_ratio
+
+
+@dataclass
+class Flight:
+    worst_theta_error: float  # max |θ̂ − θ| from the end of the hover (or 2 s) to the end
+    final_theta: float
+    max_height_m: float
+    final_height_m: float
+    final_beta_m_s: float
+    final_true_beta_m_s: float
+
+
+def _climb(true_hover: float, joint: bool, hover_s: float, drag_per_mass_1_s: float = 0.3, h0_m: float = 13.0,
+           seconds: float = 60.0, seed: int = 1) -> Flight:
+    """Hover ``hover_s`` then the acquisition climb (×3 in height by the flow's ∫w_z), then hold on the flow.
+    ``joint``: the estimator is given the vertical flow (low-passed, noisy) and fits the vertical drag."""
+    rng = random.Random(seed)
+    est = HoverThrustEstimator(0.5)
+    h, v, t, dt = h0_m, 0.0, 0.0, 0.004  # 250 Hz IMU
+    log_h, w_lpf = 0.0, 0.0
+    worst, max_h = 0.0, h
+    while t < seconds:
+        w = v / h
+        w_meas = w * (1.0 + rng.gauss(0.0, 0.05)) + rng.gauss(0.0, 0.005)  # the flow, 5 % and 0.005 /s noise
+        w_lpf += (1.0 - math.exp(-dt / 0.25)) * (w_meas - w_lpf)
+        climbing = t >= hover_s and log_h < math.log(CLIMB_RATIO)
+        if climbing:
+            log_h -= w * dt
+        a_cmd = -K_M_S * (w + (CLIMB_1_S if climbing else 0.0))
+        thrust = est.estimate * (G - a_cmd) / G
+        a = G - G * thrust / true_hover - drag_per_mass_1_s * v
+        est.update(t, thrust, (0.0, 0.0, a - G + rng.gauss(0.0, 0.05)), w_z_1_s=w_lpf if joint else None)
+        v += a * dt
+        h -= v * dt
+        t += dt
+        max_h = max(max_h, h)
+        if t >= max(hover_s, 2.0):
+            worst = max(worst, abs(est.estimate - true_hover))
+    return Flight(worst, est.estimate, max_h, h, est.beta_m_s, drag_per_mass_1_s * h)
+
+
+@pytest.mark.parametrize("true_hover", [0.4, 0.6])
+def test_after_a_hover_a_straight_climb_is_learnt_as_drag_not_as_hover_thrust(true_hover):
+    f = _climb(true_hover, joint=True, hover_s=5.0)
+    assert f.worst_theta_error < 0.006
+    assert f.final_beta_m_s == pytest.approx(f.final_true_beta_m_s, rel=0.3)  # β_v = (c/m)·h, learnt
+    assert f.max_height_m < 1.1 * CLIMB_RATIO * 13.0  # the climb stops at its bound: the drag damps it
+    # Without the vertical flow (as before the vertical-drag state) the drag is learnt as hover thrust, the thrust
+    # cancels the vertical drag and the vehicle keeps rising after the climb.
+    raw = _climb(true_hover, joint=False, hover_s=5.0)
+    assert raw.worst_theta_error > 0.02
+    assert raw.max_height_m > 1.5 * CLIMB_RATIO * 13.0
+
+
+@pytest.mark.parametrize("true_hover", [0.4, 0.6])
+def test_a_climb_from_the_start_with_a_wrong_seed_learns_the_hover_thrust_first(true_hover):
+    # The hidden-pad start: the climb begins at once, the seed 0.5 is 20 % off. θ is learnt in the first second,
+    # while the vertical speed is still small, and then held while the drag is uncertain.
+    f = _climb(true_hover, joint=True, hover_s=0.0)
+    assert f.worst_theta_error < 0.006
+    assert f.max_height_m < 1.1 * CLIMB_RATIO * 13.0
+    assert f.final_theta == pytest.approx(true_hover, abs=0.003)
+
+
+def test_sih_drag_a_slow_climb_still_keeps_the_hover_thrust():
+    # PX4 SIH's 1 N/(m/s) on 1 kg: a drag-limited, slow climb, where the vertical flow is small.
+    f = _climb(0.4873, joint=True, hover_s=5.0, drag_per_mass_1_s=1.0)
+    raw = _climb(0.4873, joint=False, hover_s=5.0, drag_per_mass_1_s=1.0)
+    assert f.worst_theta_error < 0.025 < raw.worst_theta_error
+    assert f.max_height_m < raw.max_height_m
+
+
+def test_without_a_vertical_flow_the_drag_state_is_held_and_not_used():
+    est = HoverThrustEstimator(0.5)
+    for i in range(500):
+        est.update(i * 0.004, 0.5, (0.0, 0.0, -G))
+    assert est.beta_m_s == 0.0 and est.estimate == pytest.approx(0.5, abs=1e-3)
+    # A known β_v (the drag filter's, once valid) replaces the state.
+    est.update(2.0, 0.5, (0.0, 0.0, -G), w_z_1_s=0.0, known_beta=(4.0, 0.25))
+    assert est.beta_m_s == pytest.approx(4.0) and est.beta_var == pytest.approx(0.25, rel=0.01)
+    # Non-finite flow or β_v never reach the state.
+    est.update(2.004, 0.5, (0.0, 0.0, -G), w_z_1_s=math.nan, known_beta=(math.nan, 1.0))
+    assert math.isfinite(est.estimate) and est.beta_m_s == pytest.approx(4.0)
