@@ -24,15 +24,15 @@ so β(t + dt) = β(t) · exp(−w_z dt). A linear Kalman filter holds x = (β, d
   sample gated at ``gate_sd`` standard deviations (an impact, a bad sample);
 - the vertical drag of a sample, −β w_z · ``vertical_ratio`` (NED z), is what ``vertical_drag_m_s2``
   returns once the estimate is ``valid`` (β's standard deviation below ``valid_rel_std`` of β plus
-  ``valid_abs_std_m_s``, for ``valid_hold_s``; valid until it exceeds twice that); the caller subtracts it
-  from the specific force.
+  ``valid_abs_std_m_s``, for ``valid_hold_s``; valid until it exceeds twice that); ``vertical_beta`` gives
+  (``vertical_ratio``·β, its variance) to the hover-thrust estimator, which models −β_v·w_z itself.
 
 Isotropic drag (``vertical_ratio`` 1) is SIH's and the mock's airframe; a real multirotor's rotor drag acts
 mostly in the rotor plane and its vertical drag is smaller: set ``vertical_ratio`` from a flight log, or 0
 to leave the hover-thrust estimator as it was. β is observable only while the vehicle moves horizontally
-(w_xy ≠ 0): in a straight climb it is not learned, and the hover thrust absorbs the drag as before until the
-approach begins; then β becomes valid within a second or two and the hover-thrust estimator's recovery lets
-its estimate follow.
+(w_xy ≠ 0): in a straight climb it is not learned; there the hover-thrust estimator fits the vertical drag
+itself from the vertical accelerometer (offboard/hover.py's β_v, with θ held), and once the approach begins
+β becomes valid here within a second or two and replaces that one (``vertical_beta``).
 
 What it does not learn from: no flow (w None or older than ``max_w_age_s``; β is then held, its variance
 growing), contact (``in_air`` False), a non-finite sample, a time that does not advance or a gap longer than

@@ -26,11 +26,22 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
 - no desensitization with speed (PX4 scales R up above HTE_VZ_THR and HTE_VXY_THR): the client has no
   velocity, and one dead-reckoned from a_z made a trap — a vehicle climbing away because θ is still wrong
   desensitized the very estimator that would stop the climb (hover 0.4 believed 0.5: 6 of 20 lockstep
-  starts climbed away). Vertical drag is not in this model: fed the raw specific force, θ absorbs it (a
-  descent at 3.5 m/s with 0.3 N/(m/s) on 1 kg reads about 9 % low; PX4 SIH's 1 N/(m/s) after a 20 m climb,
-  0.33 for 0.49), the thrust then cancels the vertical drag but not the horizontal, and the vehicle comes in
-  steeper. The pipeline therefore feeds it the specific force less the vertical drag that offboard/drag.py
-  learns from the flow and the body-horizontal accelerometer, once that estimate is valid;
+  starts climbed away);
+- vertical drag, a second state (given the vertical flow w_z = v_z/h): without it θ absorbs the drag of every
+  climb and descent (a descent at 3.5 m/s with 0.3 N/(m/s) on 1 kg read about 9 % low; PX4 SIH's 1 N/(m/s)
+  after a 20 m climb, 0.33 for 0.49), and the thrust then cancels the vertical drag — high up the vehicle's
+  only strong vertical damping (the flow's −k·w_z is k/h per second) — so that a climb does not stop where
+  the law ends it (issue 10's hover campaign: 36 of 200 hidden-pad starts climbed on and drifted away). The
+  model is a_z = g − g·T_z/θ − β_v·w_z, with β_v = (c/m)·h (m/s) propagated like offboard/drag.py's β,
+  β_v ← β_v · exp(−w_z dt), its variance by the same factor squared plus a random walk; H = [g T_z/θ², −w_z].
+  A constant θ and a drag that grows with the speed and the height separate over a climb, but only if θ is
+  not free to follow: θ's random walk (tuned for a wrong seed) would take the slow ramp of the drag. So
+  once θ is ``valid``, while the drag is uncertain (σ(β_v)·|w_z| > ``drag_uncertain_m_s2``), θ's random
+  walk is ``held_process_noise_1_sqrt_s`` and the recovery bump is off: a climb teaches β_v (θ does not
+  change because the vehicle climbs). A hidden-pad start climbs at once, but slowly at first, and θ is
+  learnt in that first second. The pipeline gives w_z (the drag filter's low-passed flow) and, once
+  offboard/drag.py's horizontal fit of β is valid, its β as ``known_beta`` (more accurate: the horizontal
+  accelerometer sees the drag alone), which replaces this filter's;
 - bounds: θ stays within [``min_estimate``, ``max_estimate``];
 - valid: P below ``valid_variance`` (and, to become valid, the last test ratio passing) for
   ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.

@@ -5,7 +5,7 @@ rates, the IMU's specific force — into the attitude/thrust setpoint to stream,
 
     frame + attitude history ──estimator──▶ Measurements ──law──▶ acceleration ──setpoint──▶ attitude, thrust
                       IMU specific force ──hover-thrust estimate──┘        touchdown detector ──┘
-                      (less the vertical drag: IMU + flow ──drag estimate, offboard/drag.py)
+                      (with the vertical drag −β_v·w_z: IMU + flow ──drag estimate, offboard/drag.py)
 
 ``estimate(frame, t)`` runs the vision estimator, ``control(m)`` the law, the touchdown detector and the
 setpoint conversion; ``on_frame`` is both (the live client, one call per frame). The lockstep simulator

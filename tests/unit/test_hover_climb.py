@@ -105,3 +105,27 @@ def test_without_a_vertical_flow_the_drag_state_is_held_and_not_used():
     # Non-finite flow or β_v never reach the state.
     est.update(2.004, 0.5, (0.0, 0.0, -G), w_z_1_s=math.nan, known_beta=(math.nan, 1.0))
     assert math.isfinite(est.estimate) and est.beta_m_s == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("true_hover", [0.4, 0.6])
+def test_lockstep_a_hidden_pad_start_with_a_wrong_hover_thrust_climbs_to_its_bound_searches_and_lands(true_hover):
+    # The ideal source with a 60° camera: the pad 25 m north of a start 8 m up is out of view until the
+    # vehicle is 43 m up, so the law climbs (to 3 × 8 = 24 m by the flow), searches north and finds it. Before
+    # the vertical-drag state the estimate learnt the climb's drag as hover thrust, the climb ran on to 36 m and
+    # the flight timed out (0.4 and 0.6 alike).
+    from offboard.config import load_law
+    from offboard.sim.ideal import IdealSource
+    from offboard.sim.lockstep import SimConfig, fly
+    from sitl_mock.scenario import parse_scenario
+
+    doc = {"name": "hidden", "vehicle": {"position_ned_m": [-25.0, 0.0, -8.0]},
+           "target": {"position_ned_m": [0.0, 0.0, 0.0]}, "vehicle_params": {"hover_thrust": true_hover},
+           "noise": {"field_of_view_deg": 60.0}, "time_limit_s": 120.0}
+    s = parse_scenario(doc, "<test>")
+    cfg = SimConfig(record_every_s=0.1, assumed_hover_thrust=0.5, imu_rate_hz=250.0, estimate_hover=True)
+    flight = fly(s, load_law("product"), lambda sc: IdealSource(sc, sc.noise), cfg)
+    r = flight.result
+    assert r.landed and not r.collided
+    assert r.touchdown_error_m is not None and r.touchdown_error_m < 0.10
+    assert r.touchdown_vertical_speed_m_s is not None and r.touchdown_vertical_speed_m_s < 0.3
+    assert max(-x.position_ned_m[2] for x in flight.trajectory) < 28.0
