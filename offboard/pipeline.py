@@ -24,7 +24,7 @@ vehicle fall) goes back to ``fly``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Protocol
 
@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from offboard.config import LawConfig
 from offboard.drag import DragConfig, DragEstimator
-from offboard.law import LandingLaw, LawMode, LawOutput
+from offboard.law import MAX_INTEGRATION_STEP_S, LandingLaw, LawMode, LawOutput
 from offboard.measurements import Measurements
 from offboard.setpoint import AttitudeSetpoint, ThrustLimits, acceleration_to_setpoint, attitude_from_body_z
 from offboard.vec import Vec3, finite
@@ -164,6 +164,10 @@ class PipelineConfig:
     # With a hover-thrust estimator: the drag filter whose vertical drag is taken out of its samples (so
     # that drag is not learnt as hover thrust); None: the hover-thrust estimator sees the raw specific force.
     drag: DragConfig | None = field(default_factory=DragConfig)
+    # With a hover-thrust estimator: the vertical hold while searching and holding (see Pipeline._vertical_hold),
+    # a_z += −k ∫ w_z dt = k ln(h/h_ref), bounded; 0: off.
+    vertical_hold_m_s2: float = 1.0
+    vertical_hold_max_m_s2: float = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,6 +210,8 @@ class Pipeline:
         self._accel_down: float | None = None  # filtered vertical acceleration, NED, m/s² (fall check)
         self._accel_down_slow: float | None = None  # the same, filtered longer (stillness test)
         self._accel_time_s: float | None = None
+        self._hold_log_h = 0.0  # ∫ w_z dt while searching or holding since the last track: −ln(h/h_ref)
+        self._hold_time_s: float | None = None
 
     # -- inputs ---------------------------------------------------------------------------------------------
 
@@ -300,6 +306,7 @@ class Pipeline:
         sp_last = self.last_setpoint
         out = self.law.step(m, freeze_integral=self.touchdown.suspected
                             or (sp_last is not None and sp_last.saturated))
+        out = self._vertical_hold(m, out, sp_last is not None and sp_last.saturated)
         try:
             limits = self.limits(hover)
         except ValueError:
@@ -313,6 +320,36 @@ class Pipeline:
             return self._cutting(m, hover, diagnostics)
         self.last_setpoint = sp
         return Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics)
+
+    def _vertical_hold(self, m: Measurements, out: LawOutput, saturated: bool) -> LawOutput:
+        """The law's command plus a vertical hold on the flow while it searches or holds (with estimation).
+
+        Why: there the law's vertical channel is −k·w_z alone, a damping of k/h per second, weak high up, so a
+        small error of the thrust — the hover-thrust estimate's bias from what it learnt in a transient or a
+        climb, the accelerometer's bias (the mock's 0.04 m/s² is 0.4 % of θ), the part of the drag not yet
+        known — leaves a steady vertical speed δ/(c/m + k/h): measured, 0.2 m/s up for 60 s of search, 42 to
+        55 m (regression-0079 of the hover campaign), where the pad was no longer decoded. ∫ w_z dt =
+        −ln(h/h_ref) exactly, so −k_h ∫ w_z dt is a spring on the height ratio from where the search or hold
+        began, with no height measured: a bias δ leaves h/h_ref = exp(δ/k_h) instead of a drift. Integrated
+        only in those modes, held otherwise and zeroed by tracking (the landing's vertical stays the law's);
+        frozen while the last setpoint was limited (anti-windup); bounded by ``vertical_hold_max_m_s2``.
+        """
+        k = self.config.vertical_hold_m_s2
+        if self.hover is None or k <= 0.0:
+            return out
+        last, self._hold_time_s = self._hold_time_s, m.time_s
+        if out.mode is LawMode.TRACK:
+            self._hold_log_h = 0.0
+            return out
+        if out.mode not in (LawMode.SEARCH, LawMode.HOLD):
+            return out
+        w = m.w_ned_1_s
+        if last is not None and w is not None and math.isfinite(w[2]) and not saturated:
+            self._hold_log_h += w[2] * min(MAX_INTEGRATION_STEP_S, max(0.0, m.time_s - last))
+        lim = self.config.vertical_hold_max_m_s2
+        a_z = min(lim, max(-lim, -k * self._hold_log_h))
+        a = out.accel_ned_m_s2
+        return replace(out, accel_ned_m_s2=(a[0], a[1], a[2] + a_z))
 
     def on_frame(self, frame: NDArray[np.uint8], time_s: float) -> Tick:
         """Estimate, then control: one call per camera frame."""
