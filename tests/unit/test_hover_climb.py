@@ -129,3 +129,36 @@ def test_lockstep_a_hidden_pad_start_with_a_wrong_hover_thrust_climbs_to_its_bou
     assert r.touchdown_error_m is not None and r.touchdown_error_m < 0.10
     assert r.touchdown_vertical_speed_m_s is not None and r.touchdown_vertical_speed_m_s < 0.3
     assert max(-x.position_ned_m[2] for x in flight.trajectory) < 28.0
+
+
+def test_the_pipelines_vertical_hold_pushes_back_to_the_height_where_the_hold_began_and_tracking_zeroes_it():
+    from dataclasses import replace
+
+    from offboard.config import load_law
+    from offboard.law import LawMode, Search, UnseenTarget
+    from offboard.measurements import Measurements
+    from offboard.pipeline import Pipeline, PipelineConfig
+
+    law = load_law("product")
+    law = replace(law, gains=replace(law.gains, unseen_target=UnseenTarget.HOLD, search=Search.NONE,
+                                         k_i_m_s2=0.0))
+
+    def climbing(p: Pipeline, t0: float, seconds: float) -> float:
+        """No target, climbing at w_z = −0.05 /s (a thrust bias): the last vertical command (NED, m/s²)."""
+        a = math.nan
+        for i in range(round(seconds * 50)):
+            tick = p.control(Measurements(t0 + i * 0.02, None, (0.0, 0.0, -0.05)))
+            assert tick.law is not None and tick.law.mode is LawMode.HOLD
+            a = tick.law.accel_ned_m_s2[2]
+        return a
+
+    plain = Pipeline(PipelineConfig(law, 0.5, 0.0))  # no estimator: the law's −k·w_z alone
+    assert climbing(plain, 0.0, 2.0) == pytest.approx(2.0 * 0.05)
+    held = Pipeline(PipelineConfig(law, 0.5, 0.0), hover=HoverThrustEstimator(0.5))
+    # ∫ w_z dt = −0.1 (h/h_ref = e^0.1): the hold adds k_h · 0.1 = 0.1 m/s² downwards to the law's 0.1.
+    assert climbing(held, 0.0, 2.0) == pytest.approx(2.0 * 0.05 + 1.0 * 0.1, abs=0.005)
+    # A sight of the pad: tracking, the landing's vertical is the law's; the hold restarts from zero afterwards.
+    track = held.control(Measurements(2.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
+    assert track.law is not None and track.law.mode is LawMode.TRACK
+    assert track.law.accel_ned_m_s2[2] == pytest.approx(2.0 * 0.7)
+    assert climbing(held, 2.02, 0.04) == pytest.approx(2.0 * 0.05, abs=0.005)
