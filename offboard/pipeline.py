@@ -161,8 +161,8 @@ class PipelineConfig:
     yaw_deg: float  # heading held during the landing (degrees from north towards east)
     gravity_m_s2: float = GRAVITY_M_S2
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
-    # With a hover-thrust estimator: the drag filter whose vertical drag is taken out of its samples (so
-    # that drag is not learnt as hover thrust); None: the hover-thrust estimator sees the raw specific force.
+    # With a hover-thrust estimator: the drag filter whose β (once valid) and low-passed vertical flow it is
+    # given for its vertical-drag term (so that drag is not learnt as hover thrust); None: no drag term.
     drag: DragConfig | None = field(default_factory=DragConfig)
     # With a hover-thrust estimator: the vertical hold while searching and holding (see Pipeline._vertical_hold),
     # a_z += −k ∫ w_z dt = k ln(h/h_ref), bounded; 0: off.
@@ -195,6 +195,10 @@ class Pipeline:
     def __init__(self, config: PipelineConfig, estimator: Estimator | None = None,
                  hover: HoverEstimator | None = None, history: AttitudeHistory | None = None) -> None:
         config.touchdown.validate()
+        for name in ("vertical_hold_m_s2", "vertical_hold_max_m_s2"):
+            v = getattr(config, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
         self.config = config
         self.estimator = estimator
         self.hover = hover
