@@ -40,9 +40,10 @@ A scalar EKF with θ as its only, constant (random-walk) state, as PX4's zero-or
   walk is ``held_process_noise_1_sqrt_s`` and the recovery bump is off: a climb teaches β_v (θ does not
   change because the vehicle climbs). The drag term is used only once θ is valid (or β_v known): a seed
   20 % off makes the vehicle fall or climb at once, which a wide β_v prior would take for drag. A
-  hidden-pad start climbs at once, but slowly at first, and θ is learnt alone in that first second. The pipeline gives w_z (the drag filter's low-passed flow) and, once
-  offboard/drag.py's horizontal fit of β is valid, its β as ``known_beta`` (more accurate: the horizontal
-  accelerometer sees the drag alone), which replaces this filter's;
+  hidden-pad start climbs at once, but slowly at first, and θ is learnt alone in that first second. The
+  pipeline gives w_z (the drag filter's low-passed flow) and, once offboard/drag.py's horizontal fit of β is
+  valid, its β as ``known_beta`` (more accurate: the horizontal accelerometer sees the drag alone), which
+  replaces this filter's;
 - bounds: θ stays within [``min_estimate``, ``max_estimate``];
 - valid: P below ``valid_variance`` (and, to become valid, the last test ratio passing) for
   ``valid_hold_s`` of consecutive fused samples; invalid at once when not in the air.
