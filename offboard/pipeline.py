@@ -5,7 +5,7 @@ rates, the IMU's specific force — into the attitude/thrust setpoint to stream,
 
     frame + attitude history ──estimator──▶ Measurements ──law──▶ acceleration ──setpoint──▶ attitude, thrust
                       IMU specific force ──hover-thrust estimate──┘        touchdown detector ──┘
-                      (less the vertical drag: IMU + flow ──drag estimate, offboard/drag.py)
+                      (with the vertical drag −β_v·w_z: IMU + flow ──drag estimate, offboard/drag.py)
 
 ``estimate(frame, t)`` runs the vision estimator, ``control(m)`` the law, the touchdown detector and the
 setpoint conversion; ``on_frame`` is both (the live client, one call per frame). The lockstep simulator
@@ -24,7 +24,7 @@ vehicle fall) goes back to ``fly``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Protocol
 
@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from offboard.config import LawConfig
 from offboard.drag import DragConfig, DragEstimator
-from offboard.law import LandingLaw, LawMode, LawOutput
+from offboard.law import MAX_INTEGRATION_STEP_S, LandingLaw, LawMode, LawOutput
 from offboard.measurements import Measurements
 from offboard.setpoint import AttitudeSetpoint, ThrustLimits, acceleration_to_setpoint, attitude_from_body_z
 from offboard.vec import Vec3, finite
@@ -64,9 +64,12 @@ class HoverEstimator(Protocol):
     @property
     def estimate(self) -> float: ...
 
-    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True) -> None:
+    def update(self, time_s: float, thrust_z: float, specific_force_ned_m_s2: Vec3, *, in_air: bool = True,
+               w_z_1_s: float | None = None, known_beta: tuple[float, float] | None = None) -> None:
         """One IMU sample: the vertical part of the commanded normalized thrust (positive up) and the
-        measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn."""
+        measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn.
+        ``w_z_1_s``: the vertical flow (1/s), for a vertical drag −β_v·w_z fitted with the hover thrust (None:
+        no drag in the model); ``known_beta``: (β_v in m/s, its variance) when another filter knows it."""
         ...
 
 
@@ -164,9 +167,13 @@ class PipelineConfig:
     yaw_deg: float  # heading held during the landing (degrees from north towards east)
     gravity_m_s2: float = GRAVITY_M_S2
     touchdown: TouchdownConfig = field(default_factory=TouchdownConfig)
-    # With a hover-thrust estimator: the drag filter whose vertical drag is taken out of its samples (so
-    # that drag is not learnt as hover thrust); None: the hover-thrust estimator sees the raw specific force.
+    # With a hover-thrust estimator: the drag filter whose β (once valid) and low-passed vertical flow it is
+    # given for its vertical-drag term (so that drag is not learnt as hover thrust); None: no drag term.
     drag: DragConfig | None = field(default_factory=DragConfig)
+    # With a hover-thrust estimator: the vertical hold while searching and holding (see Pipeline._vertical_hold),
+    # a_z += −k ∫ w_z dt = k ln(h/h_ref), bounded; 0: off.
+    vertical_hold_m_s2: float = 1.0
+    vertical_hold_max_m_s2: float = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,6 +206,10 @@ class Pipeline:
     def __init__(self, config: PipelineConfig, estimator: Estimator | None = None,
                  hover: HoverEstimator | None = None, history: AttitudeHistory | None = None) -> None:
         config.touchdown.validate()
+        for name in ("vertical_hold_m_s2", "vertical_hold_max_m_s2"):
+            v = getattr(config, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v}")
         self.config = config
         self.estimator = estimator
         self.hover = hover
@@ -214,6 +225,8 @@ class Pipeline:
         self._accel_down: float | None = None  # filtered vertical acceleration, NED, m/s² (fall check)
         self._accel_down_slow: float | None = None  # the same, filtered longer (stillness test)
         self._accel_time_s: float | None = None
+        self._hold_log_h = 0.0  # ∫ w_z dt while searching or holding since the last track: −ln(h/h_ref)
+        self._hold_time_s: float | None = None
 
     # -- inputs ---------------------------------------------------------------------------------------------
 
@@ -254,12 +267,17 @@ class Pipeline:
             # law's downward command, is not still (|a| is large) and keeps learning.
             rz = float(r[2, 2])
             in_air = not self.touchdown.suspected
-            if self.drag is not None:
-                # The vertical drag is not thrust: without this a climb or a descent is learnt as a wrong
-                # hover thrust, which cancels the vertical drag but not the horizontal (offboard/drag.py).
+            if self.drag is None:
+                self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
+            else:
+                # The vertical drag is not thrust: learnt as hover thrust, a climb or a descent makes a thrust
+                # that cancels the vertical drag (and with it the vertical damping: a climb that does not stop)
+                # but not the horizontal. The hover-thrust estimator fits the vertical drag −β_v·w_z with θ,
+                # and takes β_v from the drag filter (offboard/drag.py) once that one's horizontal fit is valid;
+                # before, in a straight climb, it learns β_v from the vertical channel itself (offboard/hover.py).
                 self.drag.update(time_s, accel_body_frd_m_s2, r, in_air=in_air)
-                f_ned = (f_ned[0], f_ned[1], f_ned[2] - self.drag.vertical_drag_m_s2(time_s))
-            self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
+                self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air, w_z_1_s=self.drag.flow_z_1_s(time_s),
+                                  known_beta=self.drag.vertical_beta())
 
     # -- the two halves ---------------------------------------------------------------------------------------
 
@@ -303,6 +321,7 @@ class Pipeline:
         sp_last = self.last_setpoint
         out = self.law.step(m, freeze_integral=self.touchdown.suspected
                             or (sp_last is not None and sp_last.saturated))
+        out = self._vertical_hold(m, out, sp_last is not None and sp_last.saturated)
         try:
             limits = self.limits(hover)
         except ValueError:
@@ -327,6 +346,36 @@ class Pipeline:
         t5(tick, hover)
         t6(tick, diagnostics)
         return tick
+
+    def _vertical_hold(self, m: Measurements, out: LawOutput, saturated: bool) -> LawOutput:
+        """The law's command plus a vertical hold on the flow while it searches or holds (with estimation).
+
+        Why: there the law's vertical channel is −k·w_z alone, a damping of k/h per second, weak high up, so a
+        small error of the thrust — the hover-thrust estimate's bias from what it learnt in a transient or a
+        climb, the accelerometer's bias (the mock's 0.04 m/s² is 0.4 % of θ), the part of the drag not yet
+        known — leaves a steady vertical speed δ/(c/m + k/h): measured, 0.2 m/s up for 60 s of search, 42 to
+        55 m (regression-0079 of the hover campaign), where the pad was no longer decoded. ∫ w_z dt =
+        −ln(h/h_ref) exactly, so −k_h ∫ w_z dt is a spring on the height ratio from where the search or hold
+        began, with no height measured: a bias δ leaves h/h_ref = exp(δ/k_h) instead of a drift. Integrated
+        only in those modes, held otherwise and zeroed by tracking (the landing's vertical stays the law's);
+        frozen while the last setpoint was limited (anti-windup); bounded by ``vertical_hold_max_m_s2``.
+        """
+        k = self.config.vertical_hold_m_s2
+        if self.hover is None or k <= 0.0:
+            return out
+        last, self._hold_time_s = self._hold_time_s, m.time_s
+        if out.mode is LawMode.TRACK:
+            self._hold_log_h = 0.0
+            return out
+        if out.mode not in (LawMode.SEARCH, LawMode.HOLD):
+            return out
+        w = m.w_ned_1_s
+        if last is not None and w is not None and math.isfinite(w[2]) and not saturated:
+            self._hold_log_h += w[2] * min(MAX_INTEGRATION_STEP_S, max(0.0, m.time_s - last))
+        lim = self.config.vertical_hold_max_m_s2
+        a_z = min(lim, max(-lim, -k * self._hold_log_h))
+        a = out.accel_ned_m_s2
+        return replace(out, accel_ned_m_s2=(a[0], a[1], a[2] + a_z))
 
     def on_frame(self, frame: NDArray[np.uint8], time_s: float) -> Tick:
         """Estimate, then control: one call per camera frame."""
