@@ -76,7 +76,10 @@ def test_that_a_blocked_control_loop_is_taken_out_of_offboard_by_the_watchdog_an
                 while mock.autopilot.armed and time.monotonic() < deadline:
                     await asyncio.sleep(0.1)
                 assert not mock.autopilot.armed, "not disarmed after the watchdog's Land"
-                assert all(c.mode is not FlightMode.OFFBOARD for c in changes), changes
+                # Never back in Offboard while armed. On the disarm PX4 (UserModeIntention::onDisarm) returns to the
+                # last mode the user chose, Offboard here, disarmed: whether _fly returned before or after that
+                # instant is the machine's timing (it failed CI once), so the disarmed entry is allowed.
+                assert all(c.mode is not FlightMode.OFFBOARD or not c.armed for c in changes), changes
                 result = mock.results[0]
                 assert result.landed and not result.collided, result
                 assert abs(result.touchdown_vertical_speed_m_s) < 1.0, result  # a controlled (Land mode) touchdown
