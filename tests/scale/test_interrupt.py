@@ -19,6 +19,7 @@ from tests.scale.helpers import result_columns, write_campaign
 
 REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 60.0
+SEEDS = 100
 
 
 def _campaign_cmd(spec: Path, out: Path, workers: int) -> list[str]:
@@ -28,7 +29,9 @@ def _campaign_cmd(spec: Path, out: Path, workers: int) -> list[str]:
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_that_an_interrupted_campaign_resumes_where_it_stopped(tmp_path: Path, workers: int):
-    spec = write_campaign(tmp_path, seeds=6, sites=3, hover=(0.5, 0.52))
+    # 600 flights: a compiled flight takes ~3 ms, so 36 ended in 0.1 s, before the SIGINT could land (failed CI);
+    # 600 last ~1.6 s on one worker, ~0.8 s on two, the interrupt arriving ~10 ms after the third row.
+    spec = write_campaign(tmp_path, seeds=SEEDS, sites=3, hover=(0.5, 0.52))
     out = tmp_path / "run"
     results = out / "results.csv"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
@@ -50,7 +53,7 @@ def test_that_an_interrupted_campaign_resumes_where_it_stopped(tmp_path: Path, w
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     done_before = len(read_rows(results))
-    total = 2 * 3 * 6
+    total = 2 * 3 * SEEDS
     assert 3 <= done_before < total
 
     again = subprocess.run(_campaign_cmd(spec, out, workers), cwd=REPO, env=env, capture_output=True, text=True,
