@@ -27,6 +27,10 @@ def _campaign_cmd(spec: Path, out: Path, workers: int) -> list[str]:
             "--workers", str(workers), "--batch", "1", "--no-plots"]
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_that_an_interrupted_campaign_resumes_where_it_stopped(tmp_path: Path, workers: int):
     # 600 flights: a compiled flight takes ~3 ms, so 36 ended in 0.1 s, before the SIGINT could land (failed CI);
@@ -35,8 +39,10 @@ def test_that_an_interrupted_campaign_resumes_where_it_stopped(tmp_path: Path, w
     out = tmp_path / "run"
     results = out / "results.csv"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    # SIGINT back to its default in the child: a test run started in the background of a non-interactive shell
+    # inherits it ignored, and Python then installs no KeyboardInterrupt handler (the Ctrl-C would do nothing).
     proc = subprocess.Popen(_campaign_cmd(spec, out, workers), cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     try:
         deadline = time.monotonic() + WAIT_S
         while time.monotonic() < deadline and proc.poll() is None:
