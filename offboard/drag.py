@@ -22,10 +22,10 @@ so β(t + dt) = β(t) · exp(−w_z dt). A linear Kalman filter holds x = (β, d
 - measure: the two body-horizontal accelerometer components (and the flow, both low-passed alike),
   H = [−(Rᵀw)_x, R_nx, R_ex; −(Rᵀw)_y, R_ny, R_ey], noise ``accel_noise_m_s2``, each
   sample gated at ``gate_sd`` standard deviations (an impact, a bad sample);
-- the vertical drag of a sample, −β w_z · ``vertical_ratio`` (NED z), is what ``vertical_drag_m_s2``
-  returns once the estimate is ``valid`` (β's standard deviation below ``valid_rel_std`` of β plus
-  ``valid_abs_std_m_s``, for ``valid_hold_s``; valid until it exceeds twice that); ``vertical_beta`` gives
-  (``vertical_ratio``·β, its variance) to the hover-thrust estimator, which models −β_v·w_z itself.
+- the vertical drag of a sample is −β_v w_z (NED z) with β_v = ``vertical_ratio``·β: once the estimate is
+  ``valid`` (β's standard deviation below ``valid_rel_std`` of β plus ``valid_abs_std_m_s``, for
+  ``valid_hold_s``; valid until it exceeds twice that), ``vertical_beta`` gives (β_v, its variance) and
+  ``flow_z_1_s`` the low-passed w_z to the hover-thrust estimator, which models −β_v·w_z itself.
 
 Isotropic drag (``vertical_ratio`` 1) is SIH's and the mock's airframe; a real multirotor's rotor drag acts
 mostly in the rotor plane and its vertical drag is smaller: set ``vertical_ratio`` from a flight log, or 0
@@ -172,13 +172,6 @@ class DragEstimator:
         r = self.config.vertical_ratio
         return r * float(self.x[0]), r * r * float(self.p[0, 0])
 
-    def vertical_drag_m_s2(self, time_s: float) -> float:
-        """The vertical drag's specific force now (NED z, m/s²; negative in a descent) from the low-passed
-        flow, 0 when not valid or without a recent flow measurement."""
-        if not self.valid or self._w_lpf is None or self._flow(time_s) is None:
-            return 0.0
-        return -self.config.vertical_ratio * float(self.x[0]) * float(self._w_lpf[2])
-
     def update(self, time_s: float, accel_body_frd_m_s2: Vec3, r_frd_to_ned: NDArray[np.float64], *,
                in_air: bool = True) -> None:
         """One accelerometer sample (specific force, body FRD, m/s²) with the attitude's rotation matrix."""
@@ -207,7 +200,7 @@ class DragEstimator:
             self._w_lpf = self._f_lpf = None
             return
         if w is None:
-            self._skip("no_flow")  # held, not invalidated: vertical_drag_m_s2 is 0 without a recent flow
+            self._skip("no_flow")  # held, not invalidated: flow_z_1_s is None without a recent flow
             return
         f = accel_body_frd_m_s2
         if not (all(math.isfinite(v) for v in f) and bool(np.all(np.isfinite(r_frd_to_ned)))):

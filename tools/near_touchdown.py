@@ -8,7 +8,8 @@ camera last went down through ``--below-m`` (camera height above the ground, m);
 it flown on a dead-reckoned bearing (the estimator's target source "propagated" or "held", or none at all),
 weighted by the height descended in each frame, and by frames, with the landing's error. ``--layout`` prints
 the scenarios' targets with that pad layout (configs/pads/; default: camera mode's, DEFAULT_PAD_LAYOUT in
-sitl_mock/camera_stream.py). Flights run in a process pool (one per core).
+sitl_mock/camera_stream.py); a scenario with a ``pads:`` list flies its own layouts, and the summary names
+the layouts flown. Flights run in a process pool (one per core).
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ class Row:
     dead_by_height: float  # share of that descent flown on a dead-reckoned bearing (0..1), NaN if none
     dead_by_frames: float
     lowest_detection_m: float  # the lowest camera height at which the pad was detected (m)
+    layout: str  # the pad layout flown: the scenario's ``pads:`` layout, else the default a target: is printed with
 
 
 def _fly(args: tuple[str, str, str | None, float]) -> Row:
@@ -87,8 +89,12 @@ def _fly(args: tuple[str, str, str | None, float]) -> Row:
     dead_n = sum(1 for _, src in final if src != TargetSource.DETECTED.value)
     lowest = min((h for h, src in log if src == TargetSource.DETECTED.value), default=math.inf)
     error = r.touchdown_error_m if r.touchdown_error_m is not None else math.nan
+    pad = scenario.pads[0] if scenario.pads else None
+    flown = (pad.layout_name if pad is not None and pad.layout_name is not None
+             else camera_stream.default_pad_layout_name(scenario) or "single marker")
     return Row(scenario.name, bool(r.landed and not r.collided), error, total_h,
-               dead_h / total_h if total_h > 0 else math.nan, dead_n / len(final) if final else math.nan, lowest)
+               dead_h / total_h if total_h > 0 else math.nan, dead_n / len(final) if final else math.nan, lowest,
+               flown)
 
 
 def main() -> int:
@@ -104,10 +110,11 @@ def main() -> int:
     jobs = [(str(f), a.law, a.layout, a.below_m) for f in files]
     with multiprocessing.get_context("spawn").Pool(max(1, min(a.workers, len(jobs)))) as pool:
         rows = pool.map(_fly, jobs, chunksize=1)
-    layout = a.layout or camera_stream.DEFAULT_PAD_LAYOUT
+    layout = ", ".join(sorted({r.layout for r in rows}))  # what was flown (a ``pads:`` file's layout wins)
     if a.verbose:
         for r in rows:
-            print(f"{r.name:24s} {'landed' if r.landed else 'NOT LANDED':10s} error {100 * r.error_m:5.1f} cm  "
+            print(f"{r.name:24s} {r.layout:12s} {'landed' if r.landed else 'NOT LANDED':10s} "
+                  f"error {100 * r.error_m:5.1f} cm  "
                   f"below {a.below_m:g} m: {r.below_m:4.2f} m descended, dead-reckoned {100 * r.dead_by_height:5.1f} % "
                   f"of the height, {100 * r.dead_by_frames:5.1f} % of the frames; lowest detection "
                   f"{r.lowest_detection_m:.2f} m")

@@ -64,18 +64,25 @@ def test_the_vertical_drag_is_given_only_when_valid_and_with_a_recent_flow():
     r = matrix(quat_from_euler(0.0, 0.0, 0.0))
     est.add_flow(0.0, (0.0, 0.0, 0.2))
     est.update(0.0, (0.0, 0.0, -9.8), r)
-    assert not est.valid and est.vertical_drag_m_s2(0.0) == 0.0
-    # Descending at 0.3 m/s with c/m = 1/s: the vertical drag is 0.3 m/s² upwards (−z), whatever the height.
+    assert not est.valid and est.vertical_beta() is None
+    # Descending at 0.3 m/s with c/m = 1/s: the vertical drag −β_v·w_z is 0.3 m/s² upwards (−z), whatever
+    # the height — what the hover-thrust estimator computes from these two accessors.
     _fly_synthetic(est, 1.0, (0.0, 0.0, 0.0), duration_s=10.0)
     assert est.valid
     t = est._last_time_s
     assert t is not None
-    assert est.vertical_drag_m_s2(t) == pytest.approx(-0.3, rel=0.1)
-    assert est.vertical_drag_m_s2(t + 1.0) == 0.0  # the flow is too old
+    vb, w_z = est.vertical_beta(), est.flow_z_1_s(t)
+    assert vb is not None and w_z is not None
+    assert vb[1] > 0.0
+    assert -vb[0] * w_z == pytest.approx(-0.3, rel=0.1)
+    assert est.flow_z_1_s(t + 1.0) is None  # the flow is too old
     half = DragEstimator(DragConfig(vertical_ratio=0.5))
     half.x, half.p, half.valid = est.x.copy(), est.p.copy(), True
     half._w, half._w_time_s, half._w_lpf = est._w, est._w_time_s, est._w_lpf
-    assert half.vertical_drag_m_s2(t) == pytest.approx(0.5 * est.vertical_drag_m_s2(t))
+    hb = half.vertical_beta()
+    assert hb is not None
+    assert hb[0] == pytest.approx(0.5 * vb[0]) and hb[1] == pytest.approx(0.25 * vb[1])
+    assert half.flow_z_1_s(t) == w_z
 
 
 def test_non_finite_input_never_reaches_the_state_and_the_ground_invalidates():
