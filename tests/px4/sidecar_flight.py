@@ -4,14 +4,23 @@ tools/px4_sidecar_check.py prints.
 MAVSDK arms PX4 and takes off to MIS_TAKEOFF_ALT (2.5 m above home); the side-car (in-process, on PX4's SIH
 display link) streams frames to ``offboard.camera_io``'s UDP source; during the hover each frame's stamp, its
 arrival on the host's monotonic clock (PX4's boot clock in the nolockstep build) and the ArUco marker's centre
-are recorded next to where PX4's own reported position and attitude (MAVSDK: home-relative global position,
-attitude quaternion) put the pad in the image. Then Land, and the side-car's landing result.
+are recorded next to where PX4's own reported position and attitude put the pad in the image. Then Land, and the
+side-car's landing result.
+
+PX4's reported position is its global position estimate (MAVSDK ``position``: GLOBAL_POSITION_INT's lat/lon and
+AMSL ``alt``) relative to the same estimate at rest on the ground before arming (where the side-car's world has
+home), with its attitude estimate (ATTITUDE_QUATERNION). Not GLOBAL_POSITION_INT's ``relative_alt``: that is
+``alt`` minus home's altitude, and PX4 moves home's altitude in flight (commander's HomePosition::update, for
+120 s after takeoff, by the GNSS/baro offset once it exceeds 1 m), which on SIH made ``relative_alt`` step by
+±1.1 m for 0.2 s to seconds while ``alt`` and the truth stayed smooth (measured: 2.15 m -> 3.23 m -> 2.14 m;
+predicted pixels 70 px off at 1.3 m instead of 2.6 m).
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+import statistics
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,6 +74,18 @@ class HoverNumbers:
     health_s: float = 0.0  # side-car start → MAVSDK health all OK (PX4 already "Ready for takeoff")
     results: list[LandingResult] = field(default_factory=list)
     extrapolation_s: list[float] = field(default_factory=list)
+    # Per detection: PX4's relative_alt minus (alt − the resting alt) (m); non-zero where PX4 has moved home's
+    # altitude (or re-took home at arming elsewhere than the resting estimate). Reported, not judged.
+    home_shift_m: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class RestingFix:
+    """PX4's global position estimate at rest on the ground before arming: the origin of its reported state."""
+
+    latitude_deg: float
+    longitude_deg: float
+    absolute_altitude_m: float
 
 
 def marker_centre(pixels: np.ndarray) -> tuple[float, float] | None:
@@ -87,14 +108,33 @@ def project_point(cam: CameraModel, state: VehicleState, point_ned_m: tuple[floa
     return (float(px[0][0]), float(px[0][1])) if bool(ok[0]) else None
 
 
-async def reported_state(tel: Any, scenario: Scenario) -> VehicleState:
-    """Where PX4 says the camera is, in the scenario frame: its global position about its home, its attitude."""
-    home, pos, q = await tel.home(), await tel.position(), await tel.attitude_quaternion()
-    origin = GeoOrigin(home.latitude_deg, home.longitude_deg, 0.0)
+REST_SAMPLES = 10  # position estimates averaged at rest (one every REST_POLL_S)
+REST_POLL_S = 0.05
+
+
+async def resting_fix(tel: Any) -> RestingFix:
+    """PX4's global position estimate on the ground (the median of REST_SAMPLES, REST_POLL_S apart)."""
+    fixes = []
+    for _ in range(REST_SAMPLES):
+        fixes.append(await tel.position())
+        await asyncio.sleep(REST_POLL_S)
+    return RestingFix(statistics.median(p.latitude_deg for p in fixes),
+                      statistics.median(p.longitude_deg for p in fixes),
+                      statistics.median(p.absolute_altitude_m for p in fixes))
+
+
+async def reported_state(tel: Any, scenario: Scenario, rest: RestingFix) -> tuple[VehicleState, float]:
+    """Where PX4 says the camera is, in the scenario frame (its global position estimate about ``rest``, where the
+    side-car's world has home, and its attitude estimate), and how far PX4's ``relative_alt`` is from that
+    height (m; see the module doc)."""
+    pos, q = await tel.position(), await tel.attitude_quaternion()
+    origin = GeoOrigin(rest.latitude_deg, rest.longitude_deg, 0.0)
     n, e, _ = origin.to_local(pos.latitude_deg, pos.longitude_deg, 0.0)
+    height_m = pos.absolute_altitude_m - rest.absolute_altitude_m
     gear = scenario.vehicle.gear_height_m
-    return VehicleState(0.0, (n, e, -gear - pos.relative_altitude_m), (0.0, 0.0, 0.0), (q.w, q.x, q.y, q.z),
-                        (0.0, 0.0, 0.0), 0.0, False)
+    state = VehicleState(0.0, (n, e, -gear - height_m), (0.0, 0.0, 0.0), (q.w, q.x, q.y, q.z), (0.0, 0.0, 0.0),
+                         0.0, False)
+    return state, pos.relative_altitude_m - height_m
 
 
 async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) -> HoverNumbers:
@@ -120,6 +160,7 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
         await eventually(tel.health, lambda h: h.is_home_position_ok and h.is_local_position_ok
                          and h.is_global_position_ok and h.is_armable, 30.0, "health all ok")
         out.health_s = time.monotonic() - t_start
+        rest = await resting_fix(tel)
         await action.arm()
         await action.takeoff()
         await eventually(tel.position_velocity_ned, lambda p: -p.position.down_m > 1.5, 30.0, "climb")
@@ -140,11 +181,12 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
             if out.frames % 10 == 1:  # a marker detection and a MAVSDK read every 10th frame
                 centre = marker_centre(frame.pixels)
                 if centre is not None:
-                    state = await reported_state(tel, scenario)
+                    state, home_shift_m = await reported_state(tel, scenario, rest)
                     px = project_point(sidecar.renderer.camera, state, scenario.target_ned_m)
                     if px is not None:
                         out.marker_px.append(centre)
                         out.predicted_px.append(px)
+                        out.home_shift_m.append(home_shift_m)
         out.wall_s = time.monotonic() - t0
         out.hil_rate_hz = (sidecar.reconstructor.stats.states_hil - hil0) / out.wall_s
         off = sidecar.reconstructor.clock.offset_us
@@ -184,6 +226,9 @@ def summary(n: HoverNumbers) -> dict[str, Any]:
         "start_to_first_frame_s": n.ready_to_first_frame_s, "mavsdk_discovery_s": n.discovery_s,
         "start_to_health_ok_s": n.health_s,
         "marker_px": n.marker_px[:3], "predicted_px": n.predicted_px[:3],
-        "marker_vs_reported_px": {"median": pct(err, 50) if err else None, "max": max(err) if err else None},
+        "marker_vs_reported_px": {"median": pct(err, 50) if err else None, "max": max(err) if err else None,
+                                  "all": [round(x, 1) for x in err]},
+        "relative_alt_minus_reported_height_m": {"min": min(n.home_shift_m), "max": max(n.home_shift_m)}
+        if n.home_shift_m else None,
         "results": [r.to_json() for r in n.results],
     }

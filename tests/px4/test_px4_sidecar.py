@@ -30,11 +30,16 @@ def test_that_the_sidecar_films_px4s_hover_over_the_pad(px4_sitl: Px4Sitl) -> No
     if "nolockstep" in str(px4_sitl.process.args):
         assert 0.0 < statistics.median(n.latency_s) < 0.5, info
         assert n.clock_offset_ms is not None and abs(n.clock_offset_ms) < 50.0, info
-    # The pad is drawn where PX4's reported pose puts it (EKF and truth differ by a few cm to decimetres).
+    # The pad is drawn where PX4's reported pose puts it (EKF and truth differ by a few cm to decimetres): its
+    # global position estimate about its own estimate at rest, not relative_alt (home's altitude moves in flight;
+    # tests/px4/sidecar_flight.py's module doc).
     assert n.marker_px, f"marker never detected: {info}"
     errors = [((m[0] - p[0]) ** 2 + (m[1] - p[1]) ** 2) ** 0.5 for m, p in zip(n.marker_px, n.predicted_px,
                                                                                strict=True)]
-    assert statistics.median(errors) < 25.0, info  # 25 px ≈ 0.4 m at 2.65 m; measured medians 4–16 px
+    # 25 px ≈ 0.4 m at 2.65 m; measured medians 4–16 px (the EKF's own error: its height 0.1-0.5 m off the truth).
+    assert statistics.median(errors) < 25.0, (
+        f"errors {[round(e, 1) for e in errors]} px, PX4's relative_alt − reported height "
+        f"{[round(d, 2) for d in n.home_shift_m]} m: {info}")
     # 1 m north is image-up (camera y down), 0.5 m east image-right of the centre (160, 120) at yaw ≈ 0.
     u, v = statistics.median(m[0] for m in n.marker_px), statistics.median(m[1] for m in n.marker_px)
     assert v < 120 - 30 and u > 160 + 5, info
