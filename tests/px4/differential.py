@@ -36,7 +36,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -540,3 +540,12 @@ def table(rows: list[Row]) -> str:
             check += " ok" if r.ok else " **DIFFERS**"
         out.append(f"| {r.name} | {_fmt(r.px4)} | {_fmt(r.mock)} | {check} |")
     return "\n".join(out)
+
+
+def trace_json(tr: Trace) -> dict[str, Any]:
+    """A trace as a JSON-ready dict (to keep beside a failed run: the landed-state changes, the true and the
+    estimated vertical profiles, the texts and the script's events)."""
+    d = asdict(tr)
+    d["counts"], d["all_types"] = dict(tr.counts), sorted(tr.all_types)
+    d["touchdown_s"] = touchdown_s(tr)
+    return d

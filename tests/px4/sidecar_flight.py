@@ -12,8 +12,9 @@ AMSL ``alt``) relative to the same estimate at rest on the ground before arming 
 home), with its attitude estimate (ATTITUDE_QUATERNION). Not GLOBAL_POSITION_INT's ``relative_alt``: that is
 ``alt`` minus home's altitude, and PX4 moves home's altitude in flight (commander's HomePosition::update, for
 120 s after takeoff, by the GNSS/baro offset once it exceeds 1 m), which on SIH made ``relative_alt`` step by
-±1.1 m for 0.2 s to seconds while ``alt`` and the truth stayed smooth (measured: 2.15 m -> 3.23 m -> 2.14 m;
-predicted pixels 70 px off at 1.3 m instead of 2.6 m).
+1.1-2.6 m either way, for 0.2 s to several seconds, in 6 of 8 hovers, while ``alt`` and the truth stayed smooth
+(measured: 2.15 m -> 3.23 m -> 2.14 m; the pad predicted 70 px off, at 1.3 m instead of 2.6 m). ``alt`` about
+its resting value was -0.09 to +0.11 m from the truth over three hovers (docs/px4-sitl.md).
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@ docs/mock.md's "What it does not model"."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
 from tests.px4 import differential as diff
@@ -16,12 +19,15 @@ pytestmark = [pytest.mark.px4, pytest.mark.integration, pytest.mark.slow]
 
 
 @pytest.mark.px4_params(**diff.PARAMS)
-def test_that_the_mock_flies_the_scripted_run_as_px4_does(px4_sitl: Px4Sitl):
+def test_that_the_mock_flies_the_scripted_run_as_px4_does(px4_sitl: Px4Sitl, tmp_path: Path):
     px4 = diff.fly(diff.Endpoint.px4(px4_sitl.instance), "px4")
     with diff.run_mock() as port:
         mock = diff.fly(diff.Endpoint.mock(port), "mock")
     rows = diff.compare(px4, mock)
     print("\n" + diff.table(rows))
+    traces = tmp_path / "traces.json"  # both traces, to look into a failure (pytest keeps the last 3 runs')
+    traces.write_text(json.dumps({"px4": diff.trace_json(px4), "mock": diff.trace_json(mock)}))
+    print(f"traces: {traces}")
     names = {r.name for r in rows}
     for key in diff.KEY_MESSAGES:  # present on both sides, not just within tolerance of zero
         assert px4.counts[key] > 0 and mock.counts[key] > 0, key
