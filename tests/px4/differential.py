@@ -15,8 +15,9 @@ the offboard-loss failsafe lands the vehicle; the script waits for the auto-disa
 
 ``compare`` turns two traces into rows (name, PX4, mock, verdict): the same mode sequence, the same ACK
 results, timings and speeds within ``TOLERANCE`` (relative; ``ROW_TOLERANCE`` where PX4's own spread over
-repeated runs is wider), the rates of ``KEY_MESSAGES`` within it, and every message type seen by either side
-(side by side, not judged). Differences measured and documented in docs/mock.md are ``KNOWN_DIFFERENCES``,
+repeated runs is wider, ``ROW_ABS_TOLERANCE_S`` in seconds where that spread does not scale with the value),
+the rates of ``KEY_MESSAGES`` within it, and every message type seen by either side (side by side, not
+judged). Differences measured and documented in docs/mock.md are ``KNOWN_DIFFERENCES``,
 held within their own bound so that they cannot grow unnoticed. Figures that depend on the 1 Hz heartbeat's
 phase (a mode seen 0-1 s after it changed) are printed, not judged, except where the script fixes the phase
 (the stream stops half-way between two heartbeats). Vertical figures of the landing and the offboard climb
@@ -57,7 +58,17 @@ KNOWN_DIFFERENCES: dict[str, tuple[str, float]] = {
 # Rows where PX4's own spread over repeated runs (docs/mock.md, five runs) is wider than TOLERANCE: its range.
 ROW_TOLERANCE = {
     "land: descent 0.25-0.5": 0.70,  # PX4 0.22-0.37 m/s (the crawl as its estimate sees the ground)
-    "land: touchdown -> ON_GROUND": 0.60,  # PX4 2.4-3.8 s
+}
+# Rows judged by an absolute bound (s): PX4's land detection after the true touchdown spreads over a range
+# that does not scale with the value, so a relative bound about one PX4 run refuses a mock at the range's
+# centre whenever PX4 falls at its low end. Measured on 2026-12-18 (this build, 2 shared cores): touchdown ->
+# ON_GROUND 2.4-3.8 s (five runs, docs/mock.md), then 1.66, 2.15, 2.20, 2.42, 3.73 s and once 17.8 s;
+# touchdown -> disarmed seen 5.2-6.6 s, then 3.66-5.72 s and once 20.0 s; the mock 2.99-3.14 s and 5.39-5.67 s.
+# Each bound is the mock's largest distance from PX4's range (1.48 s, 2.01 s) plus 0.1 s: the 17.8 s outlier
+# (the trace is kept beside a failed run) still fails.
+ROW_ABS_TOLERANCE_S = {
+    "land: touchdown -> ON_GROUND": 1.6,
+    "land: touchdown -> disarmed": 2.1,
 }
 PARAMS: dict[str, float] = {"MIS_TAKEOFF_ALT": 5.0, "COM_OBL_RC_ACT": 4}
 KEY_MESSAGES = ("ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
@@ -377,6 +388,11 @@ def run_mock(seed: int = 1) -> Iterator[int]:
 
 
 # ---------------------------------------------------------------------- figures
+def abs_tolerance_s(name: str) -> float | None:
+    """The absolute bound (s) of a row judged by one (ROW_ABS_TOLERANCE_S), else None."""
+    return next((v for k, v in ROW_ABS_TOLERANCE_S.items() if name.startswith(k)), None)
+
+
 def tolerance(name: str) -> float:
     """The relative bound of a judged row: a known difference's, PX4's own spread, or TOLERANCE."""
     for prefix, (_, bound) in KNOWN_DIFFERENCES.items():
@@ -404,6 +420,9 @@ class Row:
                 return False
             if math.isnan(self.px4) or math.isnan(self.mock):
                 return False
+            abs_bound = abs_tolerance_s(self.name)
+            if abs_bound is not None:
+                return abs(self.mock - self.px4) <= abs_bound
             bound = tolerance(self.name)
             return abs(self.mock - self.px4) <= bound * abs(self.px4)
         return True
@@ -534,8 +553,9 @@ def table(rows: list[Row]) -> str:
     """The side-by-side table, Markdown."""
     out = ["| item | PX4 SITL | mock (px4) | check |", "| --- | --- | --- | --- |"]
     for r in rows:
-        check = {"equal": "same", "rel": f"±{tolerance(r.name):.0%}",
-                 "known": f"known, ±{tolerance(r.name):.0%}", "info": "-"}[r.kind]
+        abs_bound = abs_tolerance_s(r.name)
+        rel = f"±{tolerance(r.name):.0%}" if abs_bound is None else f"±{abs_bound:g} s"
+        check = {"equal": "same", "rel": rel, "known": f"known, {rel}", "info": "-"}[r.kind]
         if r.kind != "info":
             check += " ok" if r.ok else " **DIFFERS**"
         out.append(f"| {r.name} | {_fmt(r.px4)} | {_fmt(r.mock)} | {check} |")

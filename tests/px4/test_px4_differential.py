@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.px4, pytest.mark.integration, pytest.mark.slow]
 
 
 @pytest.mark.px4_params(**diff.PARAMS)
-def test_that_the_mock_flies_the_scripted_run_as_px4_does(px4_sitl: Px4Sitl, tmp_path: Path):
+def test_that_the_mock_flies_the_scripted_run_as_px4_does(px4_sitl: Px4Sitl, tmp_path: Path) -> None:
     px4 = diff.fly(diff.Endpoint.px4(px4_sitl.instance), "px4")
     with diff.run_mock() as port:
         mock = diff.fly(diff.Endpoint.mock(port), "mock")
