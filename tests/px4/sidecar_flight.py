@@ -39,6 +39,7 @@ from sitl_mock.geodesy import GeoOrigin
 from sitl_mock.result import LandingResult
 from sitl_mock.scenario import Scenario, parse_scenario
 from sitl_mock.sidecar import CameraSidecar
+from sitl_mock.truth import predict
 from sitl_mock.vehicle import VehicleState
 from tests.mavsdk_util import eventually
 from tests.px4.sitl import Px4Sitl
@@ -78,6 +79,10 @@ class HoverNumbers:
     # Per detection: PX4's relative_alt minus (alt − the resting alt) (m); non-zero where PX4 has moved home's
     # altitude (or re-took home at arming elsewhere than the resting estimate). Reported, not judged.
     home_shift_m: list[float] = field(default_factory=list)
+    # Per detection: where the side-car's own newest state (SIH's truth, carried to the frame's stamp) puts the
+    # pad: the frame was drawn from that state up to a sample or two earlier, so this checks the rendering chain
+    # (state -> renderer -> datagrams -> detection) apart from the EKF's error.
+    truth_px: list[tuple[float, float]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -184,10 +189,15 @@ async def hover_over_pad(px4: Px4Sitl, hover_s: float = 4.0, land: bool = True) 
                 if centre is not None:
                     state, home_shift_m = await reported_state(tel, scenario, rest)
                     px = project_point(sidecar.renderer.camera, state, scenario.target_ned_m)
-                    if px is not None:
+                    latest = sidecar.latest
+                    truth = (None if latest is None else
+                             project_point(sidecar.renderer.camera, predict(latest, frame.timestamp_s),
+                                           scenario.target_ned_m))
+                    if px is not None and truth is not None:
                         out.marker_px.append(centre)
                         out.predicted_px.append(px)
                         out.home_shift_m.append(home_shift_m)
+                        out.truth_px.append(truth)
         out.wall_s = time.monotonic() - t0
         out.hil_rate_hz = (sidecar.reconstructor.stats.states_hil - hil0) / out.wall_s
         off = sidecar.reconstructor.clock.offset_us
@@ -214,6 +224,7 @@ def summary(n: HoverNumbers) -> dict[str, Any]:
     def pct(xs: list[float], q: float) -> float:
         return float(np.percentile(xs, q)) if xs else math.nan
     err = [math.hypot(m[0] - p[0], m[1] - p[1]) for m, p in zip(n.marker_px, n.predicted_px, strict=True)]
+    terr = [math.hypot(m[0] - p[0], m[1] - p[1]) for m, p in zip(n.marker_px, n.truth_px, strict=True)]
     return {
         "frames": n.frames, "frame_rate_hz": n.frames / n.wall_s if n.wall_s else None,
         "stamp_step_ms": {"min": 1e3 * min(n.stamp_steps_s), "median": 1e3 * pct(n.stamp_steps_s, 50),
@@ -229,6 +240,7 @@ def summary(n: HoverNumbers) -> dict[str, Any]:
         "marker_px": n.marker_px[:3], "predicted_px": n.predicted_px[:3],
         "marker_vs_reported_px": {"median": pct(err, 50) if err else None, "max": max(err) if err else None,
                                   "all": [round(x, 1) for x in err]},
+        "marker_vs_truth_px": {"median": pct(terr, 50), "max": max(terr)} if terr else None,
         "relative_alt_minus_reported_height_m": {"min": min(n.home_shift_m), "max": max(n.home_shift_m)}
         if n.home_shift_m else None,
         "results": [r.to_json() for r in n.results],
