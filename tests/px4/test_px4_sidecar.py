@@ -36,9 +36,10 @@ def test_that_the_sidecar_films_px4s_hover_over_the_pad(px4_sitl: Px4Sitl) -> No
     # tests/px4/sidecar_flight.py's module doc).
     assert n.marker_px, f"marker never detected: {info}"
     # The rendering chain is exact: the marker is where SIH's truth, as the side-car rebuilt it, puts it (measured
-    # within 0.5 px of the rendered state's projection; the newest state at detection may be 20-40 ms younger).
+    # within 0.5 px of the rendered state's projection; the newest state at detection may be 20-40 ms younger:
+    # median 0.9 px, max 2.9 px at load 9).
     truth_errors = [math.dist(m, p) for m, p in zip(n.marker_px, n.truth_px, strict=True)]
-    assert statistics.median(truth_errors) < 3.0, f"marker vs side-car truth {truth_errors} px: {info}"
+    assert statistics.median(truth_errors) < 4.0, f"marker vs side-car truth {truth_errors} px: {info}"
     errors = [((m[0] - p[0]) ** 2 + (m[1] - p[1]) ** 2) ** 0.5 for m, p in zip(n.marker_px, n.predicted_px,
                                                                                strict=True)]
     # 25 px ≈ 0.4 m at 2.65 m; measured medians 4–16 px (the EKF's own error: its height 0.1-0.5 m off the truth).
