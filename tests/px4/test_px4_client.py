@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -18,7 +19,7 @@ import pytest
 from offboard.camera_io import UdpFrameSource
 from offboard.client_config import load_client_config
 from offboard.link import Link
-from offboard.mission import parse_mission, run_mission
+from offboard.mission import MissionReport, parse_mission, run_mission
 from tests.px4.sitl import Px4Sitl
 
 pytestmark = [pytest.mark.px4, pytest.mark.integration, pytest.mark.slow]
@@ -28,7 +29,7 @@ MISSION = {"name": "px4-visual-landing", "steps": ["arm", {"takeoff": {"altitude
 
 
 @contextlib.contextmanager
-def _sidecar(px4: Px4Sitl, camera_port: int, report: Path):
+def _sidecar(px4: Px4Sitl, camera_port: int, report: Path) -> Iterator[subprocess.Popen[bytes]]:
     cmd = [sys.executable, "-m", "sitl_mock.sidecar_cli", "--connect", px4.sidecar_url, "--scenario", str(SCENARIO),
            "--camera-udp", f"127.0.0.1:{camera_port}", "--report", str(report)]
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -49,7 +50,7 @@ def test_that_the_client_lands_visually_on_px4_sitl(px4_sitl: Px4Sitl, tmp_path:
     cfg = load_client_config()
     report = tmp_path / "truth.json"
 
-    async def run():
+    async def run() -> MissionReport:
         frames = UdpFrameSource("127.0.0.1", 0)
         await frames.start()
         try:

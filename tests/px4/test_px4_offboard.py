@@ -82,7 +82,7 @@ AUTO, RETURN, LAND = 4, 5, 6  # PX4 main mode AUTO and its sub modes
     pytest.param((AUTO, LAND), id="COM_OBL_RC_ACT-4-Land", marks=pytest.mark.px4_params(COM_OBL_RC_ACT=4)),
 ])
 def test_that_px4_flies_attitude_offboard_without_rc_and_leaves_it_when_the_stream_stops(
-        px4_sitl: Px4Sitl, expected: tuple[int, int]):
+        px4_sitl: Px4Sitl, expected: tuple[int, int]) -> None:
     h0, h1, mode = asyncio.run(offboard_then_cut(px4_sitl))
     assert mode == "OFFBOARD"
     assert abs(h1 - h0) < 1.5, (h0, h1)  # thrust 0.5 ≈ SIH's hover thrust
