@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sitl_mock import render_kernels as kernels
 from sitl_mock.camera_model import CameraModel, camera_from_section, rotation_matrix
 from sitl_mock.geometry import Vec3, is_finite
 from sitl_mock.pad_layout import PadLayout, single_marker_layout
@@ -122,7 +123,7 @@ class _Frame:
     ground point − camera (north ``gn``, east ``ge``; m), the camera position (NED m), its height (m; ``h_pos``
     floored at 0) and the NED-from-body rotation."""
 
-    __slots__ = ("d", "d_img", "dz_c", "ge", "gn", "ground", "h_pos", "height", "o", "o_ne", "q", "r_nb")
+    __slots__ = ("d", "d_img", "dz_c", "ge", "gn", "ground", "h_pos", "height", "inv_fp", "o", "o_ne", "q", "r_nb")
 
     def __init__(self, d: F32, d_img: F32, dz_c: F32, ground: npt.NDArray[np.bool_], q: F32, gn: F32, ge: F32,
                  o: Vec3, height: float, r_nb: F32) -> None:
@@ -133,6 +134,7 @@ class _Frame:
         self.height = height
         self.h_pos = max(height, 0.0)
         self.r_nb = r_nb
+        self.inv_fp: F32 | None = None  # 1/footprint (1/m), the compiled path's (_frame_compiled)
 
 
 class Renderer:
@@ -152,6 +154,7 @@ class Renderer:
         self._shape = (h, w)
         tables = _camera_tables(camera)
         self._rays_body, self._q_pa, pa = tables.rays_body, tables.q_pa, tables.pixel_angle
+        self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         pa_min, pa_max = tables.pa_min, tables.pa_max
         textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
@@ -206,7 +209,7 @@ class Renderer:
         """
         if not is_finite((*state.position_ned_m, *state.attitude_q, state.time_s)):
             raise ValueError(f"cannot render a non-finite state: {state}")
-        f = self._frame(state)
+        f = self._frame_compiled(state) if kernels.ENABLED else self._frame(state)
         s = self.settings
         layers: list[Layer] = []
         pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
@@ -225,6 +228,9 @@ class Renderer:
                     outer = group_boxes[p.parent]
                 if outer is None:
                     layer = None
+                elif kernels.ENABLED:
+                    assert f.inv_fp is not None
+                    layer = p.layer_compiled(outer, f.gn, f.ge, f.q, f.inv_fp, f.ground, f.o_ne, f.height)
                 elif outer is full:
                     layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
                 else:
@@ -251,7 +257,7 @@ class Renderer:
         # lies in (|g| ≤ h/dz_dead; their weights are 0 anyway), so the coordinates stay bounded and most octaves
         # need no per-pixel fold into the tile period.
         dz_dead = self.ground_texture.dead_dz(f.h_pos)
-        if dz_dead > MIN_RAY_DOWN:
+        if dz_dead > MIN_RAY_DOWN and not kernels.ENABLED:  # the compiled octaves fold every coordinate
             g_max = f.h_pos / dz_dead
             np.clip(f.gn, -g_max, g_max, out=f.gn)
             np.clip(f.ge, -g_max, g_max, out=f.ge)
@@ -280,6 +286,26 @@ class Renderer:
         if self.scene.obstacles:
             self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
         return finish(img, state.time_s, s)
+
+    def _frame_compiled(self, state: VehicleState) -> _Frame:
+        """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
+        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers."""
+        h_img, w_img = self._shape
+        shape = self._shape
+        o = state.position_ned_m
+        r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
+        height = -float(o[2])
+        d = np.empty((3, h_img * w_img), np.float32)
+        dz_c, gn, ge, inv_fp = (np.empty(shape, np.float32) for _ in range(4))
+        ground = np.empty(shape, np.bool_)
+        kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, dz_c.reshape(-1),
+                                 ground.reshape(-1), gn.reshape(-1), ge.reshape(-1), inv_fp.reshape(-1))
+        ramp = FADE_HI - FADE_LO
+        q = affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
+        f = _Frame(d, d.reshape(3, h_img, w_img), dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])),
+                   height, r_nb)
+        f.inv_fp = inv_fp
+        return f
 
     def _frame(self, state: VehicleState) -> _Frame:
         """The state's per-pixel rays, ground points and footprints (see _Frame)."""
@@ -418,6 +444,11 @@ def _group_box(patches: list[MarkerPatch], box: tuple[slice, slice], f: _Frame) 
     # Ground point − camera bounds (gn, ge are relative to the camera), widened by a margin far above float32's
     # rounding of the patches' own |g − centre| < ρ tests.
     margin = 1e-3 + 1e-5 * max(abs(n_lo - on), abs(n_hi - on), abs(e_lo - oe), abs(e_hi - oe))
+    if kernels.ENABLED:
+        r0, r1, c0, c1 = kernels.K_range_rect(f.gn, f.ge, box[0].start, box[0].stop, box[1].start, box[1].stop,
+                                              n_lo - on - margin, n_hi - on + margin, e_lo - oe - margin,
+                                              e_hi - oe + margin)
+        return None if r1 == r0 else (slice(r0, r1), slice(c0, c1))
     gn, ge = f.gn[box], f.ge[box]
     inside = gn >= np.float32(n_lo - on - margin)
     inside &= gn <= np.float32(n_hi - on + margin)

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sitl_mock import render_kernels as kernels
 from sitl_mock.render_ground import F32, FADE_HI, FADE_LO, GroundTexture, Octave, absdiff, affine
 
 Layer = tuple[tuple[slice, slice], "npt.NDArray[np.float32]", "npt.NDArray[np.float32]"]
@@ -81,6 +82,8 @@ class MarkerPatch:
         # The marker is not drawn where a pixel's footprint is more than 16 patches wide (its coverage α is then
         # < 1/256, < 0.4 DN): that keeps the box it is computed on small.
         self.max_footprint_m = 32.0 * self.patch_half_m
+        # The compiled layer's pyramid, packed (render_kernels.marker_layer; None: the reference code draws).
+        self._packed = _packed_levels(pyramid, white_dn) if kernels.ENABLED else None
 
     def covers_frame(
         self, gn: F32, ge: F32, q: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
@@ -182,6 +185,36 @@ class MarkerPatch:
         lum *= alpha
         np.subtract(np.float32(1.0), alpha, out=alpha)
         return box, lum, alpha
+
+    def layer_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, q: F32, inv_fp: F32,
+                       ground: npt.NDArray[np.bool_], o_ne: tuple[float, float], height: float) -> Layer | None:
+        """``layer_within`` by the compiled kernels (render_kernels; only when kernels.ENABLED): the same box
+        tests, then one pass for α and the luminance. ``gn``, ``ge``, ``q``, ``inv_fp`` (1/footprint, 1/m),
+        ``ground`` are the whole image's."""
+        assert self._packed is not None
+        tn, te = self.center_ne_m
+        half = self.patch_half_m
+        dn, de = o_ne[0] - tn, o_ne[1] - te
+        ramp = FADE_HI - FADE_LO
+        reach_max = half + 0.5 * self.max_footprint_m
+        rho = self.reach(height, math.hypot(dn, de))
+        r0, r1, c0, c1 = kernels.K_near_rect(gn, ge, box[0].start, box[0].stop, box[1].start, box[1].stop, dn, de,
+                                             rho)
+        if r1 == r0:
+            return None
+        if rho >= reach_max:  # no tighter bound: the exact test shrinks the box
+            r0, r1, c0, c1 = kernels.K_exact_rect(gn, ge, inv_fp, ground, r0, r1, c0, c1, dn, de, half,
+                                                  self.max_footprint_m)
+            if r1 == r0:
+                return None
+        flat, offsets, dims = self._packed
+        inv_texel = 1.0 / self.texel_m
+        params = np.array([half, ramp, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
+                           (half - dn) * inv_texel - 0.5, 2.0 * half / self.max_footprint_m])
+        lum = np.empty((r1 - r0, c1 - c0), np.float32)
+        keep = np.empty((r1 - r0, c1 - c0), np.float32)
+        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, offsets, dims, lum, keep)
+        return (slice(r0, r1), slice(c0, c1)), lum, keep
 
     def reach(self, height: float, r_target: float) -> float:
         """A bound ρ (m): every pixel whose footprint box reaches the patch has its ground point within ρ of the
@@ -288,6 +321,21 @@ class MarkerPatch:
             borderValue=self.white_dn,
         )
         return np.asarray(out, np.float32)
+
+
+_PACKED: dict[int, tuple[MarkerPyramid, tuple[F32, npt.NDArray[np.int64], npt.NDArray[np.int64]]]] = {}
+
+
+def _packed_levels(pyramid: MarkerPyramid, white_dn: float
+                   ) -> tuple[F32, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """A marker's pyramid packed for the compiled layer, once per process for each print (keyed by identity: the
+    prints are cached_marker_print's, at most 64; the entry holds the pyramid, so its id is not reused)."""
+    hit = _PACKED.get(id(pyramid))
+    if hit is None:
+        if len(_PACKED) >= 64:
+            _PACKED.clear()
+        hit = _PACKED[id(pyramid)] = (pyramid, kernels.pack_levels(pyramid.levels, white_dn))
+    return hit[1]
 
 
 def print_texture_layer(patch: MarkerPatch, box: tuple[slice, slice], gn: F32, ge: F32, q: F32,

@@ -1,0 +1,357 @@
+"""The renderer's compiled per-pixel kernels (numba, through sitl_mock/jit.py): each fuses what the reference
+renderer does in many numpy/OpenCV passes over a box into one loop over its pixels, without temporaries.
+
+Used only when every kernel compiled (``ENABLED``): with ``OFLOW_JIT=0`` or without numba the renderer runs its
+numpy/OpenCV reference code instead, because these loops as plain Python would take seconds a frame. The
+kernels compute the same quantities as the reference, but not to the bit: their bilinear samples are their own
+(float32 lerps where OpenCV's ``remap`` has its own arithmetic), the texel coordinates are formed in float64 (the
+reference: float32 ``addWeighted``), and the per-pixel geometry is one float32 expression per pixel (the
+reference: a BLAS matrix product and numpy's SIMD log2). tests/render/test_render_kernels.py holds the compiled
+frames to the reference's (within 1 DN on ≥ 99.9 % of the pixels, a few DN anywhere).
+
+Conventions shared by every kernel: images are C-contiguous float32 H×W arrays addressed by absolute image
+coordinates, boxes are rows r0:r1, columns c0:c1; a kernel returning a rectangle returns (r0, r1, c0, c1) with
+r1 == r0 when no pixel qualified.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from sitl_mock.jit import jit
+
+F32 = npt.NDArray[np.float32]
+I64 = npt.NDArray[np.int64]
+Rect = tuple[int, int, int, int]
+
+TILE_PERIOD = 256  # the ground tiles' period (texels); the stored tile holds 2×2 periods plus a wrapped row/column
+
+
+def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, min_dz: float, d: F32, dz_c: F32,
+                   ground: npt.NDArray[np.bool_], gn: F32, ge: F32, inv_fp: F32) -> None:
+    """Each pixel's NED ray d = R_nb · ray_body (3×N), its downward component floored at ``min_dz`` (dz_c), whether
+    it hits the ground (dz > min_dz and the camera above the plane), its ground point − camera (gn, ge = d_n, d_e ·
+    h/dz_c with h floored at 0) and 1/footprint = dz_c²/(h·pa) (h floored at 1e-9 m); every output flat (N) but d."""
+    n = rays_body.shape[1]
+    above = height > 0.0
+    r00, r01, r02 = np.float32(r_nb[0, 0]), np.float32(r_nb[0, 1]), np.float32(r_nb[0, 2])
+    r10, r11, r12 = np.float32(r_nb[1, 0]), np.float32(r_nb[1, 1]), np.float32(r_nb[1, 2])
+    r20, r21, r22 = np.float32(r_nb[2, 0]), np.float32(r_nb[2, 1]), np.float32(r_nb[2, 2])
+    lo = np.float32(min_dz)
+    hp = np.float32(max(height, 0.0))
+    inv_h = np.float32(1.0 / max(height, 1e-9))
+    pa_min = np.float32(1e-9)
+    for i in range(n):
+        bx, by, bz = rays_body[0, i], rays_body[1, i], rays_body[2, i]
+        dn = r00 * bx + r01 * by + r02 * bz
+        de = r10 * bx + r11 * by + r12 * bz
+        dz = r20 * bx + r21 * by + r22 * bz
+        d[0, i] = dn
+        d[1, i] = de
+        d[2, i] = dz
+        ground[i] = above and dz > lo
+        dzc = max(dz, lo)
+        dz_c[i] = dzc
+        t = hp / dzc
+        gn[i] = dn * t
+        ge[i] = de * t
+        inv_fp[i] = dzc * dzc * inv_h / max(pixel_angle[i], pa_min)
+
+
+def octave_box(acc: F32, gn: F32, ge: F32, q: F32, q_seen: F32, r0: int, r1: int, c0: int, c1: int,
+               a00: float, a01: float, a10: float, a11: float, sx: float, sy: float, beta: float, tile: F32) -> None:
+    """acc += clip(beta + q, 0, 1) · tile(A·g + s) on the box, bilinear in the periodic tile (float32 texel
+    coordinates, as the reference's, folded into the period per pixel); pixels whose weight from ``q_seen`` is 0
+    (under an opaque marker) are skipped."""
+    b = np.float32(beta)
+    m00, m01, m10, m11 = np.float32(a00), np.float32(a01), np.float32(a10), np.float32(a11)
+    s_x, s_y = np.float32(sx), np.float32(sy)
+    period = np.float32(TILE_PERIOD)
+    inv_period = np.float32(1.0 / TILE_PERIOD)
+    width = c1 - c0
+    for r in range(r0, r1):
+        # Row views indexed from 0: the loop index is then known non-negative (no wrap-around test per access).
+        qs_r, q_r, gn_r, ge_r, acc_r = q_seen[r, c0:c1], q[r, c0:c1], gn[r, c0:c1], ge[r, c0:c1], acc[r, c0:c1]
+        for j in range(width):
+            if qs_r[j] + b <= 0.0:
+                continue
+            w = q_r[j] + b
+            if w <= 0.0:
+                continue
+            w = min(w, np.float32(1.0))
+            x = m00 * gn_r[j] + m01 * ge_r[j] + s_x
+            y = m10 * gn_r[j] + m11 * ge_r[j] + s_y
+            x -= period * np.floor(x * inv_period)
+            y -= period * np.floor(y * inv_period)
+            ix = int(x)
+            iy = int(y)
+            fx = x - np.float32(ix)
+            fy = y - np.float32(iy)
+            p00, p01 = tile[iy, ix], tile[iy, ix + 1]
+            p10, p11 = tile[iy + 1, ix], tile[iy + 1, ix + 1]
+            top = p00 + fx * (p01 - p00)
+            bot = p10 + fx * (p11 - p10)
+            acc_r[j] += w * (top + fy * (bot - top))
+
+
+def near_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float, rho: float) -> Rect:
+    """The bounding rectangle, within the box, of the pixels with max(|gn + dn|, |ge + de|) < rho."""
+    lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
+    dn32, de32, rho32 = np.float32(dn), np.float32(de), np.float32(rho)
+    width = c1 - c0
+    for r in range(r0, r1):
+        gn_r, ge_r = gn[r, c0:c1], ge[r, c0:c1]
+        count = 0  # a branch-free count first (vectorized); the row's extent only where it is > 0
+        for j in range(width):
+            count += max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32
+        if count == 0:
+            continue
+        lo_r = min(lo_r, r)
+        hi_r = r + 1
+        j = 0
+        while not max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32:
+            j += 1
+        lo_c = min(lo_c, c0 + j)
+        j = width - 1
+        while not max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32:
+            j -= 1
+        hi_c = max(hi_c, c0 + j + 1)
+    if hi_r <= lo_r:
+        return r0, r0, c0, c0
+    return lo_r, hi_r, lo_c, hi_c
+
+
+def range_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, n_lo: float, n_hi: float, e_lo: float,
+               e_hi: float) -> Rect:
+    """The bounding rectangle, within the box, of the pixels with n_lo ≤ gn ≤ n_hi and e_lo ≤ ge ≤ e_hi."""
+    lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
+    a, b, u, v = np.float32(n_lo), np.float32(n_hi), np.float32(e_lo), np.float32(e_hi)
+    width = c1 - c0
+    for r in range(r0, r1):
+        gn_r, ge_r = gn[r, c0:c1], ge[r, c0:c1]
+        count = 0
+        for j in range(width):
+            count += (a <= gn_r[j]) & (gn_r[j] <= b) & (u <= ge_r[j]) & (ge_r[j] <= v)
+        if count == 0:
+            continue
+        lo_r = min(lo_r, r)
+        hi_r = r + 1
+        j = 0
+        while not (a <= gn_r[j] <= b and u <= ge_r[j] <= v):
+            j += 1
+        lo_c = min(lo_c, c0 + j)
+        j = width - 1
+        while not (a <= gn_r[j] <= b and u <= ge_r[j] <= v):
+            j -= 1
+        hi_c = max(hi_c, c0 + j + 1)
+    if hi_r <= lo_r:
+        return r0, r0, c0, c0
+    return lo_r, hi_r, lo_c, hi_c
+
+
+def exact_rect(gn: F32, ge: F32, inv_fp: F32, ground: npt.NDArray[np.bool_], r0: int, r1: int, c0: int, c1: int,
+               dn: float, de: float, half: float, max_fp: float) -> Rect:
+    """The bounding rectangle, within the box, of the pixels whose footprint box (side fp = 1/inv_fp) overlaps the
+    marker's patch (half-side ``half``) on both axes, that see the ground and whose footprint is below ``max_fp``
+    (MarkerPatch.layer's exact test)."""
+    lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
+    dn32, de32, h32 = np.float32(dn), np.float32(de), np.float32(half)
+    min_ifp = np.float32(1.0 / max_fp)
+    width = c1 - c0
+    for r in range(r0, r1):
+        gn_r, ge_r, f_r, g_r = gn[r, c0:c1], ge[r, c0:c1], inv_fp[r, c0:c1], ground[r, c0:c1]
+        first, last = width, -1
+        for j in range(width):
+            reach = h32 + np.float32(0.5) / f_r[j]
+            if (g_r[j] and f_r[j] > min_ifp and abs(gn_r[j] + dn32) < reach and abs(ge_r[j] + de32) < reach):
+                first = min(first, j)
+                last = j
+        if last >= 0:
+            lo_r = min(lo_r, r)
+            hi_r = r + 1
+            lo_c = min(lo_c, c0 + first)
+            hi_c = max(hi_c, c0 + last + 1)
+    if hi_r <= lo_r:
+        return r0, r0, c0, c0
+    return lo_r, hi_r, lo_c, hi_c
+
+
+def _level_sample(flat: F32, offset: int, rows: int, cols: int, x: np.float32, y: np.float32) -> np.float32:
+    """Bilinear sample of one pyramid level at its texel coordinates (x, y), white outside it: the level is stored
+    padded (pack_levels: ``rows``×``cols`` texels, one white texel before and two after on each axis, row-major
+    at ``flat[offset:]``), so clamping the coordinates to [−1, size] reads white wherever a border would."""
+    px = min(max(x, np.float32(-1.0)), np.float32(cols)) + np.float32(1.0)  # ≥ 0: int() is the floor
+    py = min(max(y, np.float32(-1.0)), np.float32(rows)) + np.float32(1.0)
+    ix = int(px)
+    iy = int(py)
+    fx = px - np.float32(ix)
+    fy = py - np.float32(iy)
+    stride = cols + 3
+    i = offset + iy * stride + ix
+    p00, p01 = flat[i], flat[i + 1]
+    p10, p11 = flat[i + stride], flat[i + stride + 1]
+    top = p00 + fx * (p01 - p00)
+    bot = p10 + fx * (p11 - p10)
+    return top + fy * (bot - top)  # type: ignore[no-any-return]
+
+
+def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float,
+                 params: npt.NDArray[np.float64], flat: F32, offsets: I64, dims: I64, lum_alpha: F32, keep: F32
+                 ) -> None:
+    """A marker's layer on the box (MarkerPatch.layer's arithmetic, one pass): α·luminance into ``lum_alpha``
+    and 1 − α into ``keep`` (both (r1 − r0)×(c1 − c0)). α is the exact box coverage of the patch by the
+    footprint (``inv_fp``: 1/footprint, 1/m); the luminance is the pyramid sampled trilinearly by footprint (levels
+    packed by pack_levels in ``flat``: level k at offsets[k], dims[k] = its (rows, cols)). ``params``: half,
+    ramp, 1/texel, log2(texel), col_shift, row_shift, 2·half/max_footprint (see MarkerPatch.layer_compiled)."""
+    half = np.float32(params[0])
+    neg_ramp = np.float32(-params[1])
+    inv_texel = np.float32(params[2])
+    log2_texel = np.float32(params[3])
+    col_shift, row_shift = np.float32(params[4]), np.float32(params[5])
+    lim_floor = np.float32(params[6])
+    dn32, de32 = np.float32(dn), np.float32(de)
+    n_levels = offsets.shape[0]
+    top_level = np.float32(n_levels - 1)
+    two_half = np.float32(2.0) * half
+    scales = np.empty(n_levels, np.float32)  # 2^−level: exact in float32
+    for k in range(n_levels):
+        scales[k] = np.float32(0.5**k)
+    width = c1 - c0
+    for r in range(r0, r1):
+        gn_r, ge_r, q_r, f_r = gn[r, c0:c1], ge[r, c0:c1], q[r, c0:c1], inv_fp[r, c0:c1]
+        la_r, k_r = lum_alpha[r - r0], keep[r - r0]
+        for j in range(width):
+            ifp = f_r[j]
+            lim = ifp * two_half
+            if not lim > lim_floor:
+                lim = np.float32(0.0)
+            elif lim > 1.0:
+                lim = np.float32(1.0)
+            g_n, g_e = gn_r[j], ge_r[j]
+            # (half + fp/2 − |x|)/fp: the footprint's overlap with the patch on an axis, over its width.
+            cn = (half - abs(g_n + dn32)) * ifp + np.float32(0.5)
+            ce = (half - abs(g_e + de32)) * ifp + np.float32(0.5)
+            cn = max(min(cn, lim), np.float32(0.0))
+            ce = max(min(ce, lim), np.float32(0.0))
+            alpha = cn * ce
+            k_r[j] = np.float32(1.0) - alpha
+            if alpha == 0.0:
+                la_r[j] = np.float32(0.0)
+                continue
+            level = q_r[j] * neg_ramp - log2_texel
+            level = min(max(level, np.float32(0.0)), top_level)
+            lv = min(int(level), n_levels - 2) if n_levels > 1 else 0
+            frac = level - np.float32(lv)
+            col = g_e * inv_texel + col_shift  # level-0 texel coordinates
+            row = row_shift - g_n * inv_texel
+            sc = scales[lv]
+            lum = _level_sample(flat, offsets[lv], dims[lv, 0], dims[lv, 1], col * sc, row * sc)
+            if frac > 0.0:
+                sc *= np.float32(0.5)
+                upper = _level_sample(flat, offsets[lv + 1], dims[lv + 1, 0], dims[lv + 1, 1], col * sc, row * sc)
+                lum = lum + frac * (upper - lum)
+            la_r[j] = lum * alpha
+
+
+def pack_levels(levels: list[F32], white_dn: float) -> tuple[F32, I64, I64]:
+    """A pyramid's levels packed for marker_layer: one flat array of the levels each padded with white (one texel
+    before, two after, on each axis), each level's offset and unpadded (rows, cols)."""
+    offsets = np.zeros(len(levels), np.int64)
+    dims = np.zeros((len(levels), 2), np.int64)
+    parts = []
+    pos = 0
+    for k, lv in enumerate(levels):
+        padded = np.full((lv.shape[0] + 3, lv.shape[1] + 3), np.float32(white_dn), np.float32)
+        padded[1 : 1 + lv.shape[0], 1 : 1 + lv.shape[1]] = lv
+        offsets[k] = pos
+        dims[k] = lv.shape
+        parts.append(padded.reshape(-1))
+        pos += padded.size
+    flat = np.concatenate(parts).astype(np.float32)
+    for a in (flat, offsets, dims):
+        a.setflags(write=False)
+    return flat, offsets, dims
+
+
+# --- compile at import, each checked against its Python self on a tiny example (sitl_mock/jit.py) ------------
+
+def _same_outputs(outputs: list[npt.NDArray[Any]]) -> Any:
+    """A ``same`` for jit() of a kernel writing into ``outputs``: runs each version on fresh copies of their
+    contents and compares what they wrote (and returned) to within float32 rounding."""
+    def same(compiled_call: Any, python_call: Any) -> bool:
+        start = [o.copy() for o in outputs]
+        ret_c = compiled_call()
+        got_c = [o.copy() for o in outputs]
+        for o, s in zip(outputs, start, strict=True):
+            o[...] = s
+        ret_p = python_call()
+        got_p = [o.copy() for o in outputs]
+        return ret_c == ret_p and all(np.allclose(a, b, rtol=1e-5, atol=1e-3) for a, b in zip(got_c, got_p,
+                                                                                               strict=True))
+    return same
+
+
+def _compile() -> tuple[dict[str, Any], bool]:
+    rng = np.random.default_rng(0)
+    h, w = 3, 4
+    gn, ge, q, acc = (rng.uniform(-1.0, 1.0, (h, w)).astype(np.float32) for _ in range(4))
+    tile = rng.standard_normal((2 * TILE_PERIOD + 1, 2 * TILE_PERIOD + 1)).astype(np.float32)
+    ground = np.ones((h, w), np.bool_)
+    n = h * w
+    rays = rng.standard_normal((3, n)).astype(np.float32)
+    r_nb = np.eye(3, dtype=np.float32)
+    # The renderer's tables are read-only arrays (numba compiles those separately): so are the examples'.
+    for a in (tile, rays):
+        a.setflags(write=False)
+    d, dz_c, ifp_f, gn_f, ge_f = (np.zeros((3, n), np.float32), np.zeros(n, np.float32), np.zeros(n, np.float32),
+                                  np.zeros(n, np.float32), np.zeros(n, np.float32))
+    ground_f = np.zeros(n, np.bool_)
+    pa = rng.uniform(0.001, 0.01, n).astype(np.float32)
+    pa.setflags(write=False)
+    levels = [rng.uniform(30.0, 230.0, (8, 8)).astype(np.float32), rng.uniform(30.0, 230.0, (4, 4)).astype(np.float32)]
+    flat, offsets, dims = pack_levels(levels, 230.0)
+    params = np.array([0.3, 2.0, 10.0, math.log2(0.1), 4.0, 4.0, 0.01])
+    inv_fp = rng.uniform(0.5, 30.0, (h, w)).astype(np.float32)
+    lum_alpha, keep = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
+    specs: list[tuple[Any, tuple[Any, ...], list[npt.NDArray[Any]]]] = [
+        (frame_geometry, (rays, r_nb, pa, 2.0, 1e-4, d, dz_c, ground_f, gn_f, ge_f, ifp_f),
+         [d, dz_c, ground_f, gn_f, ge_f, ifp_f]),
+        (octave_box, (acc, gn, ge, q, q, 0, h, 0, w, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile), [acc]),
+        (near_rect, (gn, ge, 0, h, 0, w, 0.1, -0.1, 0.5), []),
+        (range_rect, (gn, ge, 0, h, 0, w, -0.5, 0.5, -0.2, 0.8), []),
+        (exact_rect, (gn, ge, inv_fp, ground, 0, h, 0, w, 0.1, -0.1, 0.3, 5.0), []),
+        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, params, flat, offsets, dims, lum_alpha, keep),
+         [lum_alpha, keep]),
+    ]
+    out: dict[str, Any] = {}
+    ok = True
+    helper, helper_ok = jit(_level_sample)
+    ok &= helper_ok
+    globals()["_level_sample"] = helper  # marker_layer calls the compiled helper (numba resolves globals)
+    for fn, example, outputs in specs:
+        compiled, done = jit(fn, *example, same=_same_outputs(outputs))
+        out[fn.__name__] = compiled
+        ok &= done
+    if ok:
+        # The print texture's octaves run on views of the pad's box (strided arrays: their own specialization),
+        # compiled here rather than in the middle of a flight.
+        v = np.s_[:, 1:]
+        tex = np.zeros((h, w - 1), np.float32)
+        out["octave_box"](tex, gn[v], ge[v], q[v], q[v], 0, h, 0, w - 1, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile)
+    return out, ok
+
+
+_KERNELS, ENABLED = _compile()
+"""Whether the renderer uses these kernels: numba present, OFLOW_JIT not 0, and every kernel compiled and agreed
+with its Python self on the example."""
+
+K_frame_geometry = _KERNELS["frame_geometry"]
+K_octave_box = _KERNELS["octave_box"]
+K_near_rect = _KERNELS["near_rect"]
+K_range_rect = _KERNELS["range_rect"]
+K_exact_rect = _KERNELS["exact_rect"]
+K_marker_layer = _KERNELS["marker_layer"]
