@@ -1,5 +1,9 @@
 """The renderer's shortcuts against the exact computations they stand for: each is switched off (its bound
-made uninformative) and the picture must not change beyond 8-bit rounding of float differences."""
+made uninformative) and the picture must not change beyond 8-bit rounding of float differences.
+
+The shortcuts both of the renderer's paths take (sitl_mock/render.py: the numpy/OpenCV reference and the compiled
+kernels) are checked on each (``render_path``); those only the reference has (the clamp instead of the fold, the
+atlas, the octaves cut around a hole) on the reference (``reference_path``)."""
 
 from __future__ import annotations
 
@@ -9,7 +13,7 @@ import numpy as np
 import pytest
 
 from sitl_mock import render as render_module
-from sitl_mock import render_ground
+from sitl_mock import render_ground, render_kernels
 from sitl_mock.camera_model import load_camera
 from sitl_mock.pad_layout import load_pad_layout
 from sitl_mock.render import Renderer, RenderSettings, Scene, ScenePad
@@ -28,21 +32,38 @@ MARKER_VIEWS = [
 ]
 
 
+@pytest.fixture(params=["reference", "compiled"])
+def render_path(request, monkeypatch):
+    """Each test using it runs on both of the renderer's paths (renderers built inside the test)."""
+    if request.param == "compiled" and not render_kernels.ENABLED:
+        pytest.skip("the compiled kernels are off (OFLOW_JIT=0 or no numba)")
+    monkeypatch.setattr(render_kernels, "ENABLED", request.param == "compiled")
+    return request.param
+
+
+@pytest.fixture
+def reference_path(monkeypatch):
+    monkeypatch.setattr(render_kernels, "ENABLED", False)
+
+
 def record_layers(monkeypatch, r):
+    """Every layer the first marker's layer function returns (the path's own: both give image boxes here, where
+    the marker is printed on the ground and computed on the whole image)."""
     layers = []
-    original = r.patches[0].layer
+    name = "layer_compiled" if render_kernels.ENABLED else "layer"
+    original = getattr(r.patches[0], name)
 
     def recording(*args):
         layers.append(original(*args))
         return layers[-1]
 
-    monkeypatch.setattr(r.patches[0], "layer", recording)
+    monkeypatch.setattr(r.patches[0], name, recording)
     return layers
 
 
 @pytest.mark.parametrize(("camera", "marker_size_m", "position", "roll", "pitch", "yaw"), MARKER_VIEWS)
 def test_that_the_marker_reach_bound_leaves_out_no_pixel_the_exact_test_keeps(
-    camera, marker_size_m, position, roll, pitch, yaw, monkeypatch
+    camera, marker_size_m, position, roll, pitch, yaw, monkeypatch, render_path
 ):
     r = Renderer(load_camera(camera), Scene((0.0, 0.0, 0.0)), RenderSettings(marker_size_m=marker_size_m))
     state = state_at(position, roll, pitch, yaw)
@@ -66,7 +87,8 @@ def test_that_the_marker_reach_bound_leaves_out_no_pixel_the_exact_test_keeps(
 
 
 @pytest.mark.parametrize("height_m", [0.3, 1.0, 2.0, 4.0, 15.0])
-def test_that_clamping_texel_coordinates_instead_of_folding_them_changes_nothing(height_m, monkeypatch):
+def test_that_clamping_texel_coordinates_instead_of_folding_them_changes_nothing(height_m, monkeypatch,
+                                                                                 reference_path):
     """The fisheye, whose footprints grow towards the edge: the boxes of the fine octaves reach far ground."""
     r = Renderer(load_camera("fisheye-320"), Scene((0.4, -0.3, 0.0)), RenderSettings(marker_size_m=3.0))
     state = state_at((0.0, 0.0, -height_m), 8.0, -5.0, 35.0)
@@ -89,7 +111,7 @@ def test_that_clamping_texel_coordinates_instead_of_folding_them_changes_nothing
 
 
 @pytest.mark.parametrize("camera", ["fisheye-320", "pinhole-320"])
-def test_that_culling_spheres_by_block_misses_no_hit(camera, monkeypatch):
+def test_that_culling_spheres_by_block_misses_no_hit(camera, monkeypatch, render_path):
     spheres = (Sphere((2.0, 1.0, -3.0), 0.8), Sphere((-1.5, -2.5, -1.0), 0.5), Sphere((0.5, 0.2, -6.0), 1.5),
                Sphere((9.0, -7.0, -2.0), 2.0))
     r = Renderer(load_camera(camera), Scene((500.0, 500.0, 0.0), spheres))
@@ -101,7 +123,7 @@ def test_that_culling_spheres_by_block_misses_no_hit(camera, monkeypatch):
         np.testing.assert_array_equal(frame, r.render(s))
 
 
-def test_that_the_atlas_reads_each_level_as_clamping_to_its_border_would():
+def test_that_the_atlas_reads_each_level_as_clamping_to_its_border_would(reference_path):
     # A 4×4 marker of 0.375 m: 6 cells of 64 texels, so a texel is 2^−10 m and ground ↔ texel scaling is exact.
     r = Renderer(load_camera("pinhole-320"), Scene((0.0, 0.0, 0.0)), RenderSettings(marker_size_m=0.375))
     patch = r.patches[0]
@@ -133,7 +155,8 @@ def test_that_the_atlas_reads_each_level_as_clamping_to_its_border_would():
 
 
 @pytest.mark.parametrize("camera", ["fisheye-320", "pinhole-320"])
-def test_that_drawing_nested_markers_only_within_their_outer_markers_box_changes_nothing(camera, monkeypatch):
+def test_that_drawing_nested_markers_only_within_their_outer_markers_box_changes_nothing(camera, monkeypatch,
+                                                                                          render_path):
     pad = ScenePad((0.3, -0.2, 0.0), load_pad_layout("board-4m"))
     r = Renderer(load_camera(camera), Scene((0.3, -0.2, 0.0), (), (pad,)), RenderSettings())
     assert [p.parent for p in r.patches] == [None, 0, 1, 0, 0, 0, 0]
@@ -148,7 +171,8 @@ def test_that_drawing_nested_markers_only_within_their_outer_markers_box_changes
 
 @pytest.mark.parametrize(("camera", "height_m"), [("fisheye-320", 0.16), ("fisheye-320", 0.4), ("fisheye-320", 1.5),
                                                   ("fisheye-320", 4.0), ("pinhole-320", 3.5), ("pinhole-320", 5.0)])
-def test_that_leaving_out_the_ground_under_an_opaque_marker_changes_nothing(camera, height_m, monkeypatch):
+def test_that_leaving_out_the_ground_under_an_opaque_marker_changes_nothing(camera, height_m, monkeypatch,
+                                                                            reference_path):
     pad = ScenePad((0.3, -0.2, 0.0), load_pad_layout("board-4m"))
     r = Renderer(load_camera(camera), Scene((0.3, -0.2, 0.0), (), (pad,)), RenderSettings())
     state = state_at((0.1, -0.1, -height_m), 3.0, -2.0, 25.0)
@@ -168,7 +192,7 @@ def test_that_leaving_out_the_ground_under_an_opaque_marker_changes_nothing(came
     assert diff.max() <= 1 and (diff > 0).mean() < 1e-3
 
 
-def test_that_testing_sibling_markers_together_first_changes_no_pixel(monkeypatch):
+def test_that_testing_sibling_markers_together_first_changes_no_pixel(monkeypatch, render_path):
     """A pad of several top-level markers (each with nested ones) and the board: each marker's box found within
     the one test of its siblings' common rectangle gives the same frames as each marker tested alone."""
     from sitl_mock.pad_layout import PadLayout, PadMarker
