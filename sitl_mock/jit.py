@@ -47,8 +47,8 @@ _NUMBA = _numba()
 ENABLED = _NUMBA is not None
 
 
-def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False
-        ) -> tuple[F, bool]:
+def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False,
+        numpy_errors: bool = False) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
@@ -57,7 +57,9 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     cannot compile it, or that computes anything else, leaves ``fn`` (with a warning) instead of failing or
     differing in the middle of a flight. ``direct``: the entry point compiled for the example's types, without
     the dispatcher (see the module's docstring; checked on the example too), or the dispatcher where this numba
-    has no such entry point.
+    has no such entry point. ``numpy_errors``: numba's ``error_model="numpy"`` — a float division by zero gives
+    ±inf or nan as numpy's float32 scalars do (a kernel on numpy scalars, as the renderer's), instead of raising
+    as Python's floats do; without the check per division numba can vectorize the loop.
     """
     if _NUMBA is None:
         return fn, False
@@ -66,7 +68,8 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     # cannot be written (a read-only install), compiled in every process instead.
     for cache in (True, False):
         try:
-            compiled = _NUMBA.njit(cache=cache, nogil=False, fastmath=False)(fn)
+            compiled = _NUMBA.njit(cache=cache, nogil=False, fastmath=False,
+                                   error_model="numpy" if numpy_errors else "python")(fn)
             if same is not None:
                 agrees = same(lambda c=compiled: c(*example), lambda: fn(*example))
             else:

@@ -215,7 +215,18 @@ class Renderer:
         pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
         boxes: list[tuple[slice, slice] | None] = []  # per patch, its layer's box (None: not in view)
         full = (slice(0, self._shape[0]), slice(0, self._shape[1]))
+        if kernels.ENABLED:
+            boxes = self._boxes_compiled(f)
         for pad_index, (start, stop) in enumerate(self._pad_ranges):
+            if kernels.ENABLED:
+                drawn = self._layers_compiled(f, boxes, start, stop)
+                if drawn:
+                    box = _union([b for b, p in zip(boxes[start:stop], self.patches[start:stop], strict=True)
+                                  if b is not None and p.parent is None])
+                    pads.append((drawn, box, print_texture_layer(self.patches[start], box, f.gn, f.ge, f.q,
+                                                                 f.o_ne, f.height)))
+                    layers.extend(drawn)
+                continue
             pad_layers: list[Layer] = []
             group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
             for p in self.patches[start:stop]:
@@ -228,9 +239,6 @@ class Renderer:
                     outer = group_boxes[p.parent]
                 if outer is None:
                     layer = None
-                elif kernels.ENABLED:
-                    assert f.inv_fp is not None
-                    layer = p.layer_compiled(outer, f.gn, f.ge, f.q, f.inv_fp, f.ground, f.o_ne, f.height)
                 elif outer is full:
                     layer = p.layer(f.gn, f.ge, f.q, f.ground, f.o_ne, f.height)
                 else:
@@ -287,6 +295,42 @@ class Renderer:
             self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
         return finish(img, state.time_s, s)
 
+    def _boxes_compiled(self, f: _Frame) -> list[tuple[slice, slice] | None]:
+        """Every patch's layer box (None: not in view), in order, by the compiled tests: the boxes the reference
+        loop in ``render`` finds (a nested marker within its outer one's box, siblings within their common
+        rectangle)."""
+        assert f.inv_fp is not None
+        boxes: list[tuple[slice, slice] | None] = []
+        full = (slice(0, self._shape[0]), slice(0, self._shape[1]))
+        for pad_index, (start, stop) in enumerate(self._pad_ranges):
+            group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
+            for p in self.patches[start:stop]:
+                outer = full if p.parent is None else boxes[p.parent]
+                group = self._siblings.get((pad_index, p.parent))
+                if outer is not None and group is not None:
+                    if p.parent not in group_boxes:
+                        group_boxes[p.parent] = _group_box([self.patches[k] for k in group], outer, f)
+                    outer = group_boxes[p.parent]
+                boxes.append(None if outer is None else p.box_compiled(outer, f.gn, f.ge, f.inv_fp, f.ground, f.o_ne,
+                                                                        f.height))
+        return boxes
+
+    def _layers_compiled(self, f: _Frame, boxes: list[tuple[slice, slice] | None], start: int, stop: int
+                         ) -> list[Layer]:
+        """A pad's layers (patches start:stop, in drawing order) by the compiled kernel, computed last first: a
+        pixel an opaque later marker covers is not computed for the earlier ones (what they would draw there is
+        multiplied by 0 when the later one is blended: the same picture)."""
+        assert f.inv_fp is not None
+        hidden = np.zeros(self._shape, np.uint8) if _SKIP_HIDDEN else None
+        out: list[Layer] = []
+        for k in range(stop - 1, start - 1, -1):
+            box = boxes[k]
+            if box is not None:
+                mask = hidden if hidden is not None else np.zeros(self._shape, np.uint8)
+                out.append(self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask))
+        out.reverse()
+        return out
+
     def _frame_compiled(self, state: VehicleState) -> _Frame:
         """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
         and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers."""
@@ -337,6 +381,7 @@ class Renderer:
 # or only on the texture settings is computed once per process (arrays read-only) and shared. Keyed by value
 # (CameraModel compares by its fields), so a changed calibration or seed gets its own entry.
 _SETUP_CACHE_SIZE = 8
+_SKIP_HIDDEN = True  # the compiled layers skip pixels a later opaque marker covers (tests switch it off)
 
 
 class _CameraTables(NamedTuple):

@@ -200,13 +200,15 @@ def _level_sample(flat: F32, offset: int, rows: int, cols: int, x: np.float32, y
 
 
 def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float,
-                 params: npt.NDArray[np.float64], flat: F32, offsets: I64, dims: I64, lum_alpha: F32, keep: F32
-                 ) -> None:
+                 params: npt.NDArray[np.float64], flat: F32, offsets: I64, dims: I64, hidden: npt.NDArray[np.uint8],
+                 lum_alpha: F32, keep: F32) -> None:
     """A marker's layer on the box (MarkerPatch.layer's arithmetic, one pass): α·luminance into ``lum_alpha``
     and 1 − α into ``keep`` (both (r1 − r0)×(c1 − c0)). α is the exact box coverage of the patch by the
     footprint (``inv_fp``: 1/footprint, 1/m); the luminance is the pyramid sampled trilinearly by footprint (levels
     packed by pack_levels in ``flat``: level k at offsets[k], dims[k] = its (rows, cols)). ``params``: half,
-    ramp, 1/texel, log2(texel), col_shift, row_shift, 2·half/max_footprint (see MarkerPatch.layer_compiled)."""
+    ramp, 1/texel, log2(texel), col_shift, row_shift, 2·half/max_footprint (see MarkerPatch.layer_compiled).
+    Pixels where ``hidden`` (the image's) is set get α = 0 (an opaque marker drawn later covers them: whatever is
+    drawn there is multiplied by 0); where this layer is opaque (α = 1) it is set."""
     half = np.float32(params[0])
     neg_ramp = np.float32(-params[1])
     inv_texel = np.float32(params[2])
@@ -223,8 +225,12 @@ def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: in
     width = c1 - c0
     for r in range(r0, r1):
         gn_r, ge_r, q_r, f_r = gn[r, c0:c1], ge[r, c0:c1], q[r, c0:c1], inv_fp[r, c0:c1]
-        la_r, k_r = lum_alpha[r - r0], keep[r - r0]
+        la_r, k_r, hid_r = lum_alpha[r - r0], keep[r - r0], hidden[r, c0:c1]
         for j in range(width):
+            if hid_r[j]:
+                k_r[j] = np.float32(1.0)
+                la_r[j] = np.float32(0.0)
+                continue
             ifp = f_r[j]
             lim = ifp * two_half
             if not lim > lim_floor:
@@ -239,7 +245,9 @@ def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: in
             ce = max(min(ce, lim), np.float32(0.0))
             alpha = cn * ce
             k_r[j] = np.float32(1.0) - alpha
-            if alpha == 0.0:
+            if alpha == 1.0:
+                hid_r[j] = 1
+            elif alpha == 0.0:
                 la_r[j] = np.float32(0.0)
                 continue
             level = q_r[j] * neg_ramp - log2_texel
@@ -317,6 +325,8 @@ def _compile() -> tuple[dict[str, Any], bool]:
     params = np.array([0.3, 2.0, 10.0, math.log2(0.1), 4.0, 4.0, 0.01])
     inv_fp = rng.uniform(0.5, 30.0, (h, w)).astype(np.float32)
     lum_alpha, keep = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
+    hidden = np.zeros((h, w), np.uint8)
+    hidden[0, 0] = 1
     specs: list[tuple[Any, tuple[Any, ...], list[npt.NDArray[Any]]]] = [
         (frame_geometry, (rays, r_nb, pa, 2.0, 1e-4, d, dz_c, ground_f, gn_f, ge_f, ifp_f),
          [d, dz_c, ground_f, gn_f, ge_f, ifp_f]),
@@ -324,16 +334,16 @@ def _compile() -> tuple[dict[str, Any], bool]:
         (near_rect, (gn, ge, 0, h, 0, w, 0.1, -0.1, 0.5), []),
         (range_rect, (gn, ge, 0, h, 0, w, -0.5, 0.5, -0.2, 0.8), []),
         (exact_rect, (gn, ge, inv_fp, ground, 0, h, 0, w, 0.1, -0.1, 0.3, 5.0), []),
-        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, params, flat, offsets, dims, lum_alpha, keep),
-         [lum_alpha, keep]),
+        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, params, flat, offsets, dims, hidden, lum_alpha,
+                        keep), [hidden, lum_alpha, keep]),
     ]
     out: dict[str, Any] = {}
     ok = True
-    helper, helper_ok = jit(_level_sample)
+    helper, helper_ok = jit(_level_sample, numpy_errors=True)
     ok &= helper_ok
     globals()["_level_sample"] = helper  # marker_layer calls the compiled helper (numba resolves globals)
     for fn, example, outputs in specs:
-        compiled, done = jit(fn, *example, same=_same_outputs(outputs))
+        compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True)
         out[fn.__name__] = compiled
         ok &= done
     if ok:

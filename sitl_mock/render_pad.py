@@ -186,16 +186,14 @@ class MarkerPatch:
         np.subtract(np.float32(1.0), alpha, out=alpha)
         return box, lum, alpha
 
-    def layer_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, q: F32, inv_fp: F32,
-                       ground: npt.NDArray[np.bool_], o_ne: tuple[float, float], height: float) -> Layer | None:
-        """``layer_within`` by the compiled kernels (render_kernels; only when kernels.ENABLED): the same box
-        tests, then one pass for α and the luminance. ``gn``, ``ge``, ``q``, ``inv_fp`` (1/footprint, 1/m),
-        ``ground`` are the whole image's."""
-        assert self._packed is not None
+    def box_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, inv_fp: F32, ground: npt.NDArray[np.bool_],
+                     o_ne: tuple[float, float], height: float) -> tuple[slice, slice] | None:
+        """The box ``layer_within`` would compute the layer on (None: not in view), by the compiled kernels
+        (render_kernels; only when kernels.ENABLED): the same tests, one pass each. ``gn``, ``ge``, ``inv_fp``
+        (1/footprint, 1/m), ``ground`` are the whole image's; the box comes back in image coordinates."""
         tn, te = self.center_ne_m
         half = self.patch_half_m
         dn, de = o_ne[0] - tn, o_ne[1] - te
-        ramp = FADE_HI - FADE_LO
         reach_max = half + 0.5 * self.max_footprint_m
         rho = self.reach(height, math.hypot(dn, de))
         r0, r1, c0, c1 = kernels.K_near_rect(gn, ge, box[0].start, box[0].stop, box[1].start, box[1].stop, dn, de,
@@ -207,14 +205,27 @@ class MarkerPatch:
                                                   self.max_footprint_m)
             if r1 == r0:
                 return None
+        return slice(r0, r1), slice(c0, c1)
+
+    def layer_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, q: F32, inv_fp: F32,
+                       o_ne: tuple[float, float], hidden: npt.NDArray[np.uint8]) -> Layer:
+        """The layer on ``box`` (from box_compiled) in one compiled pass: α and the luminance as ``layer``
+        computes them, but for rounding. Pixels marked in ``hidden`` (under an opaque marker drawn later) are left
+        as they are (α = 0: what they would get is multiplied by 0); this layer's opaque pixels are marked."""
+        assert self._packed is not None
+        tn, te = self.center_ne_m
+        half = self.patch_half_m
+        dn, de = o_ne[0] - tn, o_ne[1] - te
         flat, offsets, dims = self._packed
         inv_texel = 1.0 / self.texel_m
-        params = np.array([half, ramp, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
+        params = np.array([half, FADE_HI - FADE_LO, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
                            (half - dn) * inv_texel - 0.5, 2.0 * half / self.max_footprint_m])
+        r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
         lum = np.empty((r1 - r0, c1 - c0), np.float32)
         keep = np.empty((r1 - r0, c1 - c0), np.float32)
-        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, offsets, dims, lum, keep)
-        return (slice(r0, r1), slice(c0, c1)), lum, keep
+        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, offsets, dims, hidden, lum,
+                               keep)
+        return box, lum, keep
 
     def reach(self, height: float, r_target: float) -> float:
         """A bound ρ (m): every pixel whose footprint box reaches the patch has its ground point within ρ of the

@@ -96,3 +96,17 @@ def test_that_without_numba_or_with_oflow_jit_0_the_reference_renders():
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "OFLOW_JIT": "0", "PYTHONPATH": str(root)}
     subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=root, timeout=120)
+
+
+@pytest.mark.parametrize("camera", ["fisheye-320", "pinhole-320"])
+def test_that_skipping_what_a_later_opaque_marker_covers_changes_no_pixel(camera, monkeypatch):
+    """The compiled layers leave out the pixels a nested marker's opaque square covers: the same frames."""
+    from sitl_mock import render as render_module
+
+    r = Renderer(load_camera(camera), Scene((0.0, 0.0, 0.0), SPHERES, (ScenePad((0.0, 0.0, 0.0),
+                                                                                load_pad_layout("cross-4m")),)))
+    states = descent(12)
+    skipping = [r.render(s) for s in states]
+    monkeypatch.setattr(render_module, "_SKIP_HIDDEN", False)
+    for s, frame in zip(states, skipping, strict=True):
+        np.testing.assert_array_equal(frame, r.render(s))
