@@ -30,6 +30,21 @@ Why the textures look the way they do — they must not fake optical flow:
 
 The settings are render_settings.py's. This module holds the Renderer: it computes each frame's rays, ground
 points and footprints once (``_Frame``) and hands them to the parts.
+
+Two paths draw the same picture but for rounding. The numpy/OpenCV code is the reference, and the one used with
+``OFLOW_JIT=0``, without numba, or where any kernel fails to compile or to agree with its Python self at import.
+With numba (the ``fast`` extra) the per-pixel work runs in compiled kernels (render_kernels.py): one pass each
+for the frame's geometry, each ground octave's box, each marker's box tests and each marker's layer, instead of
+~10–40 numpy/OpenCV passes with their temporaries, about 1.3–1.7× cheaper a frame (docs/camera.md, "Speed"); the
+lattice octaves, the spheres, the blending and the sensor effects are the reference's code on both paths. What
+differs between them is rounding only: the kernels' own bilinear interpolation instead of ``cv2.remap``'s, the
+marker pyramid read per level instead of through the atlas, float32 texel coordinates formed in one expression (no
+fold-or-clamp choice: every coordinate is folded), the footprint as h·pa/dz² instead of 2^(−ramp·q). The test
+(tests/render/test_render_kernels.py) holds a compiled frame to the reference's: ≤ 1 DN on ≥ 99.9 % of the
+pixels, ≤ 3 DN anywhere. Measured over 254 frames (descents onto the pads, ground only, grazing views): 0.016 %
+of the pixels off by 1 DN, none by more. So camera-mode flights with and without numba differ by what that
+rounding does to the estimator; the ideal mode renders nothing and is unaffected. The shortcuts of both paths
+(boxes, skipped pixels) are exact: they leave out only pixels whose result is multiplied by 0.
 """
 
 from __future__ import annotations

@@ -4,10 +4,12 @@ renderer does in many numpy/OpenCV passes over a box into one loop over its pixe
 Used only when every kernel compiled (``ENABLED``): with ``OFLOW_JIT=0`` or without numba the renderer runs its
 numpy/OpenCV reference code instead, because these loops as plain Python would take seconds a frame. The
 kernels compute the same quantities as the reference, but not to the bit: their bilinear samples are their own
-(float32 lerps where OpenCV's ``remap`` has its own arithmetic), the texel coordinates are formed in float64 (the
-reference: float32 ``addWeighted``), and the per-pixel geometry is one float32 expression per pixel (the
-reference: a BLAS matrix product and numpy's SIMD log2). tests/render/test_render_kernels.py holds the compiled
-frames to the reference's (within 1 DN on ≥ 99.9 % of the pixels, a few DN anywhere).
+(float32 lerps where OpenCV's ``remap`` has its own arithmetic), the texel coordinates are each one float32
+expression (the reference: ``cv2.addWeighted``, then a fold or a clamp), the marker's pyramid is read level by
+level (the reference: through its atlas), the footprint is h·pa/dz² (the reference: 2^(−ramp·q)) and the ray
+rotation is one float32 expression per pixel (the reference: a BLAS matrix product).
+tests/render/test_render_kernels.py holds the compiled frames to the reference's (within 1 DN on ≥ 99.9 % of the
+pixels, 3 DN anywhere). Compiled once per machine into numba's cache (jit.py), loaded in ~0.5 s by later processes.
 
 Conventions shared by every kernel: images are C-contiguous float32 H×W arrays addressed by absolute image
 coordinates, boxes are rows r0:r1, columns c0:c1; a kernel returning a rectangle returns (r0, r1, c0, c1) with
