@@ -10,7 +10,8 @@ configs/pads/ instead (the board: seven markers). One core: OpenBLAS and OpenCV 
 one thread and the process is pinned to one CPU where the OS allows it. The machine is named in the output.
 Wall-clock figures include time the process waited for the CPU, so on a shared machine they overstate; the
 thread CPU time beside them does not count waiting (but still pays for caches shared with the other load).
-Quote figures from a quiet machine.
+Quote figures from a quiet machine. It says which of the renderer's paths ran: the compiled kernels (numba) or the
+numpy/OpenCV reference (``OFLOW_JIT=0``).
 """
 
 from __future__ import annotations
@@ -72,6 +73,15 @@ def machine() -> str:
     ).replace("  ", " ")
 
 
+def render_path() -> str:
+    """Which of the renderer's paths runs (sitl_mock/render.py): the compiled kernels or the numpy/OpenCV one."""
+    from sitl_mock import render_kernels
+
+    if render_kernels.ENABLED:
+        return "compiled per-pixel kernels (numba; OFLOW_JIT=0 for the numpy/OpenCV reference)"
+    return "numpy/OpenCV reference (numba not installed, or OFLOW_JIT=0)"
+
+
 def bench(camera: str, frames: int, warmup: int = 10, marker_size_m: float = 0.5,
           layout: str | None = None) -> dict[str, float]:
     """Render the first frames to warm up, then time every frame of the sequence."""
@@ -119,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         f"one core: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
         f"cv2 threads={cv2.getNumThreads()}{pinned}"
     )
+    print(f"renderer: {render_path()}")
     results = {}
     for camera in args.camera or ["pinhole-320", "fisheye-320"]:
         r = bench(camera, args.frames, marker_size_m=args.marker_size_m, layout=args.layout)
