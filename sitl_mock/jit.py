@@ -48,7 +48,7 @@ ENABLED = _NUMBA is not None
 
 
 def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False,
-        numpy_errors: bool = False) -> tuple[F, bool]:
+        numpy_errors: bool = False, nogil: bool = False) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
@@ -59,7 +59,10 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     the dispatcher (see the module's docstring; checked on the example too), or the dispatcher where this numba
     has no such entry point. ``numpy_errors``: numba's ``error_model="numpy"`` — a float division by zero gives
     ±inf or nan as numpy's float32 scalars do (a kernel on numpy scalars, as the renderer's), instead of raising
-    as Python's floats do; without the check per division numba can vectorize the loop.
+    as Python's floats do; without the check per division numba can vectorize the loop. ``nogil``: the call
+    releases the GIL, for kernels that last milliseconds (the renderer's per-pixel loops: the live mock's event
+    loop keeps running while its streamer thread renders, as it did while numpy and OpenCV rendered) — not for the
+    microsecond ones (the module's docstring).
     """
     if _NUMBA is None:
         return fn, False
@@ -68,7 +71,7 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     # cannot be written (a read-only install), compiled in every process instead.
     for cache in (True, False):
         try:
-            compiled = _NUMBA.njit(cache=cache, nogil=False, fastmath=False,
+            compiled = _NUMBA.njit(cache=cache, nogil=nogil, fastmath=False,
                                    error_model="numpy" if numpy_errors else "python")(fn)
             if same is not None:
                 agrees = same(lambda c=compiled: c(*example), lambda: fn(*example))

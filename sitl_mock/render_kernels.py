@@ -9,7 +9,8 @@ expression (the reference: ``cv2.addWeighted``, then a fold or a clamp), the mar
 level (the reference: through its atlas), the footprint is h·pa/dz² (the reference: 2^(−ramp·q)) and the ray
 rotation is one float32 expression per pixel (the reference: a BLAS matrix product).
 tests/render/test_render_kernels.py holds the compiled frames to the reference's (within 1 DN on ≥ 99.9 % of the
-pixels, 3 DN anywhere). Compiled once per machine into numba's cache (jit.py), loaded in ~0.5 s by later processes.
+pixels, 3 DN anywhere). Compiled once per machine into numba's cache (jit.py), loaded in ~0.05 s by later
+processes. They release the GIL (``nogil``): a threaded streamer renders while the mock's event loop runs.
 
 Conventions shared by every kernel: images are C-contiguous float32 H×W arrays addressed by absolute image
 coordinates, boxes are rows r0:r1, columns c0:c1; a kernel returning a rectangle returns (r0, r1, c0, c1) with
@@ -341,11 +342,11 @@ def _compile() -> tuple[dict[str, Any], bool]:
     ]
     out: dict[str, Any] = {}
     ok = True
-    helper, helper_ok = jit(_level_sample, numpy_errors=True)
+    helper, helper_ok = jit(_level_sample, numpy_errors=True, nogil=True)
     ok &= helper_ok
     globals()["_level_sample"] = helper  # marker_layer calls the compiled helper (numba resolves globals)
     for fn, example, outputs in specs:
-        compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True)
+        compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True, nogil=True)
         out[fn.__name__] = compiled
         ok &= done
     if ok:
