@@ -30,6 +30,21 @@ Why the textures look the way they do — they must not fake optical flow:
 
 The settings are render_settings.py's. This module holds the Renderer: it computes each frame's rays, ground
 points and footprints once (``_Frame``) and hands them to the parts.
+
+Two paths draw the same picture but for rounding. The numpy/OpenCV code is the reference, and the one used with
+``OFLOW_JIT=0``, without numba, or where any kernel fails to compile or to agree with its Python self at import.
+With numba (the ``fast`` extra) the per-pixel work runs in compiled kernels (render_kernels.py): one pass each
+for the frame's geometry, each ground octave's box, each marker's box tests and each marker's layer, instead of
+~10–40 numpy/OpenCV passes with their temporaries, about 1.3–1.7× cheaper a frame (docs/camera.md, "Speed"); the
+lattice octaves, the spheres, the blending and the sensor effects are the reference's code on both paths. What
+differs between them is rounding only: the kernels' own bilinear interpolation instead of ``cv2.remap``'s, the
+marker pyramid read per level instead of through the atlas, float32 texel coordinates formed in one expression (no
+fold-or-clamp choice: every coordinate is folded), the footprint as h·pa/dz² instead of 2^(−ramp·q). The test
+(tests/render/test_render_kernels.py) holds a compiled frame to the reference's: ≤ 1 DN on ≥ 99.9 % of the
+pixels, ≤ 3 DN anywhere. Measured over 254 frames (descents onto the pads, ground only, grazing views): 0.016 %
+of the pixels off by 1 DN, none by more. So camera-mode flights with and without numba differ by what that
+rounding does to the estimator; the ideal mode renders nothing and is unaffected. The shortcuts of both paths
+(boxes, skipped pixels) are exact: they leave out only pixels whose result is multiplied by 0.
 """
 
 from __future__ import annotations
@@ -44,6 +59,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sitl_mock import render_kernels as kernels
 from sitl_mock.camera_model import CameraModel, camera_from_section, rotation_matrix
 from sitl_mock.geometry import Vec3, is_finite
 from sitl_mock.pad_layout import PadLayout, single_marker_layout
@@ -122,7 +138,7 @@ class _Frame:
     ground point − camera (north ``gn``, east ``ge``; m), the camera position (NED m), its height (m; ``h_pos``
     floored at 0) and the NED-from-body rotation."""
 
-    __slots__ = ("d", "d_img", "dz_c", "ge", "gn", "ground", "h_pos", "height", "o", "o_ne", "q", "r_nb")
+    __slots__ = ("d", "d_img", "dz_c", "ge", "gn", "ground", "h_pos", "height", "inv_fp", "o", "o_ne", "q", "r_nb")
 
     def __init__(self, d: F32, d_img: F32, dz_c: F32, ground: npt.NDArray[np.bool_], q: F32, gn: F32, ge: F32,
                  o: Vec3, height: float, r_nb: F32) -> None:
@@ -133,6 +149,7 @@ class _Frame:
         self.height = height
         self.h_pos = max(height, 0.0)
         self.r_nb = r_nb
+        self.inv_fp: F32 | None = None  # 1/footprint (1/m), the compiled path's (_frame_compiled)
 
 
 class Renderer:
@@ -152,6 +169,7 @@ class Renderer:
         self._shape = (h, w)
         tables = _camera_tables(camera)
         self._rays_body, self._q_pa, pa = tables.rays_body, tables.q_pa, tables.pixel_angle
+        self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         pa_min, pa_max = tables.pa_min, tables.pa_max
         textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
@@ -206,13 +224,24 @@ class Renderer:
         """
         if not is_finite((*state.position_ned_m, *state.attitude_q, state.time_s)):
             raise ValueError(f"cannot render a non-finite state: {state}")
-        f = self._frame(state)
+        f = self._frame_compiled(state) if kernels.ENABLED else self._frame(state)
         s = self.settings
         layers: list[Layer] = []
         pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
         boxes: list[tuple[slice, slice] | None] = []  # per patch, its layer's box (None: not in view)
         full = (slice(0, self._shape[0]), slice(0, self._shape[1]))
+        if kernels.ENABLED:
+            boxes = self._boxes_compiled(f)
         for pad_index, (start, stop) in enumerate(self._pad_ranges):
+            if kernels.ENABLED:
+                drawn = self._layers_compiled(f, boxes, start, stop)
+                if drawn:
+                    box = _union([b for b, p in zip(boxes[start:stop], self.patches[start:stop], strict=True)
+                                  if b is not None and p.parent is None])
+                    pads.append((drawn, box, print_texture_layer(self.patches[start], box, f.gn, f.ge, f.q,
+                                                                 f.o_ne, f.height)))
+                    layers.extend(drawn)
+                continue
             pad_layers: list[Layer] = []
             group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
             for p in self.patches[start:stop]:
@@ -251,7 +280,7 @@ class Renderer:
         # lies in (|g| ≤ h/dz_dead; their weights are 0 anyway), so the coordinates stay bounded and most octaves
         # need no per-pixel fold into the tile period.
         dz_dead = self.ground_texture.dead_dz(f.h_pos)
-        if dz_dead > MIN_RAY_DOWN:
+        if dz_dead > MIN_RAY_DOWN and not kernels.ENABLED:  # the compiled octaves fold every coordinate
             g_max = f.h_pos / dz_dead
             np.clip(f.gn, -g_max, g_max, out=f.gn)
             np.clip(f.ge, -g_max, g_max, out=f.ge)
@@ -280,6 +309,62 @@ class Renderer:
         if self.scene.obstacles:
             self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
         return finish(img, state.time_s, s)
+
+    def _boxes_compiled(self, f: _Frame) -> list[tuple[slice, slice] | None]:
+        """Every patch's layer box (None: not in view), in order, by the compiled tests: the boxes the reference
+        loop in ``render`` finds (a nested marker within its outer one's box, siblings within their common
+        rectangle)."""
+        assert f.inv_fp is not None
+        boxes: list[tuple[slice, slice] | None] = []
+        full = (slice(0, self._shape[0]), slice(0, self._shape[1]))
+        for pad_index, (start, stop) in enumerate(self._pad_ranges):
+            group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
+            for p in self.patches[start:stop]:
+                outer = full if p.parent is None else boxes[p.parent]
+                group = self._siblings.get((pad_index, p.parent))
+                if outer is not None and group is not None:
+                    if p.parent not in group_boxes:
+                        group_boxes[p.parent] = _group_box([self.patches[k] for k in group], outer, f)
+                    outer = group_boxes[p.parent]
+                boxes.append(None if outer is None else p.box_compiled(outer, f.gn, f.ge, f.inv_fp, f.ground, f.o_ne,
+                                                                        f.height))
+        return boxes
+
+    def _layers_compiled(self, f: _Frame, boxes: list[tuple[slice, slice] | None], start: int, stop: int
+                         ) -> list[Layer]:
+        """A pad's layers (patches start:stop, in drawing order) by the compiled kernel, computed last first: a
+        pixel an opaque later marker covers is not computed for the earlier ones (what they would draw there is
+        multiplied by 0 when the later one is blended: the same picture)."""
+        assert f.inv_fp is not None
+        hidden = np.zeros(self._shape, np.uint8) if _SKIP_HIDDEN else None
+        out: list[Layer] = []
+        for k in range(stop - 1, start - 1, -1):
+            box = boxes[k]
+            if box is not None:
+                mask = hidden if hidden is not None else np.zeros(self._shape, np.uint8)
+                out.append(self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask))
+        out.reverse()
+        return out
+
+    def _frame_compiled(self, state: VehicleState) -> _Frame:
+        """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
+        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers."""
+        h_img, w_img = self._shape
+        shape = self._shape
+        o = state.position_ned_m
+        r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
+        height = -float(o[2])
+        d = np.empty((3, h_img * w_img), np.float32)
+        dz_c, gn, ge, inv_fp = (np.empty(shape, np.float32) for _ in range(4))
+        ground = np.empty(shape, np.bool_)
+        kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, dz_c.reshape(-1),
+                                 ground.reshape(-1), gn.reshape(-1), ge.reshape(-1), inv_fp.reshape(-1))
+        ramp = FADE_HI - FADE_LO
+        q = affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
+        f = _Frame(d, d.reshape(3, h_img, w_img), dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])),
+                   height, r_nb)
+        f.inv_fp = inv_fp
+        return f
 
     def _frame(self, state: VehicleState) -> _Frame:
         """The state's per-pixel rays, ground points and footprints (see _Frame)."""
@@ -311,6 +396,7 @@ class Renderer:
 # or only on the texture settings is computed once per process (arrays read-only) and shared. Keyed by value
 # (CameraModel compares by its fields), so a changed calibration or seed gets its own entry.
 _SETUP_CACHE_SIZE = 8
+_SKIP_HIDDEN = True  # the compiled layers skip pixels a later opaque marker covers (tests switch it off)
 
 
 class _CameraTables(NamedTuple):
@@ -418,6 +504,11 @@ def _group_box(patches: list[MarkerPatch], box: tuple[slice, slice], f: _Frame) 
     # Ground point − camera bounds (gn, ge are relative to the camera), widened by a margin far above float32's
     # rounding of the patches' own |g − centre| < ρ tests.
     margin = 1e-3 + 1e-5 * max(abs(n_lo - on), abs(n_hi - on), abs(e_lo - oe), abs(e_hi - oe))
+    if kernels.ENABLED:
+        r0, r1, c0, c1 = kernels.K_range_rect(f.gn, f.ge, box[0].start, box[0].stop, box[1].start, box[1].stop,
+                                              n_lo - on - margin, n_hi - on + margin, e_lo - oe - margin,
+                                              e_hi - oe + margin)
+        return None if r1 == r0 else (slice(r0, r1), slice(c0, c1))
     gn, ge = f.gn[box], f.ge[box]
     inside = gn >= np.float32(n_lo - on - margin)
     inside &= gn <= np.float32(n_hi - on + margin)

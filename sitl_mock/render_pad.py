@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from sitl_mock import render_kernels as kernels
 from sitl_mock.render_ground import F32, FADE_HI, FADE_LO, GroundTexture, Octave, absdiff, affine
 
 Layer = tuple[tuple[slice, slice], "npt.NDArray[np.float32]", "npt.NDArray[np.float32]"]
@@ -81,6 +82,8 @@ class MarkerPatch:
         # The marker is not drawn where a pixel's footprint is more than 16 patches wide (its coverage α is then
         # < 1/256, < 0.4 DN): that keeps the box it is computed on small.
         self.max_footprint_m = 32.0 * self.patch_half_m
+        # The compiled layer's pyramid, packed (render_kernels.marker_layer; None: the reference code draws).
+        self._packed = _packed_levels(pyramid, white_dn) if kernels.ENABLED else None
 
     def covers_frame(
         self, gn: F32, ge: F32, q: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
@@ -182,6 +185,47 @@ class MarkerPatch:
         lum *= alpha
         np.subtract(np.float32(1.0), alpha, out=alpha)
         return box, lum, alpha
+
+    def box_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, inv_fp: F32, ground: npt.NDArray[np.bool_],
+                     o_ne: tuple[float, float], height: float) -> tuple[slice, slice] | None:
+        """The box ``layer_within`` would compute the layer on (None: not in view), by the compiled kernels
+        (render_kernels; only when kernels.ENABLED): the same tests, one pass each. ``gn``, ``ge``, ``inv_fp``
+        (1/footprint, 1/m), ``ground`` are the whole image's; the box comes back in image coordinates."""
+        tn, te = self.center_ne_m
+        half = self.patch_half_m
+        dn, de = o_ne[0] - tn, o_ne[1] - te
+        reach_max = half + 0.5 * self.max_footprint_m
+        rho = self.reach(height, math.hypot(dn, de))
+        r0, r1, c0, c1 = kernels.K_near_rect(gn, ge, box[0].start, box[0].stop, box[1].start, box[1].stop, dn, de,
+                                             rho)
+        if r1 == r0:
+            return None
+        if rho >= reach_max:  # no tighter bound: the exact test shrinks the box
+            r0, r1, c0, c1 = kernels.K_exact_rect(gn, ge, inv_fp, ground, r0, r1, c0, c1, dn, de, half,
+                                                  self.max_footprint_m)
+            if r1 == r0:
+                return None
+        return slice(r0, r1), slice(c0, c1)
+
+    def layer_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, q: F32, inv_fp: F32,
+                       o_ne: tuple[float, float], hidden: npt.NDArray[np.uint8]) -> Layer:
+        """The layer on ``box`` (from box_compiled) in one compiled pass: α and the luminance as ``layer``
+        computes them, but for rounding. Pixels marked in ``hidden`` (under an opaque marker drawn later) are left
+        as they are (α = 0: what they would get is multiplied by 0); this layer's opaque pixels are marked."""
+        assert self._packed is not None
+        tn, te = self.center_ne_m
+        half = self.patch_half_m
+        dn, de = o_ne[0] - tn, o_ne[1] - te
+        flat, offsets, dims = self._packed
+        inv_texel = 1.0 / self.texel_m
+        params = np.array([half, FADE_HI - FADE_LO, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
+                           (half - dn) * inv_texel - 0.5, 2.0 * half / self.max_footprint_m])
+        r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
+        lum = np.empty((r1 - r0, c1 - c0), np.float32)
+        keep = np.empty((r1 - r0, c1 - c0), np.float32)
+        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, offsets, dims, hidden, lum,
+                               keep)
+        return box, lum, keep
 
     def reach(self, height: float, r_target: float) -> float:
         """A bound ρ (m): every pixel whose footprint box reaches the patch has its ground point within ρ of the
@@ -288,6 +332,21 @@ class MarkerPatch:
             borderValue=self.white_dn,
         )
         return np.asarray(out, np.float32)
+
+
+_PACKED: dict[int, tuple[MarkerPyramid, tuple[F32, npt.NDArray[np.int64], npt.NDArray[np.int64]]]] = {}
+
+
+def _packed_levels(pyramid: MarkerPyramid, white_dn: float
+                   ) -> tuple[F32, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    """A marker's pyramid packed for the compiled layer, once per process for each print (keyed by identity: the
+    prints are cached_marker_print's, at most 64; the entry holds the pyramid, so its id is not reused)."""
+    hit = _PACKED.get(id(pyramid))
+    if hit is None:
+        if len(_PACKED) >= 64:
+            _PACKED.clear()
+        hit = _PACKED[id(pyramid)] = (pyramid, kernels.pack_levels(pyramid.levels, white_dn))
+    return hit[1]
 
 
 def print_texture_layer(patch: MarkerPatch, box: tuple[slice, slice], gn: F32, ge: F32, q: F32,
