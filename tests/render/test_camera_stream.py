@@ -222,6 +222,13 @@ def test_that_the_mock_runtime_streams_stamped_frames_at_the_camera_rate(tmp_pat
     receiver.setblocking(False)
     got: list[bytes] = []
 
+    def drain() -> None:
+        while True:
+            try:
+                got.append(receiver.recv(65536))
+            except BlockingIOError:
+                return
+
     async def run() -> None:
         streamer = streamer_for_scenario(scenario, receiver.getsockname(), threaded=True)
         try:
@@ -230,11 +237,13 @@ def test_that_the_mock_runtime_streams_stamped_frames_at_the_camera_rate(tmp_pat
                 deadline = time.monotonic() + 5.0
                 while streamer.stats.frames_sent < 8 and time.monotonic() < deadline:
                     await asyncio.sleep(0.005)
-                    while True:
-                        try:
-                            got.append(receiver.recv(65536))
-                        except BlockingIOError:
-                            break
+                    drain()
+                # The last frames' datagrams may still be in the socket when the eighth is counted as sent (a
+                # loaded machine got 4 complete frames of 8 here): read what arrives in a bounded moment more.
+                end = time.monotonic() + 0.3
+                while time.monotonic() < end:
+                    await asyncio.sleep(0.01)
+                    drain()
         finally:
             streamer.close()
 
