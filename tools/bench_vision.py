@@ -15,6 +15,15 @@ Landing (--landing): camera-mode lockstep flights (renderer + estimator + law + 
 other on the pinned core, of configs/scenarios/fig1/fig1-v1-x-5-h7.yaml or of the scenario files / directories
 given; real-time factor = simulated s / wall s per flight, and over all of them. Target ≥ 5×.
 
+Outputs (--outputs OUT.json, then --compare A.json B.json): what the estimator measures, frame by frame, so
+that a change meant to make it faster can be shown to measure the same. Recorded: the benchmark sequences
+above, and for each --landing scenario a "shadow" landing: the vehicle flown by the law on the ideal source
+(so the path, hence every frame, does not depend on the estimator under test) while the camera source renders
+and estimates alongside at the camera rate. Per frame: the target bearing, w, the obstacles (id, bearing,
+ḋ/d) and where the bearing came from. --compare prints, per sequence, the largest differences (bearing in
+degrees, w relative to |w|, obstacles) and the frames where one side has a value the other lacks, and the
+marker detections of each.
+
 On a shared machine wall figures overstate (they include time waiting for the CPU); the CPU-time column does
 less so, and ``--passes N`` adds the median of each frame's best of N runs (least disturbed by other jobs).
 The machine is named in the output.
@@ -160,6 +169,98 @@ def bench_landing(path: Path) -> dict[str, float | bool | None]:
             "landed": r.landed, "touchdown_error_m": r.touchdown_error_m}
 
 
+def _frame_record(meas: Any, diag: Any) -> dict[str, Any]:
+    """One frame's outputs as JSON values (None where the estimator gave none)."""
+    return {"t": meas.time_s, "bearing": None if meas.target_bearing_ned is None else list(meas.target_bearing_ned),
+            "w": None if meas.w_ned_1_s is None else list(meas.w_ned_1_s),
+            "obstacles": [[o.obstacle_id, *o.bearing_ned, o.ddot_over_d_1_s] for o in meas.obstacles],
+            "source": str(diag.target_source)}
+
+
+def outputs_sequence(camera: str, frames: int, spheres: bool) -> list[dict[str, Any]]:
+    """The estimator's outputs on the benchmark sequence, frame by frame."""
+    imgs, att = sequence(camera, frames, spheres)
+    est = Estimator(load_camera(camera))
+    history = AttitudeHistory()
+    out = []
+    for img, (t, q) in zip(imgs, att, strict=True):
+        history.add(t, q)
+        out.append(_frame_record(*est.process(img, t, history)))
+    return out
+
+
+def outputs_shadow_landing(path: Path) -> list[dict[str, Any]]:
+    """The camera estimator's outputs along a landing flown on the ideal source (see the module's docstring)."""
+    from offboard.config import load_law
+    from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
+    from offboard.sim.lockstep import SimConfig, fly
+    from offboard.sim.sweep import source_factory
+    from sitl_mock.scenario import load_scenario
+
+    make_ideal, _ = source_factory("ideal")
+    out: list[dict[str, Any]] = []
+
+    class Shadow:
+        name = "shadow"
+
+        def __init__(self, scenario: Any) -> None:
+            self.camera = make_camera_source(scenario)
+            self.ideal = make_ideal(scenario)
+
+        def measure(self, state: Any, gyro: Any) -> Any:
+            meas = self.camera.measure(state, gyro)
+            out.append(_frame_record(meas, self.camera.last_diagnostics))
+            return self.ideal.measure(state, gyro)
+
+    fly(load_scenario(path), load_law("product"), Shadow, SimConfig(measurement_rate_hz=CAMERA_RATE_HZ,
+                                                                     record_every_s=None))
+    return out
+
+
+def _angle_deg(a: list[float], b: list[float]) -> float:
+    c = float(np.clip(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))
+    return math.degrees(math.acos(c))
+
+
+def compare(a: dict[str, list[dict[str, Any]]], b: dict[str, list[dict[str, Any]]]) -> int:
+    """Print the differences between two --outputs files; 1 when their sequences do not match up."""
+    status = 0
+    for name in a:
+        if name not in b or len(a[name]) != len(b[name]):
+            print(f"{name}: not in both files with the same frames")
+            status = 1
+            continue
+        bear, w_rel, w_abs, ob_b, ob_r = 0.0, 0.0, 0.0, 0.0, 0.0
+        only: dict[str, int] = {"bearing": 0, "w": 0, "obstacle ids": 0, "source": 0}
+        det = [0, 0]
+        for fa, fb in zip(a[name], b[name], strict=True):
+            det[0] += fa["source"] == "detected"
+            det[1] += fb["source"] == "detected"
+            only["source"] += fa["source"] != fb["source"]
+            if (fa["bearing"] is None) != (fb["bearing"] is None):
+                only["bearing"] += 1
+            elif fa["bearing"] is not None:
+                bear = max(bear, _angle_deg(fa["bearing"], fb["bearing"]))
+            if (fa["w"] is None) != (fb["w"] is None):
+                only["w"] += 1
+            elif fa["w"] is not None:
+                d = float(np.linalg.norm(np.subtract(fa["w"], fb["w"])))
+                w_abs = max(w_abs, d)
+                w_rel = max(w_rel, d / max(1e-3, float(np.linalg.norm(fa["w"]))))
+            oa = {o[0]: o for o in fa["obstacles"]}
+            ob = {o[0]: o for o in fb["obstacles"]}
+            if oa.keys() != ob.keys():
+                only["obstacle ids"] += 1
+            for k in oa.keys() & ob.keys():
+                ob_b = max(ob_b, _angle_deg(oa[k][1:4], ob[k][1:4]))
+                ob_r = max(ob_r, abs(oa[k][4] - ob[k][4]))
+        mism = ", ".join(f"{k} {v}" for k, v in only.items() if v) or "none"
+        print(f"{name}: {len(a[name])} frames; max differences: bearing {bear:.2e} deg, w {w_abs:.2e} 1/s "
+              f"({100 * w_rel:.2e} % of |w|), obstacle bearing {ob_b:.2e} deg, ddot/d {ob_r:.2e} 1/s; frames "
+              f"where they differ in what is given: {mism}; detections {det[0]} vs {det[1]}")
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -170,7 +271,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--passes", type=int, default=1,
                     help="run each sequence N times and also report the median of per-frame best times")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--outputs", type=Path, metavar="OUT",
+                    help="record the estimator's outputs per frame (benchmark sequences and shadow landings)")
+    ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"), help="compare two --outputs files")
     args = ap.parse_args(argv)
+    if args.compare is not None:
+        a, b = (json.loads(p.read_text(encoding="utf-8")) for p in args.compare)
+        return compare(a, b)
+    if args.outputs is not None:
+        _pin_one_core()
+        from sitl_mock.scenario import scenario_files
+
+        rec: dict[str, list[dict[str, Any]]] = {}
+        for cam in args.camera or ["pinhole-320", "fisheye-320"]:
+            for spheres in (True, False):
+                rec[f"{cam}, {'3 spheres' if spheres else 'no obstacles'}"] = outputs_sequence(cam, args.frames,
+                                                                                              spheres)
+        for path in scenario_files(args.landing) if args.landing else []:
+            rec[f"shadow landing {path.name}"] = outputs_shadow_landing(path)
+        args.outputs.write_text(json.dumps(rec) + "\n", encoding="utf-8")
+        return 0
     pin = _pin_one_core()
     print(f"machine: {describe()} ({pin}, load average {os.getloadavg()[0]:.2f})")
     report: dict[str, object] = {"machine": describe()}
