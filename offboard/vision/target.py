@@ -290,6 +290,11 @@ class MarkerDetector:
             if found is None and self._multi_scale and large:
                 for fine in (1.0, 2.0):
                     found = found or self._detect_in(frame, (x0, y0, x1, y1), fine)
+            if found is None and scale == 1.0:
+                # A marker of 30-60 px through the fisheye, blurred, is often decoded only upsampled: the
+                # window at twice the resolution (a tenth of the whole frame's pixels there) before the
+                # whole-frame searches (1.8 + 4.6 ms) that would find it the same way.
+                found = self._detect_in(frame, (x0, y0, x1, y1), 2.0, window=self._single)
             if found is not None:
                 return self._found(found, frame.shape)
         found = None
@@ -372,33 +377,39 @@ class MarkerDetector:
         f = 0.5 * n / math.tan(half_fov)
         rot = _frame_looking_along(centre)  # columns: the virtual camera's x, y, z in the camera frame
         # The map is smooth: project a coarse lattice of virtual pixels through the lens and interpolate it.
-        k = 17
-        grid = np.linspace(-0.5, n - 0.5, k)
-        gu, gv = np.meshgrid(grid, grid)
-        rays = np.column_stack([(gu.ravel() - (n - 1) / 2.0) / f, (gv.ravel() - (n - 1) / 2.0) / f,
-                                np.ones(k * k)]) @ rot.T
-        px, _ = camera.project(rays)
-        maps = px.reshape(k, k, 2).astype(np.float32)
+        lattice = _rectified_lattice(n)  # (u − c, v − c, 1) per lattice point, built once per view size
+        rays = np.empty_like(lattice)
+        np.divide(lattice[:, :2], f, out=rays[:, :2])
+        rays[:, 2] = 1.0
+        px, _ = camera.project(rays @ rot.T)
+        maps = px.reshape(_LATTICE_K, _LATTICE_K, 2).astype(np.float32)
         full = cv2.resize(maps, (n, n), interpolation=cv2.INTER_LINEAR)
         view = cv2.remap(frame, full[..., 0], full[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         corners, ids, _ = self._search(view)
         if ids is None:
             return None
+        # The candidates with the pad's ids, in the detector's order, all taken back through the lens at once.
+        cand = [(i, c) for c, i in zip(corners, ids.ravel().tolist(), strict=True) if i in self._corners_ne]
+        if self._single:
+            cand = cand[:1]
+        if not cand:
+            return None
+        q = np.concatenate([c.reshape(4, 2) for _, c in cand]).astype(np.float64)
+        back = np.empty((len(q), 3))
+        np.divide(q - (n - 1) / 2.0, f, out=back[:, :2])
+        back[:, 2] = 1.0
+        all_pts, all_ok = camera.project(back @ rot.T)
         out: dict[int, FloatArray] = {}
-        for c, i in zip(corners, ids.ravel(), strict=True):
-            if int(i) not in self._corners_ne or int(i) in out:
+        for k, (i, _) in enumerate(cand):
+            if i in out:
                 continue
-            q = c.reshape(4, 2).astype(np.float64)
-            back = np.column_stack([(q[:, 0] - (n - 1) / 2.0) / f, (q[:, 1] - (n - 1) / 2.0) / f, np.ones(4)]) @ rot.T
-            pts, ok = camera.project(back)
-            if not bool(np.all(ok)):
+            pts, ok = all_pts[4 * k:4 * k + 4], all_ok[4 * k:4 * k + 4]
+            if not bool(ok.all()):
                 if self._single:
                     return None  # a corner outside the real image: not a marker seen whole
                 continue
             # The virtual view is coarse at its centre (its field is wide); the corners are sharp in the frame.
-            out[int(i)] = _refine_corners(frame, pts)
-            if self._single:
-                break
+            out[i] = _refine_corners(frame, pts)
         return out or None
 
     def _remember(self, found: dict[int, FloatArray], pts: FloatArray, side: float, shape: tuple[int, ...]) -> None:
@@ -444,14 +455,35 @@ def _mean_side(corners: FloatArray) -> float:
 _PREVIOUS_CORNER = np.array([3, 0, 1, 2])
 
 
+_LATTICE_K = 17  # the rectified view's map is projected on a K×K lattice of virtual pixels, then interpolated
+_LATTICES: dict[int, FloatArray] = {}
+
+
+def _rectified_lattice(n: int) -> FloatArray:
+    """The lattice of an n×n rectified view: per point (u − (n−1)/2, v − (n−1)/2, 1), row-major (v, u)."""
+    out = _LATTICES.get(n)
+    if out is None:
+        grid = np.linspace(-0.5, n - 0.5, _LATTICE_K)
+        gu, gv = np.meshgrid(grid, grid)
+        out = np.column_stack([gu.ravel() - (n - 1) / 2.0, gv.ravel() - (n - 1) / 2.0, np.ones(gu.size)])
+        out.setflags(write=False)
+        _LATTICES[n] = out
+    return out
+
+
 def _frame_looking_along(axis: FloatArray) -> FloatArray:
     """A rotation (3×3, columns x, y, z) whose z is ``axis`` (unit) and whose x stays near the camera's x."""
-    z = axis / np.linalg.norm(axis)
-    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = ref - (ref @ z) * z
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
+    # In float arithmetic (the same operations as with numpy's cross and norm, without their per-call cost).
+    a0, a1, a2 = (float(v) for v in axis)
+    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    z0, z1, z2 = a0 / n, a1 / n, a2 / n
+    r0, r1 = (1.0, 0.0) if abs(z0) < 0.9 else (0.0, 1.0)
+    d = r0 * z0 + r1 * z1
+    x0, x1, x2 = r0 - d * z0, r1 - d * z1, -d * z2
+    m = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / m, x1 / m, x2 / m
+    y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0
+    return np.array([[x0, y0, z0], [x1, y1, z1], [x2, y2, z2]])
 
 
 def _refine_corners(img: NDArray[np.uint8], pts: FloatArray) -> FloatArray:
@@ -460,7 +492,8 @@ def _refine_corners(img: NDArray[np.uint8], pts: FloatArray) -> FloatArray:
     side = _mean_side(pts)
     half = int(min(6, max(3, side / 10.0)))
     h, w = img.shape[:2]
-    if not (np.all(pts >= half + 1) and np.all(pts[:, 0] < w - half - 1) and np.all(pts[:, 1] < h - half - 1)):
+    (lo_x, lo_y), (hi_x, hi_y) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+    if not (min(lo_x, lo_y) >= half + 1 and hi_x < w - half - 1 and hi_y < h - half - 1):
         return pts  # too near the border to refine: keep the half-resolution corners (±0.5 px)
     refined = cv2.cornerSubPix(img, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1),
                                _SUBPIX_CRITERIA)
