@@ -218,8 +218,8 @@ def outputs_shadow_landing(path: Path) -> list[dict[str, Any]]:
 
 
 def _angle_deg(a: list[float], b: list[float]) -> float:
-    c = float(np.clip(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))
-    return math.degrees(math.acos(c))
+    # atan2 of the cross and dot products: exact down to the last bits (acos of the dot loses them near 0).
+    return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(np.dot(a, b))))
 
 
 def compare(a: dict[str, list[dict[str, Any]]], b: dict[str, list[dict[str, Any]]]) -> int:

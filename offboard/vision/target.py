@@ -153,22 +153,45 @@ def pad_centre_bearing_level(corner_rays_ned: FloatArray, corners_ne_m: FloatArr
     d = np.asarray(corner_rays_ned, np.float64)
     if len(d) < 2 or not bool(np.all(d[:, 2] > 1e-3)):
         return None
+    pts = np.asarray(corners_ne_m, np.float64)
+    # The normal equations in closed form (numpy's lstsq costs ~40 µs of overhead at this size): with
+    # t = d_xy/d_z and row weights W = (d_z²)², M = Σ W [[1, 0, t_x], [0, 1, t_y], [t_x, t_y, |t|²]] and the
+    # right-hand side Σ W (n, e, t_x n + t_y e); least squares on the SVD where M is near singular.
+    dz = d[:, 2]
+    tx, ty = d[:, 0] / dz, d[:, 1] / dz
+    wt = dz * dz
+    wt *= wt
+    n_m, e_m = pts[:, 0], pts[:, 1]
+    s0, sx, sy = float(wt.sum()), float(wt @ tx), float(wt @ ty)
+    stt = float(wt @ (tx * tx + ty * ty))
+    b0, b1, b2 = float(wt @ n_m), float(wt @ e_m), float(wt @ (tx * n_m + ty * e_m))
+    # M = [[s0, 0, sx], [0, s0, sy], [sx, sy, stt]]: its Schur complement on the third unknown.
+    schur = stt - (sx * sx + sy * sy) / s0
+    if schur > 1e-9 * stt:
+        h = (b2 - (sx * b0 + sy * b1) / s0) / schur
+        sol = (b0 / s0 - sx / s0 * h, b1 / s0 - sy / s0 * h, h)
+    else:
+        sol = tuple(_lstsq_level(d, pts).tolist())
+    c = np.array([sol[0], sol[1], -sol[2]])
+    norm = math.sqrt(sol[0] * sol[0] + sol[1] * sol[1] + sol[2] * sol[2])
+    if not sol[2] > 0.0 or not norm > 1e-12:
+        return None
+    out: FloatArray = -c / norm
+    return out
+
+
+def _lstsq_level(d: FloatArray, pts: FloatArray) -> FloatArray:
+    """pad_centre_bearing_level's weighted least squares (c_x, c_y, h) by numpy's SVD solver."""
     n = len(d)
     a = np.zeros((2 * n, 3))
     a[:n, 0] = 1.0
     a[n:, 1] = 1.0
     a[:n, 2] = d[:, 0] / d[:, 2]
     a[n:, 2] = d[:, 1] / d[:, 2]
-    pts = np.asarray(corners_ne_m, np.float64)
     b = np.concatenate([pts[:, 0], pts[:, 1]])
     w = np.concatenate([d[:, 2], d[:, 2]]) ** 2
-    sol, *_ = np.linalg.lstsq(a * w[:, None], b * w, rcond=None)
-    c = np.array([sol[0], sol[1], -sol[2]])
-    norm = float(np.linalg.norm(c))
-    if not sol[2] > 0.0 or not norm > 1e-12:
-        return None
-    out: FloatArray = -c / norm
-    return out
+    sol: FloatArray = np.linalg.lstsq(a * w[:, None], b * w, rcond=None)[0]
+    return sol
 
 
 @dataclass(frozen=True)
@@ -210,6 +233,12 @@ class MarkerDetector:
         self.layout = layout
         # A board's corners on the pad (north, east from its centre, m), by marker id.
         self._corners_ne = {m.id: m.corners_ne_m() for m in layout.markers}
+        # The markers whose square holds every other marker of the pad (board-4m's 4 m marker; a single one):
+        # when one of them was seen, the window around it holds the whole pad.
+        lo = np.min([c.min(axis=0) for c in self._corners_ne.values()], axis=0)
+        hi = np.max([c.max(axis=0) for c in self._corners_ne.values()], axis=0)
+        self._holds_pad = {i for i, c in self._corners_ne.items()
+                           if bool(np.all(c.min(axis=0) <= lo) and np.all(c.max(axis=0) >= hi))}
         # A single centred marker keeps the diagonal construction (and the search tuned for it); a board whose
         # markers differ in size is searched for its small markers too when the large ones are lost.
         self._single = layout.is_single_centred
@@ -221,6 +250,7 @@ class MarkerDetector:
         self._roi_params.minMarkerPerimeterRate = config.roi_min_perimeter_rate
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
         self._last_box: tuple[int, int, int, int] | None = None
+        self._last_holds_pad = False  # the last detection included a marker whose square holds the whole pad
         self._last_side = 0.0
         self._missed = 0
         # With the lens, each detection's centre bearing is computed here (``centre_cam``), and a fisheye's
@@ -252,6 +282,7 @@ class MarkerDetector:
     def reset(self) -> None:
         """Forget where the pad was."""
         self._last_box = None
+        self._last_holds_pad = False
         self._last_side = 0.0
         self._missed = 0
         self.centre_cam = None
@@ -290,11 +321,6 @@ class MarkerDetector:
             if found is None and self._multi_scale and large:
                 for fine in (1.0, 2.0):
                     found = found or self._detect_in(frame, (x0, y0, x1, y1), fine)
-            if found is None and scale == 1.0:
-                # A marker of 30-60 px through the fisheye, blurred, is often decoded only upsampled: the
-                # window at twice the resolution (a tenth of the whole frame's pixels there) before the
-                # whole-frame searches (1.8 + 4.6 ms) that would find it the same way.
-                found = self._detect_in(frame, (x0, y0, x1, y1), 2.0, window=self._single)
             if found is not None:
                 return self._found(found, frame.shape)
         found = None
@@ -305,7 +331,15 @@ class MarkerDetector:
             if found is None and self._multi_scale and large:
                 found = self._detect_in(frame, whole, 1.0)
         if found is None and not large and missed % cfg.upsampled_search_every == 0:
-            found = self._detect_in(frame, whole, 2.0)
+            box = self._last_box
+            if box is not None and self._last_holds_pad and self._last_side >= cfg.upsample_below_px:
+                # Just seen (30-64 px: searched at full resolution above) and not found at full resolution: a
+                # blurred marker through the fisheye often decodes only upsampled. The whole pad lay inside
+                # the window, so the window at twice the resolution finds what the whole frame would (a
+                # tenth of its pixels: ~1 instead of ~4.6 ms); only when it does not is the frame searched.
+                found = self._detect_in(frame, box, 2.0, window=self._single)
+            if found is None:
+                found = self._detect_in(frame, whole, 2.0)
         if found is None:
             self._last_box = None
             self._missed += 1
@@ -316,10 +350,11 @@ class MarkerDetector:
         """Record this frame's markers (window, size, centre bearing); their corners stacked."""
         self._missed = 0
         self.markers = found
+        self._last_holds_pad = not self._holds_pad.isdisjoint(found)
         pts = np.concatenate(list(found.values()))
-        sides = [_mean_side(c) for c in found.values()]
-        self._remember(found, pts, max(sides), shape)
-        self._last_side = max(sides)
+        side = float(_mean_sides(pts.reshape(-1, 4, 2)).max())
+        self._remember(found, pts, side, shape)
+        self._last_side = side
         return pts
 
     def _detect_in(self, frame: NDArray[np.uint8], box: tuple[int, int, int, int], scale: float,
@@ -339,19 +374,36 @@ class MarkerDetector:
         corners, ids, _ = self._search(search, window)
         if ids is None or len(ids) == 0:
             return None
+        # The candidates with the pad's ids, in the detector's order, converted together (per-candidate numpy
+        # calls were a third of a window search's cost for a board).
+        id_list = ids.ravel().tolist()
+        sel = [k for k, i in enumerate(id_list) if i in self._corners_ne]
+        if not sel:
+            return None
+        q = np.concatenate([corners[k].reshape(4, 2) for k in sel]).astype(np.float64)
+        # Pixel centres: x_resized = scale·(x + ½) − ½ (cv2.resize's half-pixel convention).
+        q += 0.5
+        q /= scale
+        q -= 0.5
+        offset = np.array((x0, y0), np.float64)
+        refine = scale < 1.0
+        if not refine:
+            q += offset
+            sides = _mean_sides(q.reshape(-1, 4, 2)).tolist()
         out: dict[int, FloatArray] = {}
-        for c, i in zip(corners, ids.ravel(), strict=True):
-            if int(i) not in self._corners_ne or int(i) in out:
+        for n, k in enumerate(sel):
+            i = id_list[k]
+            if i in out:
                 continue
-            # Pixel centres: x_resized = scale·(x + ½) − ½ (cv2.resize's half-pixel convention).
-            pts = (c.reshape(4, 2).astype(np.float64) + 0.5) / scale - 0.5
-            if scale < 1.0:
-                pts = _refine_corners(img, pts)
-            pts += np.array((x0, y0), np.float64)
-            side = _mean_side(pts)
+            pts = q[4 * n:4 * n + 4]
+            if refine:
+                pts = _refine_corners(img, pts) + offset
+                side = _mean_side(pts)
+            else:
+                pts, side = pts.copy(), sides[n]
             if side < self.config.min_marker_px:
                 continue
-            out[int(i)] = pts
+            out[i] = pts
             if self._single:
                 break
         return out or None
@@ -427,11 +479,12 @@ class MarkerDetector:
             self.centre_cam = c
             if c is not None:
                 self._last_centre_cam = c
-                self._last_radius_rad = float(np.max(np.arccos(np.clip(rays @ c, -1.0, 1.0))))
+                # The farthest corner: arccos decreases, so it is the smallest cosine's.
+                self._last_radius_rad = math.acos(min(1.0, max(-1.0, float((rays @ c).min()))))
         m = self.config.roi_margin * side + 4.0
-        x0, y0 = np.floor(pts.min(axis=0) - m).astype(int)
-        x1, y1 = np.ceil(pts.max(axis=0) + m).astype(int)
-        self._last_box = (max(0, int(x0)), max(0, int(y0)), min(shape[1], int(x1)), min(shape[0], int(y1)))
+        (lo_x, lo_y), (hi_x, hi_y) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+        self._last_box = (max(0, math.floor(lo_x - m)), max(0, math.floor(lo_y - m)),
+                          min(shape[1], math.ceil(hi_x + m)), min(shape[0], math.ceil(hi_y + m)))
 
 
 _MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # OpenCV's default (0.03)
@@ -453,6 +506,13 @@ def _mean_side(corners: FloatArray) -> float:
 
 
 _PREVIOUS_CORNER = np.array([3, 0, 1, 2])
+
+
+def _mean_sides(corners: FloatArray) -> FloatArray:
+    """``_mean_side`` of each of k quadrilaterals (k×4×2), the same arithmetic in one pass."""
+    d = corners - corners[:, _PREVIOUS_CORNER]
+    out: FloatArray = np.sqrt((d * d).sum(axis=2)).mean(axis=1)
+    return out
 
 
 _LATTICE_K = 17  # the rectified view's map is projected on a K×K lattice of virtual pixels, then interpolated
