@@ -480,9 +480,13 @@ class MarkerDetector:
             if c is not None:
                 self._last_centre_cam = c
                 # The farthest corner: arccos decreases, so it is the smallest cosine's.
-                self._last_radius_rad = math.acos(min(1.0, max(-1.0, float((rays @ c).min()))))
+                cos_min = float((rays @ c).min())
+                self._last_radius_rad = math.acos(min(1.0, max(-1.0, cos_min))) if cos_min == cos_min else math.nan
         m = self.config.roi_margin * side + 4.0
         (lo_x, lo_y), (hi_x, hi_y) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+        if not all(math.isfinite(v) for v in (lo_x, lo_y, hi_x, hi_y, m)):
+            self._last_box = None  # (corners are finite; a window cannot be drawn around any that are not)
+            return
         self._last_box = (max(0, math.floor(lo_x - m)), max(0, math.floor(lo_y - m)),
                           min(shape[1], math.ceil(hi_x + m)), min(shape[0], math.ceil(hi_y + m)))
 
@@ -553,7 +557,7 @@ def _refine_corners(img: NDArray[np.uint8], pts: FloatArray) -> FloatArray:
     half = int(min(6, max(3, side / 10.0)))
     h, w = img.shape[:2]
     (lo_x, lo_y), (hi_x, hi_y) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
-    if not (min(lo_x, lo_y) >= half + 1 and hi_x < w - half - 1 and hi_y < h - half - 1):
+    if not (lo_x >= half + 1 and lo_y >= half + 1 and hi_x < w - half - 1 and hi_y < h - half - 1):
         return pts  # too near the border to refine: keep the half-resolution corners (±0.5 px)
     refined = cv2.cornerSubPix(img, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1),
                                _SUBPIX_CRITERIA)
