@@ -81,7 +81,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from offboard.measurements import Measurements
+from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vec import ZERO, Vec3, add, dot, finite, scale
 
 MAX_INTEGRATION_STEP_S = 0.25  # a longer gap between measurements integrates only this long (no jump on a gap)
@@ -272,56 +272,81 @@ class LandingLaw:
 
     def step(self, m: Measurements, freeze_integral: bool = False) -> LawOutput:
         """The acceleration command for one measurement instant (advances each obstacle's γ̄_i, the search and
-        the wind integral; ``freeze_integral``: hold the integral this instant, e.g. on suspected contact)."""
+        the wind integral; ``freeze_integral``: hold the integral this instant, e.g. on suspected contact).
+
+        It runs every control tick of every flight (the lockstep simulator's ~1,100 a landing, where it was a
+        third of the tick), so the builtin min/max are written out as comparisons that pick the same operand,
+        the enum members are module globals, and ``acceleration``'s checks of b and w, which this makes
+        already, are not made twice (``_command``): the same operations on the same floats."""
         g = self.gains
-        for ob in m.obstacles:
-            if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
-                continue
-            track = self._tracks.get(ob.obstacle_id)
-            if track is None:
-                # First sight: d_i(0) is now, γ̄_i starts at 0 (eq. 7).
-                self._tracks[ob.obstacle_id] = _Track(0.0, m.time_s, ob.ddot_over_d_1_s)
-            else:
-                # Trapezoidal integral of ḋ/d over the measurement interval.
-                dt = max(0.0, m.time_s - track.last_time_s)
-                track.gamma_bar += 0.5 * (track.last_rate_1_s + ob.ddot_over_d_1_s) * dt
-                track.last_time_s = m.time_s
-                track.last_rate_1_s = ob.ddot_over_d_1_s
+        time_s = m.time_s
+        obstacles = m.obstacles
+        if obstacles:
+            self._integrate_obstacles(obstacles, time_s)
         if self._first_time_s is None:
-            self._first_time_s = m.time_s
+            self._first_time_s = time_s
         # The interval this measurement stands for: 0 for the same measurement twice (a controller faster
-        # than the camera), bounded after a gap.
-        dt = 0.0 if self._last_time_s is None else min(MAX_INTEGRATION_STEP_S, max(0.0, m.time_s - self._last_time_s))
-        self._last_time_s = m.time_s if self._last_time_s is None else max(self._last_time_s, m.time_s)
+        # than the camera), bounded after a gap: min(MAX_INTEGRATION_STEP_S, max(0.0, t − last)), and the last
+        # time max(last, t).
+        last = self._last_time_s
+        if last is None:
+            dt = 0.0
+            self._last_time_s = time_s
+        else:
+            dt = time_s - last
+            dt = dt if dt > 0.0 else 0.0
+            dt = dt if dt < MAX_INTEGRATION_STEP_S else MAX_INTEGRATION_STEP_S
+            self._last_time_s = time_s if time_s > last else last
         b = m.target_bearing_ned
-        if b is not None and finite(b):
+        # finite(v), its sum's test inline (vec.finite: the element-wise look only when the sum is not finite)
+        if b is not None and (_isfinite(b[0] + b[1] + b[2]) or finite(b)):
             self._target_seen = True
-            nxy = math.hypot(b[0], b[1])
+            nxy = _hypot(b[0], b[1])
             if nxy > 1e-3:
                 self._last_bearing_xy = (b[0] / nxy, b[1] / nxy)
         else:
             b = None
-        w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
-        acquiring = (not self._target_seen and g.unseen_target is UnseenTarget.CLIMB
-                     and m.time_s - self._first_time_s < g.acquire_climb_s
+        w = m.w_ned_1_s
+        if w is not None and not (_isfinite(w[0] + w[1] + w[2]) or finite(w)):
+            w = None
+        acquiring = (not self._target_seen and g.unseen_target is _CLIMB
+                     and time_s - self._first_time_s < g.acquire_climb_s
                      and self._climb_log_h < math.log(g.acquire_climb_max_ratio))
         if acquiring and w is not None:
             self._climb_log_h -= w[2] * dt
         search_ref = None
         if b is not None or acquiring:
             self._search = None  # a sight ends a search; the next one starts afresh (its time budget does not)
-        elif g.search is Search.EXPANDING_SQUARE and self._search_used_s < g.search_s:
-            search_ref = self._search_reference(w, dt, m.time_s)
+        elif g.search is _EXPANDING_SQUARE and self._search_used_s < g.search_s:
+            search_ref = self._search_reference(w, dt, time_s)
         integral_on = g.k_i_m_s2 > 0.0 or g.k_i_track_m_s2 > 0.0
-        integral = self.integral_ned_m_s2 if integral_on else ZERO
-        out = acceleration(g, m, {i: t.gamma_bar for i, t in self._tracks.items()}, acquiring, search_ref, integral)
-        if out.mode is not self._mode:
+        integral = (self._integral_xy[0], self._integral_xy[1], 0.0) if integral_on else ZERO
+        gamma_bar = {i: t.gamma_bar for i, t in self._tracks.items()} if obstacles else _NO_GAMMA
+        out = _command(g, obstacles, gamma_bar, w, b, acquiring, search_ref, integral)
+        mode = out.mode
+        if mode is not self._mode:
             # A new mode: the integral holds for a while (the law's own transient of the switch is no disturbance).
-            self._mode, self._learn_since_s = out.mode, m.time_s
+            self._mode, self._learn_since_s = mode, time_s
         if (integral_on and dt > 0.0 and not freeze_integral
-                and m.time_s - self._learn_since_s >= g.integral_settle_s):
+                and time_s - self._learn_since_s >= g.integral_settle_s):
             self._learn(out, m, dt)
         return out
+
+    def _integrate_obstacles(self, obstacles: tuple[ObstacleMeasurement, ...], time_s: float) -> None:
+        """Advance each seen obstacle's γ̄_i to ``time_s`` (a first sight starts it at 0)."""
+        for ob in obstacles:
+            if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
+                continue
+            track = self._tracks.get(ob.obstacle_id)
+            if track is None:
+                # First sight: d_i(0) is now, γ̄_i starts at 0 (eq. 7).
+                self._tracks[ob.obstacle_id] = _Track(0.0, time_s, ob.ddot_over_d_1_s)
+            else:
+                # Trapezoidal integral of ḋ/d over the measurement interval.
+                dt = max(0.0, time_s - track.last_time_s)
+                track.gamma_bar += 0.5 * (track.last_rate_1_s + ob.ddot_over_d_1_s) * dt
+                track.last_time_s = time_s
+                track.last_rate_1_s = ob.ddot_over_d_1_s
 
     def _search_reference(self, w: Vec3 | None, dt: float, time_s: float) -> tuple[float, float]:
         """Advance the expanding square by ``dt`` and return this instant's w_xy reference, u·d (1/s)."""
@@ -407,11 +432,21 @@ def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float
     acquiring); ``integral_ned_m_s2``: the wind integral a_I, added in every mode less its component towards
     each obstacle in view (LandingLaw keeps those states). With the defaults this is the paper's law.
     """
-    g = gains
+    w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
+    b = m.target_bearing_ned
+    if b is not None and not finite(b):
+        b = None
+    return _command(gains, m.obstacles, gamma_bar, w, b, acquiring, search_w_xy_1_s, integral_ned_m_s2)
+
+
+def _command(g: LawGains, obstacles: tuple[ObstacleMeasurement, ...], gamma_bar: Mapping[int, float],
+             w: Vec3 | None, b: Vec3 | None, acquiring: bool, search_w_xy_1_s: tuple[float, float] | None,
+             integral_ned_m_s2: Vec3) -> LawOutput:
+    """``acceleration`` once w and b are known finite (None where missing or not finite)."""
     damping = ZERO
     repulsion = ZERO
     applied = integral_ned_m_s2
-    for ob in m.obstacles:
+    for ob in obstacles:
         if not (finite(ob.bearing_ned) and math.isfinite(ob.ddot_over_d_1_s)):
             continue
         if g.use_damping:
@@ -423,33 +458,53 @@ def acceleration(gains: LawGains, m: Measurements, gamma_bar: Mapping[int, float
             towards = dot(applied, ob.bearing_ned)
             if towards > 0.0:  # never push into an obstacle in view
                 applied = add(applied, scale(-towards, ob.bearing_ned))
-
-    w = m.w_ned_1_s if m.w_ned_1_s is not None and finite(m.w_ned_1_s) else None
-    b = m.target_bearing_ned
-    if b is not None and not finite(b):
-        b = None
     k = g.k_m_s
     if w is None:
-        landing, mode = ZERO, LawMode.BLIND
+        landing, mode = ZERO, _BLIND
     elif b is not None:
+        k_lxy, k_lz = k * g.lambda_xy_1_s, k * g.lambda_z_1_s  # k·λ·b is (k·λ)·b
         landing = (
-            -k * w[0] + k * g.lambda_xy_1_s * b[0],
-            -k * w[1] + k * g.lambda_xy_1_s * b[1],
-            -k * w[2] + k * g.lambda_z_1_s * b[2],
+            -k * w[0] + k_lxy * b[0],
+            -k * w[1] + k_lxy * b[1],
+            -k * w[2] + k_lz * b[2],
         )
-        mode = LawMode.TRACK
+        mode = _TRACK
     elif acquiring:
         landing = (-k * w[0], -k * w[1], -k * (w[2] + g.acquire_climb_1_s))
-        mode = LawMode.ACQUIRE
+        mode = _ACQUIRE
     elif search_w_xy_1_s is not None:
         landing = (-k * (w[0] - search_w_xy_1_s[0]), -k * (w[1] - search_w_xy_1_s[1]), -k * w[2])
-        mode = LawMode.SEARCH
-    elif g.lost_target is LostTarget.DESCEND:
+        mode = _SEARCH
+    elif g.lost_target is _LOST_DESCEND:
         landing = (-k * w[0], -k * w[1], -k * w[2] + k * g.lambda_z_1_s * g.lost_descent_fraction)
-        mode = LawMode.DESCEND
+        mode = _DESCEND
     else:
-        landing, mode = scale(-k, w), LawMode.HOLD
-    total = add(add(landing, damping), repulsion)
+        landing, mode = scale(-k, w), _HOLD
+    # add(add(landing, damping), repulsion), then add(total, applied) unless it is zero
+    total = (landing[0] + damping[0] + repulsion[0], landing[1] + damping[1] + repulsion[1],
+             landing[2] + damping[2] + repulsion[2])
     if applied != ZERO:
-        total = add(total, applied)
-    return LawOutput(total, landing, damping, repulsion, mode, applied)
+        total = (total[0] + applied[0], total[1] + applied[1], total[2] + applied[2])
+    # LawOutput(total, landing, damping, repulsion, mode, applied) without the frozen dataclass's __init__ (its
+    # per-field object.__setattr__): the same object, field for field.
+    out = _new(LawOutput)
+    s0, s1, s2, s3, s4, s5 = _SET_OUT
+    s0(out, total)
+    s1(out, landing)
+    s2(out, damping)
+    s3(out, repulsion)
+    s4(out, mode)
+    s5(out, applied)
+    return out
+
+
+# Read once: in CPython 3.11 an enum member (``LawMode.TRACK``) is looked up through EnumType's __getattr__
+# hook, ~0.17 µs a read, a module global ~0.02 µs.
+_TRACK, _HOLD, _DESCEND, _ACQUIRE, _SEARCH, _BLIND = (LawMode.TRACK, LawMode.HOLD, LawMode.DESCEND, LawMode.ACQUIRE,
+                                                      LawMode.SEARCH, LawMode.BLIND)
+_CLIMB, _EXPANDING_SQUARE, _LOST_DESCEND = UnseenTarget.CLIMB, Search.EXPANDING_SQUARE, LostTarget.DESCEND
+_NO_GAMMA: Mapping[int, float] = {}  # γ̄ of a measurement without obstacles (never read)
+_isfinite, _hypot = math.isfinite, math.hypot
+_new = object.__new__
+_SET_OUT = tuple(LawOutput.__dict__[f].__set__ for f in ("accel_ned_m_s2", "landing_ned_m_s2", "damping_ned_m_s2",
+                                                         "repulsion_ned_m_s2", "mode", "integral_ned_m_s2"))

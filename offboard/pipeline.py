@@ -309,7 +309,11 @@ class Pipeline:
 
     def control(self, m: Measurements, diagnostics: Diagnostics | None = None) -> Tick:
         """The setpoint for one measurement instant (raises SetpointError on a non-finite command)."""
-        hover = self.hover_thrust
+        # Every control tick of every flight: ``hover_thrust``, ``touchdown.suspected``, ``_vertical_hold``'s
+        # and ``limits``' first tests are written out here (the same values; without a hover estimator none
+        # of them changes from tick to tick).
+        hover_est = self.hover
+        hover = self.config.hover_thrust if hover_est is None else self.hover_thrust
         if self.drag is not None:
             self.drag.add_flow(m.time_s, m.w_ned_1_s)
         if self.phase is not _FLY:
@@ -319,17 +323,23 @@ class Pipeline:
         # the command; a guard: the law learns only holding, climbing or descending in place, and contact is
         # suspected only while tracking).
         sp_last = self.last_setpoint
-        out = self.law.step(m, freeze_integral=self.touchdown.suspected
-                            or (sp_last is not None and sp_last.saturated))
-        out = self._vertical_hold(m, out, sp_last is not None and sp_last.saturated)
-        try:
-            limits = self.limits(hover)
-        except ValueError:
-            limits = self.limits(self.config.hover_thrust)  # an estimate outside the limits is not used
-            hover = self.config.hover_thrust
+        saturated = sp_last is not None and sp_last.saturated
+        touchdown = self.touchdown
+        out = self.law.step(m, freeze_integral=touchdown._since_s is not None or saturated)
+        if hover_est is not None:
+            out = self._vertical_hold(m, out, saturated)
+        cached = self._limits
+        if cached is not None and cached[0] == hover:
+            limits = cached[1]
+        else:
+            try:
+                limits = self.limits(hover)
+            except ValueError:
+                limits = self.limits(self.config.hover_thrust)  # an estimate outside the limits is not used
+                hover = self.config.hover_thrust
         sp = acceleration_to_setpoint(out.accel_ned_m_s2, self.config.yaw_deg, limits)
         measured = diagnostics is None or diagnostics.target_source is TargetSource.DETECTED
-        if self.touchdown.update(m, out, self._accel_down_slow, measured):
+        if touchdown.update(m, out, self._accel_down_slow, measured):
             self.phase = Phase.CUT
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)
