@@ -221,6 +221,11 @@ class Pipeline:
         self.limits(config.hover_thrust)  # refuses a hover thrust that does not fit the law's limits
         self.phase = Phase.FLY
         self.last_setpoint: AttitudeSetpoint | None = None
+        # The last control tick's law output (None once the thrust is cut), phase and hover thrust, as its Tick
+        # has them (``control_setpoint`` builds no Tick).
+        self.last_law_output: LawOutput | None = None
+        self.last_phase = Phase.FLY
+        self._tick_hover = config.hover_thrust
         self._cut_start: tuple[float, float] | None = None  # (time_s, thrust) when the cut began
         self._accel_down: float | None = None  # filtered vertical acceleration, NED, m/s² (fall check)
         self._accel_down_slow: float | None = None  # the same, filtered longer (stillness test)
@@ -308,7 +313,26 @@ class Pipeline:
         return self.estimator.process(frame, time_s, self.history)
 
     def control(self, m: Measurements, diagnostics: Diagnostics | None = None) -> Tick:
-        """The setpoint for one measurement instant (raises SetpointError on a non-finite command)."""
+        """The setpoint for one measurement instant, with what led to it (raises SetpointError on a non-finite
+        command)."""
+        sp = self.control_setpoint(m, diagnostics)
+        # Tick(m.time_s, self.phase, m, law, sp, hover, diagnostics) without the frozen dataclass's __init__
+        # (its per-field object.__setattr__ was a seventh of the tick): the same object, field for field.
+        tick = _new(Tick)
+        t0, t1, t2, t3, t4, t5, t6 = _SET_TICK
+        t0(tick, m.time_s)
+        t1(tick, self.last_phase)
+        t2(tick, m)
+        t3(tick, self.last_law_output)
+        t4(tick, sp)
+        t5(tick, self._tick_hover)
+        t6(tick, diagnostics)
+        return tick
+
+    def control_setpoint(self, m: Measurements, diagnostics: Diagnostics | None = None) -> AttitudeSetpoint:
+        """``control``'s setpoint alone, with the same changes of state, for a caller that needs nothing else of
+        the Tick (the lockstep simulator's short path: building it was a fifteenth of that tick). After it,
+        ``last_phase`` and ``last_law_output`` are the Tick's phase and law (raises SetpointError as ``control``)."""
         # Every control tick of every flight: ``hover_thrust``, ``touchdown.suspected``, ``_vertical_hold``'s
         # and ``limits``' first tests are written out here (the same values; without a hover estimator none
         # of them changes from tick to tick).
@@ -344,18 +368,8 @@ class Pipeline:
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)
         self.last_setpoint = sp
-        # Tick(m.time_s, self.phase, m, out, sp, hover, diagnostics) without the frozen dataclass's __init__
-        # (its per-field object.__setattr__ was a seventh of the tick): the same object, field for field.
-        tick = _new(Tick)
-        t0, t1, t2, t3, t4, t5, t6 = _SET_TICK
-        t0(tick, m.time_s)
-        t1(tick, self.phase)
-        t2(tick, m)
-        t3(tick, out)
-        t4(tick, sp)
-        t5(tick, hover)
-        t6(tick, diagnostics)
-        return tick
+        self.last_law_output, self.last_phase, self._tick_hover = out, _FLY, hover
+        return sp
 
     def _vertical_hold(self, m: Measurements, out: LawOutput, saturated: bool) -> LawOutput:
         """The law's command plus a vertical hold on the flow while it searches or holds (with estimation).
@@ -392,7 +406,7 @@ class Pipeline:
         m, diag = self.estimate(frame, time_s)
         return self.control(m, diag)
 
-    def _cutting(self, m: Measurements, hover: float, diagnostics: Diagnostics | None) -> Tick:
+    def _cutting(self, m: Measurements, hover: float, diagnostics: Diagnostics | None) -> AttitudeSetpoint:
         c = self.config.touchdown
         assert self._cut_start is not None
         t0, thrust0 = self._cut_start
@@ -401,11 +415,12 @@ class Pipeline:
             self.phase = Phase.FLY
             self._cut_start = None
             self.touchdown.reset()
-            return self.control(m, diagnostics)
+            return self.control_setpoint(m, diagnostics)
         frac = min(1.0, max(0.0, (m.time_s - t0) / c.cut_ramp_s))
         thrust = thrust0 * (1.0 - frac)
         if frac >= 1.0:
             self.phase = Phase.LANDED
         sp = level_setpoint(self.config.yaw_deg, thrust)
         self.last_setpoint = sp
-        return Tick(m.time_s, self.phase, m, None, sp, hover, diagnostics)
+        self.last_law_output, self.last_phase, self._tick_hover = None, self.phase, hover
+        return sp

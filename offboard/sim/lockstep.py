@@ -192,23 +192,39 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     lane = chunk is not None and measure_work is not None and imu_every is None and writer is None \
         and rec_every is None
     lane_measure, lane_chunk = cast("Callable[[Any], Measurements]", measure_work), cast(int, chunk)  # where lane
+    # The short way needs no Tick but the last one's mode (for the trajectory's last sample): it asks for the
+    # setpoint alone, and ``lane_ticked`` says that the pipeline's phase and law output are the last tick's.
+    control_setpoint, lane_ticked = pipeline.control_setpoint, False
+    pending = RAN  # not RAN: the status of a kernel call of the short way that the general way is to take
     i = 0
     while i < n_steps:
         if lane and synced:
+            # The usual tick whole: measure, control, and the physics to the next tick in one kernel call.
+            # (``synced``: the work array holds the state, so the vehicle is in the air and ``kernel`` is True.)
             latest = lane_measure(work)
             try:
-                tick = control(latest)
+                sp = control_setpoint(latest)
             except SetpointError as exc:
                 state, fresh = airborne_state(*state_fields(work)), True
                 result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                 break
-            sp = tick.setpoint
+            lane_ticked = True
             command = None
             thrust = sp.thrust
             thrust = thrust if thrust < 1.0 else 1.0
             thrust_sp_n, q_sp = (thrust if thrust > 0.0 else 0.0) * max_thrust_n, sp.q_wxyz
             next_event = i + lane_chunk
             next_event = next_event if next_event < n_steps else n_steps
+            status, taken, nearest = advance(next_event - i, work, thrust_sp_n, q_sp, consts, obstacles)
+            if nearest != INF:
+                monitor.note_clearance(nearest)
+            if taken:
+                i += taken
+                fresh = False
+            if status == RAN:
+                continue  # i == next_event
+            # The kernel stopped short (a state to check, or the ground): the general way below takes it from here.
+            pending = status
         else:
             if imu_every is not None and i % imu_every == 0:
                 # The accelerometer at this instant (the thrust and drag of the step that led here), before the
@@ -236,6 +252,7 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                         state, fresh = airborne_state(*state_fields(work)), True
                     result = monitor.end_without_landing(state.time_s, EndReason.DIVERGED, f"setpoint: {exc}")
                     break
+                lane_ticked = False
                 if writer is not None:
                     if not fresh:
                         state, fresh = airborne_state(*state_fields(work)), True
@@ -260,20 +277,23 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
                 next_event = next_event if next_event < n_steps else n_steps
             else:
                 next_event = min(n_steps, min((i // e + 1) * e for e in everies))
-        while i < next_event:
+        while i < next_event or pending != RAN:
             if kernel:
-                if not synced:
-                    load_state(work, state.time_s, state.position_ned_m, state.velocity_ned_m_s, state.attitude_q,
-                               state.rate_body_rad_s, state.thrust_n)
-                    synced = True
-                status, taken, nearest = advance(next_event - i, work, thrust_sp_n, q_sp, consts, obstacles)
-                if nearest != INF:
-                    monitor.note_clearance(nearest)
-                if taken:
-                    i += taken
-                    fresh = False
-                if status == RAN:
-                    continue
+                if pending != RAN:
+                    status, pending = pending, RAN  # the short way's kernel call, which stopped here
+                else:
+                    if not synced:
+                        load_state(work, state.time_s, state.position_ned_m, state.velocity_ned_m_s,
+                                   state.attitude_q, state.rate_body_rad_s, state.thrust_n)
+                        synced = True
+                    status, taken, nearest = advance(next_event - i, work, thrust_sp_n, q_sp, consts, obstacles)
+                    if nearest != INF:
+                        monitor.note_clearance(nearest)
+                    if taken:
+                        i += taken
+                        fresh = False
+                    if status == RAN:
+                        continue
                 if not fresh:
                     state, fresh = airborne_state(*state_fields(work)), True
                 if status == CHECK:
@@ -304,8 +324,9 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
         result = monitor.end_without_landing(state.time_s, EndReason.TIMED_OUT,
                                              f"still flying after {scenario.time_limit_s:g} s")
     thrust = command.thrust if command is not None else sp.thrust if sp is not None else hover
+    last_mode = _pipeline_mode(pipeline) if lane_ticked else _mode(tick)
     trajectory.append(TrajectorySample(state.time_s, state.position_ned_m, state.velocity_ned_m_s, thrust,
-                                       _mode(tick).value))
+                                       last_mode.value))
     result = replace(result, law=law.name, measurements=source.name, source=scenario.source)
     return Flight(result, tuple(trajectory))
 
@@ -315,3 +336,9 @@ def _mode(tick: Tick | None) -> LawMode | Phase:
     if tick is None:
         return LawMode.BLIND
     return tick.law.mode if tick.law is not None else tick.phase
+
+
+def _pipeline_mode(pipeline: Pipeline) -> LawMode | Phase:
+    """``_mode`` of the pipeline's last tick, from what ``Pipeline.control_setpoint`` leaves (no Tick built)."""
+    out = pipeline.last_law_output
+    return out.mode if out is not None else pipeline.last_phase
