@@ -319,3 +319,50 @@ def test_that_the_control_tick_is_the_dataclass_s_own():
         tick = pipe.control(m)
         ref = Tick(*(getattr(tick, f.name) for f in fields(Tick)))
         assert tick == ref and repr(tick) == repr(ref)
+
+
+@pytest.mark.parametrize("path", [*SCENARIOS, "configs/scenarios/pads/pad-beside-sphere.yaml"])
+def test_that_the_short_way_through_a_tick_is_the_general_way(path: str, monkeypatch):
+    """A flight that records nothing takes the lockstep's short way (measure, Pipeline.control_setpoint with no
+    Tick, one kernel call a tick): the same flight as the general way with the reference helpers, the last
+    trajectory sample's mode included, with steady and gusty wind and with obstacles (collisions among them)."""
+    scenario = load_scenario(REPO / path)
+    gusty = replace(scenario, wind=replace(scenario.wind, velocity_ned_m_s=(2.0, 1.0, 0.0), gust_amplitude_m_s=0.5))
+    make, rate = source_factory("ideal")
+    cfg = SimConfig(measurement_rate_hz=rate, record_every_s=None)
+    flights = [(s, law) for s in (scenario, gusty) for law in (load_law("product"), load_law("paper"))]
+    fast = [fly(s, law, make, cfg) for s, law in flights]
+    monkeypatch.setattr(lockstep, "step", step_reference)
+    monkeypatch.setattr(lockstep, "FAST_PHYSICS", False)  # no kernel: the general way every tick
+    monkeypatch.setattr(lockstep, "NormalStream", GaussOnly)
+    monkeypatch.setattr(ideal, "NormalStream", GaussOnly)
+    monkeypatch.setattr(pipeline, "acceleration_to_setpoint", acceleration_to_setpoint_reference)
+    slow = [fly(s, law, make, cfg) for s, law in flights]
+    assert fast == slow
+    assert all(len(f.trajectory) == 1 for f in fast)
+
+
+def test_that_control_setpoint_is_control_s_setpoint():
+    """Pipeline.control_setpoint changes the pipeline as control does and gives its Tick's setpoint; the phase
+    and law output it leaves are the Tick's (through a touchdown's cut, with a hover estimator)."""
+    from offboard.hover import HoverThrustEstimator
+    from offboard.measurements import Measurements
+    from offboard.pipeline import Pipeline, PipelineConfig, Tick
+
+    def pipe(hover: bool) -> Pipeline:
+        return Pipeline(PipelineConfig(load_law("product"), 0.5, 30.0),
+                        hover=HoverThrustEstimator(0.5) if hover else None)
+
+    for hover in (False, True):
+        a, b = pipe(hover), pipe(hover)
+        for k in range(200):
+            t = 0.02 * k
+            if hover:
+                for p in (a, b):  # still on the ground: the touchdown detector cuts the thrust
+                    p.add_imu(t, (0.0, 0.0, -9.80665), (1.0, 0.0, 0.0, 0.0))
+            m = Measurements(t, (0.01, 0.0, 0.9999) if k % 50 else None, (0.0, 0.0, 0.05 - 0.002 * k))
+            tick = a.control(m)
+            sp = b.control_setpoint(m)
+            assert isinstance(tick, Tick) and sp == tick.setpoint
+            assert (b.last_phase, b.last_law_output) == (tick.phase, tick.law)
+            assert b.phase is a.phase and b.law == a.law and b.last_setpoint == a.last_setpoint
