@@ -369,9 +369,10 @@ class LandingLaw:
     def _learn(self, out: LawOutput, m: Measurements, dt: float) -> None:
         """Advance the wind integral by ``dt`` on the part of this instant's error that is a disturbance."""
         g = self.gains
-        if out.mode in INTEGRAL_LEARNS_IN or out.mode is LawMode.SEARCH:
+        mode = out.mode
+        if mode in INTEGRAL_LEARNS_IN or mode is _SEARCH:
             gain = g.k_i_m_s2
-        elif out.mode is LawMode.TRACK:
+        elif mode is _TRACK:
             gain = g.k_i_track_m_s2
         else:
             return  # blind: no error to learn from
@@ -379,13 +380,13 @@ class LandingLaw:
             return
         # The law's horizontal error e = w − r is −(landing term)/k in every mode that has one.
         ex, ey = -out.landing_ned_m_s2[0] / g.k_m_s, -out.landing_ned_m_s2[1] / g.k_m_s
-        if out.mode is LawMode.SEARCH and self._search is not None:
+        if mode is _SEARCH and self._search is not None:
             # Only across the leg: along it the error is mostly the drag of the leg's own speed (which the leg's
             # flow-measured length and its timeout already allow for); across it, it is the wind.
             dx, dy = self._search.direction
             along = ex * dx + ey * dy
             ex, ey = ex - along * dx, ey - along * dy
-        if g.use_damping or g.use_repulsion:
+        if (g.use_damping or g.use_repulsion) and m.obstacles:  # (none in view: nothing to remove)
             ex, ey = _across_obstacles(ex, ey, m)
         n = math.hypot(ex, ey)
         if n > g.integral_error_max_1_s:
