@@ -245,6 +245,54 @@ target_and_flow, TARGET_AND_FLOW_COMPILED = jit(
     np.array([9.0, 0.1, -0.2, 0.3, 1.0, -1.0, 0.5, 0.2, 0.0, 2.0]), 1, direct=True)
 
 
+# The physics to the next tick and that tick's bearing and flow in one compiled call (the lockstep's short way
+# without obstacles): two calls' argument unboxing and result boxing cost more than their arithmetic. Compiled
+# only: it calls the two kernels' numba dispatchers (vehicle_kernel.advance_py's and target_and_flow_py's, the
+# same compiled code as their entry points), so the numbers are theirs; without numba the lockstep calls the
+# two kernels in turn. tests/scale/test_speed.py checks it against them.
+_ADVANCE: Any = vehicle_kernel.advance_py
+_TARGET_AND_FLOW: Any = target_and_flow_py
+
+
+def advance_and_measure_py(n: int, s: Any, thrust_sp_n: float, q_sp: tuple[float, float, float, float], c: Any,
+                           obstacles: Any, mc: Any, z: Any, zi: int
+                           ) -> tuple[int, int, float, int, int, float, float, float, float, float, float, float]:
+    """``vehicle_kernel.advance(n, s, thrust_sp_n, q_sp, c, obstacles)``, then, where it ran all n steps,
+    ``target_and_flow(s, mc, z, zi)`` on the state it left: (advance's status, steps, clearance, then the
+    measurement's nine values, zeros where advance stopped short)."""
+    status, taken, nearest = _ADVANCE(n, s, thrust_sp_n, q_sp, c, obstacles)
+    if status != vehicle_kernel.RAN:
+        return status, taken, nearest, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    ms, used, t, b0, b1, b2, w0, w1, w2 = _TARGET_AND_FLOW(s, mc, z, zi)
+    return status, taken, nearest, ms, used, t, b0, b1, b2, w0, w1, w2
+
+
+def _same_fused(compiled: Callable[[], Any], python: Callable[[], Any]) -> bool:
+    """jit's check for advance_and_measure, which writes the state into its work array: both from one start."""
+    _FUSED_STATE[:] = _FUSED_START
+    a = compiled(), _FUSED_STATE.tolist()
+    _FUSED_STATE[:] = _FUSED_START
+    b = python(), _FUSED_STATE.tolist()
+    return bool(a == b)
+
+
+_FUSED_START = vehicle_kernel._EXAMPLE_START
+_FUSED_STATE = np.array(_FUSED_START)
+advance_and_measure: Any = None  # the compiled entry point, or None
+if vehicle_kernel.COMPILED and TARGET_AND_FLOW_COMPILED:
+    _ADVANCE, _advance_ok = jit(vehicle_kernel.advance_py)  # numba's dispatchers: callable from compiled code
+    _TARGET_AND_FLOW, _measure_ok = jit(target_and_flow_py)
+    if _advance_ok and _measure_ok:
+        _fused, _fused_ok = jit(advance_and_measure_py, vehicle_kernel._EXAMPLE[0], _FUSED_STATE,
+                                *vehicle_kernel._EXAMPLE[2:], np.array([0.0, 0.0, 0.0, -2.0, 0.01, 0.05, 0.01]),
+                                np.array([9.0, 0.1, -0.2, 0.3, 1.0, -1.0, 0.5, 0.2, 0.0, 2.0]), 1,
+                                same=_same_fused, direct=True)
+        advance_and_measure = _fused if _fused_ok else None
+
+
+# IdealSource.kernel_advance_measure's function: (n, work, thrust N, q, measure after) → (status, steps,
+# clearance, the next measurement or None)
+AdvanceMeasure = Callable[[int, Any, float, Any, bool], tuple[int, int, float, Measurements | None]]
 _new = object.__new__
 _SET_M = tuple(Measurements.__dict__[f].__set__ for f in ("time_s", "target_bearing_ned", "w_ned_1_s", "obstacles"))
 
@@ -310,6 +358,44 @@ class IdealSource:
             return m
 
         return measure_work
+
+    def kernel_advance_measure(self, consts: Any, obstacles: Any) -> AdvanceMeasure | None:
+        """The lockstep's physics to the next tick and that tick's measurement in one compiled call
+        (``advance_and_measure``), or None (no compiled fused kernel, obstacles in the scenario, or a work
+        array this source cannot measure).
+
+        The function takes (n, work array, thrust setpoint N, attitude setpoint, whether to measure after) and
+        returns ``vehicle_kernel.advance``'s (status, steps, clearance) and, where it ran all n steps and the
+        caller asked, the measurement ``kernel_measure``'s function would give on the state it left (its
+        normals consumed then only; the same ValueError where that one raises), else None.
+        """
+        if advance_and_measure is None or self.scenario.obstacles or self.kernel_measure() is None:
+            return None
+        rng, c, kernel, new, measurements = self._rng, self._c, advance_and_measure, _new, Measurements
+        set_time, set_bearing, set_w, set_obstacles = _SET_M
+        ran = vehicle_kernel.RAN
+
+        def advance_measure(n: int, s: Any, thrust_sp_n: float, q_sp: Any, measure_after: bool
+                            ) -> tuple[int, int, float, Measurements | None]:
+            zi = rng._i
+            if zi + 9 > rng._n:
+                rng._gather(9)  # the same normals in the same order, one block from index 0
+                zi = 0
+            status, taken, nearest, ms, used, time_s, b0, b1, b2, w0, w1, w2 = kernel(
+                n, s, thrust_sp_n, q_sp, consts, obstacles, c, rng._arr, zi)
+            if status != ran or not measure_after:
+                return status, taken, nearest, None
+            rng._i = zi + used
+            if ms < 0:
+                raise ValueError("cannot normalize a zero or non-finite vector")
+            m = new(measurements)
+            set_time(m, time_s)
+            set_bearing(m, (b0, b1, b2) if ms == 1 else None)
+            set_w(m, (w0, w1, w2))
+            set_obstacles(m, ())
+            return status, taken, nearest, m
+
+        return advance_measure
 
     def _measure(self, s: Any) -> Measurements:
         """Runs every measurement instant of every flight of a sweep: the bearing and flow in one kernel, the

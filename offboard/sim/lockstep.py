@@ -196,12 +196,17 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
     # setpoint alone, and ``lane_ticked`` says that the pipeline's phase and law output are the last tick's.
     control_setpoint, lane_ticked = pipeline.control_setpoint, False
     pending = RAN  # not RAN: the status of a kernel call of the short way that the general way is to take
+    # With numba, a source may take the physics and the next tick's measurement in one call (the ideal one
+    # without obstacles: offboard/sim/ideal.py's advance_and_measure); ``next_m`` is that measurement.
+    advance_measure = (source.kernel_advance_measure(consts, obstacles)
+                       if lane and hasattr(source, "kernel_advance_measure") else None)
+    next_m: Measurements | None = None
     i = 0
     while i < n_steps:
         if lane and synced:
             # The usual tick whole: measure, control, and the physics to the next tick in one kernel call.
             # (``synced``: the work array holds the state, so the vehicle is in the air and ``kernel`` is True.)
-            latest = lane_measure(work)
+            latest = next_m if next_m is not None else lane_measure(work)
             try:
                 sp = control_setpoint(latest)
             except SetpointError as exc:
@@ -215,14 +220,19 @@ def fly(scenario: Scenario, law: LawConfig, make_source: SourceFactory, config: 
             thrust_sp_n, q_sp = (thrust if thrust > 0.0 else 0.0) * max_thrust_n, sp.q_wxyz
             next_event = i + lane_chunk
             next_event = next_event if next_event < n_steps else n_steps
-            status, taken, nearest = advance(next_event - i, work, thrust_sp_n, q_sp, consts, obstacles)
+            if advance_measure is not None:
+                # the next tick's measurement only if there is a next tick (its normals drawn then only)
+                status, taken, nearest, next_m = advance_measure(next_event - i, work, thrust_sp_n, q_sp,
+                                                                 next_event < n_steps)
+            else:
+                status, taken, nearest = advance(next_event - i, work, thrust_sp_n, q_sp, consts, obstacles)
             if nearest != INF:
                 monitor.note_clearance(nearest)
             if taken:
                 i += taken
                 fresh = False
             if status == RAN:
-                continue  # i == next_event
+                continue  # i == next_event (and next_m, if any, measured there)
             # The kernel stopped short (a state to check, or the ground): the general way below takes it from here.
             pending = status
         else:

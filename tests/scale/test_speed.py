@@ -366,3 +366,52 @@ def test_that_control_setpoint_is_control_s_setpoint():
             assert isinstance(tick, Tick) and sp == tick.setpoint
             assert (b.last_phase, b.last_law_output) == (tick.phase, tick.law)
             assert b.phase is a.phase and b.law == a.law and b.last_setpoint == a.last_setpoint
+
+
+def test_that_the_fused_physics_and_measurement_are_the_two_kernels():
+    """advance_and_measure (the short way's one call a tick without obstacles) is vehicle_kernel.advance and then
+    target_and_flow on the state it left, status, steps, clearance, measurement and work array alike, up to the
+    ground; and the source's function measures (and draws) only when asked and when all the steps ran."""
+    if ideal.advance_and_measure is None:
+        pytest.skip("numba not installed (the fast extra)")
+    p = load_vehicle_params()
+    rng = random.Random(8)
+    for _ in range(300):
+        st, cmd = _random_airborne(rng, p)
+        wind = Wind((rng.uniform(-3, 3), 0.5, 0.0), rng.choice([0.0, 1.5]), 3.0)
+        consts = vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), 1e6, True)
+        obs = vk.obstacle_rows((), True)
+        mc = np.array([rng.uniform(-1, 1), 0.0, 0.0, rng.choice([-2.0, 0.5]), rng.choice([0.0, 0.02]), 0.05, 0.01])
+        z = np.array([rng.gauss(0.0, 1.0) for _ in range(12)])
+        zi = rng.randint(0, 3)
+        n = rng.randint(1, 12)
+        works = [vk.work_array(True) for _ in range(2)]
+        for w in works:
+            vk.load_state(w, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s,
+                          st.thrust_n)
+        args = (vk.thrust_setpoint_n(p, cmd.thrust), cmd.attitude_q, consts, obs)
+        fused = ideal.advance_and_measure(n, works[0], *args, mc, z, zi)
+        adv = vk.advance(n, works[1], *args)
+        assert fused[:3] == adv and works[0].tolist() == works[1].tolist()
+        if adv[0] == vk.RAN:
+            assert fused[3:] == ideal.target_and_flow(works[1], mc, z, zi)
+        else:
+            assert fused[3:] == (0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    scenario = load_scenario(REPO / SCENARIOS[0])
+    a, b = ideal.IdealSource(scenario, scenario.noise), ideal.IdealSource(scenario, scenario.noise)
+    fn, measure = a.kernel_advance_measure(consts, obs), b.kernel_measure()
+    assert fn is not None and measure is not None
+    st, cmd = _random_airborne(random.Random(1), p)
+    works = [vk.work_array(True) for _ in range(2)]
+    for w in works:
+        vk.load_state(w, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s,
+                      st.thrust_n)
+    for k in range(300):  # past a block of normals; every third call asks for no measurement
+        status, _, _, m = fn(1, works[0], 12.0, (1.0, 0.0, 0.0, 0.0), k % 3 != 0)
+        vk.advance(1, works[1], 12.0, (1.0, 0.0, 0.0, 0.0), consts, obs)
+        assert status == vk.RAN
+        if k % 3:
+            ref = measure(works[1])
+            assert m == ref and repr(m) == repr(ref)
+        else:
+            assert m is None
