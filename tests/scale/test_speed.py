@@ -319,3 +319,99 @@ def test_that_the_control_tick_is_the_dataclass_s_own():
         tick = pipe.control(m)
         ref = Tick(*(getattr(tick, f.name) for f in fields(Tick)))
         assert tick == ref and repr(tick) == repr(ref)
+
+
+@pytest.mark.parametrize("path", [*SCENARIOS, "configs/scenarios/pads/pad-beside-sphere.yaml"])
+def test_that_the_short_way_through_a_tick_is_the_general_way(path: str, monkeypatch):
+    """A flight that records nothing takes the lockstep's short way (measure, Pipeline.control_setpoint with no
+    Tick, one kernel call a tick): the same flight as the general way with the reference helpers, the last
+    trajectory sample's mode included, with steady and gusty wind and with obstacles (collisions among them)."""
+    scenario = load_scenario(REPO / path)
+    gusty = replace(scenario, wind=replace(scenario.wind, velocity_ned_m_s=(2.0, 1.0, 0.0), gust_amplitude_m_s=0.5))
+    make, rate = source_factory("ideal")
+    cfg = SimConfig(measurement_rate_hz=rate, record_every_s=None)
+    flights = [(s, law) for s in (scenario, gusty) for law in (load_law("product"), load_law("paper"))]
+    fast = [fly(s, law, make, cfg) for s, law in flights]
+    monkeypatch.setattr(lockstep, "step", step_reference)
+    monkeypatch.setattr(lockstep, "FAST_PHYSICS", False)  # no kernel: the general way every tick
+    monkeypatch.setattr(lockstep, "NormalStream", GaussOnly)
+    monkeypatch.setattr(ideal, "NormalStream", GaussOnly)
+    monkeypatch.setattr(pipeline, "acceleration_to_setpoint", acceleration_to_setpoint_reference)
+    slow = [fly(s, law, make, cfg) for s, law in flights]
+    assert fast == slow
+    assert all(len(f.trajectory) == 1 for f in fast)
+
+
+def test_that_control_setpoint_is_control_s_setpoint():
+    """Pipeline.control_setpoint changes the pipeline as control does and gives its Tick's setpoint; the phase
+    and law output it leaves are the Tick's (through a touchdown's cut, with a hover estimator)."""
+    from offboard.hover import HoverThrustEstimator
+    from offboard.measurements import Measurements
+    from offboard.pipeline import Pipeline, PipelineConfig, Tick
+
+    def pipe(hover: bool) -> Pipeline:
+        return Pipeline(PipelineConfig(load_law("product"), 0.5, 30.0),
+                        hover=HoverThrustEstimator(0.5) if hover else None)
+
+    for hover in (False, True):
+        a, b = pipe(hover), pipe(hover)
+        for k in range(200):
+            t = 0.02 * k
+            if hover:
+                for p in (a, b):  # still on the ground: the touchdown detector cuts the thrust
+                    p.add_imu(t, (0.0, 0.0, -9.80665), (1.0, 0.0, 0.0, 0.0))
+            m = Measurements(t, (0.01, 0.0, 0.9999) if k % 50 else None, (0.0, 0.0, 0.05 - 0.002 * k))
+            tick = a.control(m)
+            sp = b.control_setpoint(m)
+            assert isinstance(tick, Tick) and sp == tick.setpoint
+            assert (b.last_phase, b.last_law_output) == (tick.phase, tick.law)
+            assert b.phase is a.phase and b.law == a.law and b.last_setpoint == a.last_setpoint
+
+
+def test_that_the_fused_physics_and_measurement_are_the_two_kernels():
+    """advance_and_measure (the short way's one call a tick without obstacles) is vehicle_kernel.advance and then
+    target_and_flow on the state it left, status, steps, clearance, measurement and work array alike, up to the
+    ground; and the source's function measures (and draws) only when asked and when all the steps ran."""
+    if ideal.advance_and_measure is None:
+        pytest.skip("numba not installed (the fast extra)")
+    p = load_vehicle_params()
+    rng = random.Random(8)
+    for _ in range(300):
+        st, cmd = _random_airborne(rng, p)
+        wind = Wind((rng.uniform(-3, 3), 0.5, 0.0), rng.choice([0.0, 1.5]), 3.0)
+        consts = vk.flight_constants(p, 0.004, wind, (0.0, 0.0, 0.0), 1e6, True)
+        obs = vk.obstacle_rows((), True)
+        mc = np.array([rng.uniform(-1, 1), 0.0, 0.0, rng.choice([-2.0, 0.5]), rng.choice([0.0, 0.02]), 0.05, 0.01])
+        z = np.array([rng.gauss(0.0, 1.0) for _ in range(12)])
+        zi = rng.randint(0, 3)
+        n = rng.randint(1, 12)
+        works = [vk.work_array(True) for _ in range(2)]
+        for w in works:
+            vk.load_state(w, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s,
+                          st.thrust_n)
+        args = (vk.thrust_setpoint_n(p, cmd.thrust), cmd.attitude_q, consts, obs)
+        fused = ideal.advance_and_measure(n, works[0], *args, mc, z, zi)
+        adv = vk.advance(n, works[1], *args)
+        assert fused[:3] == adv and works[0].tolist() == works[1].tolist()
+        if adv[0] == vk.RAN:
+            assert fused[3:] == ideal.target_and_flow(works[1], mc, z, zi)
+        else:
+            assert fused[3:] == (0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    scenario = load_scenario(REPO / SCENARIOS[0])
+    a, b = ideal.IdealSource(scenario, scenario.noise), ideal.IdealSource(scenario, scenario.noise)
+    fn, measure = a.kernel_advance_measure(consts, obs), b.kernel_measure()
+    assert fn is not None and measure is not None
+    st, cmd = _random_airborne(random.Random(1), p)
+    works = [vk.work_array(True) for _ in range(2)]
+    for w in works:
+        vk.load_state(w, st.time_s, st.position_ned_m, st.velocity_ned_m_s, st.attitude_q, st.rate_body_rad_s,
+                      st.thrust_n)
+    for k in range(300):  # past a block of normals; every third call asks for no measurement
+        status, _, _, m = fn(1, works[0], 12.0, (1.0, 0.0, 0.0, 0.0), k % 3 != 0)
+        vk.advance(1, works[1], 12.0, (1.0, 0.0, 0.0, 0.0), consts, obs)
+        assert status == vk.RAN
+        if k % 3:
+            ref = measure(works[1])
+            assert m == ref and repr(m) == repr(ref)
+        else:
+            assert m is None
