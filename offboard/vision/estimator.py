@@ -44,7 +44,7 @@ from offboard.camera_model import CameraModel
 from offboard.measurements import Measurements, ObstacleMeasurement
 from offboard.vision.attitude import AttitudeHistory, matrix
 from offboard.vision.ground import GroundFit, GroundFitConfig, depth_scale, fit_ground_flow
-from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker
+from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker, Prospector
 from offboard.vision.target import MarkerDetector, TargetConfig, TargetSource, TargetTracker
 from offboard.vision.tracker import Tracker, TrackerConfig
 
@@ -116,6 +116,7 @@ class Estimator:
         t = self.config.target
         self._target = TargetTracker(t.hold_s, t.propagate_s, t.propagate_max_s, t.flow_error, t.max_error)
         self._obstacles = ObstacleTracker(self.config.obstacles)
+        self._prospector = Prospector(camera.bearing_table(), self.config.obstacles)
         self._r_bc = camera.body_from_camera
         self._prev_time_s: float | None = None
         self._prev_r_nc: FloatArray | None = None
@@ -142,6 +143,7 @@ class Estimator:
         self._marker.reset()
         self._target.reset()
         self._obstacles.reset()
+        self._prospector.reset()
         self._prev_time_s = None
         self._prev_r_nc = None
         self._live_cam = np.zeros((0, 3))
@@ -209,7 +211,8 @@ class Estimator:
             self._w_window.clear()  # a gap in valid fits restarts the window: no stale value is reported
         self._last_u = fit.u if fit is not None and fit.valid else None
         self._last_dt = dt if self._last_u is not None else None
-        self._focus = self._focus_boxes(step.ids, step.curr_px, obstacles)
+        self._focus = self._focus_boxes(step.ids, step.curr_px, obstacles) + self._prospector.boxes(
+            self._tracker.live[1], None if self._last_u is None else self._last_u @ r_nc)
         self._avoid = self._limbs(obstacles, r_nc)
         self._obstacle_live = np.zeros(len(cam_live), bool)
         self._obstacle_live[:n] = obstacle_of_track >= 0  # this step's tracks lead the live list

@@ -22,6 +22,12 @@ Measured on rendered sequences (tests/vision/test_rendered.py): ḋ/d within 2�
 smaller |ḋ/d| from tracks on the limb, which the tracker no longer seeds there: 3–12 % before), centre
 direction within a few degrees.
 
+Prospecting (``Prospector``): the tracks have to be on the obstacle first. The tracker allots its corners
+by absolute strength over a coarse grid, and over the landing pad the printed markers' corners win every
+cell, so a sphere standing beside the pad got none (regression-0061, -0155, -0160 flew into one with no
+obstacle ever reported). The estimator therefore also asks for corners in small track-free tiles around
+the direction of travel, ranked within each tile.
+
 Identity: each track remembers the obstacle it was last assigned to; a cluster takes the id most of its
 members had (a new id otherwise), so ``obstacle_id`` is stable while the obstacle stays tracked.
 """
@@ -56,6 +62,13 @@ class ObstacleConfig:
     iterations: int = 2
     warm_iterations: int = 1  # refits started from a first fit
     huber_sigmas: float = 1.5
+    # Prospecting (see Prospector): tiles of this size without a live track, whose centre lies within
+    # ``prospect_cone_deg`` of the direction of travel, get up to ``prospect_per_tile`` new corners ranked
+    # within the tile; at most ``prospect_tiles`` tiles a frame, in turn. 0 tiles: off.
+    prospect_tile_px: int = 24
+    prospect_per_tile: int = 2
+    prospect_tiles: int = 12
+    prospect_cone_deg: float = 45.0
 
 
 @dataclass(frozen=True)
@@ -70,6 +83,70 @@ class ObstacleEstimate:
     residual_rms_rad: float
     valid: bool
     member_index: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))  # indices into this frame's tracks
+
+
+Box = tuple[int, int, int, int, int]  # x0, y0, x1, y1 (px, end exclusive), corners wanted
+
+
+class Prospector:
+    """Where the tracker should look for corners that no obstacle has asked for yet: small image tiles with
+    no live track, around the direction of travel, each ranked on its own.
+
+    Why: the tracker shares its corners among a coarse grid by absolute Shi–Tomasi strength and tops them up
+    only when many are lost. Over the pad, the printed markers' black-and-white corners are 30–300× stronger
+    than a sphere's texture (min-eigenvalue ~0.1 against 1e-3–1e-2, measured on regression-0160's frames) and
+    are tracked for the whole approach, so they hold every cell the pad covers: a sphere standing beside or
+    over the pad got no corner at all (0–1 tracks on its disc from 10 m to 0.3 m; even a fresh detection put
+    none there), hence no candidate cluster, hence no obstacle and no focus box for it. A tile small enough to
+    lie on the sphere alone, with its corners ranked within the tile (the tracker's focus boxes), gives the
+    sphere its tracks; once they form a cluster the obstacle's own focus box takes over.
+
+    Only tiles within ``prospect_cone_deg`` of the direction of travel (the ground flow's u, the focus of
+    expansion): what the vehicle can run into lies there, and it bounds the added tracks. Tiles take turns
+    (``prospect_tiles`` a frame), so the cost per frame is bounded whatever the view.
+    Pure apart from the turn counter; the same inputs in the same order give the same boxes."""
+
+    def __init__(self, bearing_table_cam: FloatArray, config: ObstacleConfig) -> None:
+        """``bearing_table_cam``: H×W×3 unit bearings (camera frame) of every pixel."""
+        self._cfg = config
+        tile = max(8, config.prospect_tile_px)  # the tracker ignores boxes under 8 px
+        h, w = bearing_table_cam.shape[:2]
+        self._tile, self._gx, self._gy = tile, w // tile, h // tile
+        ys, xs = np.mgrid[0:self._gy, 0:self._gx]
+        self._origin = np.stack([xs.ravel() * tile, ys.ravel() * tile], axis=1)
+        self._centres: FloatArray = bearing_table_cam[ys.ravel() * tile + tile // 2, xs.ravel() * tile + tile // 2]
+        self._cos_cone = math.cos(math.radians(config.prospect_cone_deg))
+        self._turn = 0
+
+    def reset(self) -> None:
+        """Start the tiles' turns afresh."""
+        self._turn = 0
+
+    def boxes(self, live_px: FloatArray, travel_cam: FloatArray | None) -> tuple[Box, ...]:
+        """Focus boxes for this frame given every live track's pixel position and the direction of travel
+        in the camera frame (None: unknown, no prospecting)."""
+        cfg = self._cfg
+        if cfg.prospect_tiles <= 0 or travel_cam is None:
+            return ()
+        norm = float(np.linalg.norm(travel_cam))
+        if not norm > 0.0:
+            return ()
+        tile, gx, gy = self._tile, self._gx, self._gy
+        counts = np.zeros(gx * gy, np.int64)
+        if len(live_px):
+            ix = (live_px[:, 0] // tile).astype(np.int64)
+            iy = (live_px[:, 1] // tile).astype(np.int64)
+            inside = (ix >= 0) & (ix < gx) & (iy >= 0) & (iy < gy)
+            counts = np.bincount(iy[inside] * gx + ix[inside], minlength=gx * gy)
+        open_ = np.flatnonzero((counts == 0) & (self._centres @ (travel_cam / norm) >= self._cos_cone))
+        if len(open_) == 0:
+            return ()
+        k = min(cfg.prospect_tiles, len(open_))
+        first = self._turn % len(open_)
+        self._turn += k
+        chosen = np.roll(open_, -first)[:k]
+        n = cfg.prospect_per_tile
+        return tuple((int(x), int(y), int(x) + tile, int(y) + tile, n) for x, y in self._origin[chosen].tolist())
 
 
 def _clusters(p: FloatArray, link_cos: float) -> list[IntArray]:

@@ -15,7 +15,7 @@ from offboard.vision.attitude import AttitudeHistory
 from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
 from sitl_mock.camera_model import load_camera as load_mock_camera
 from sitl_mock.geometry import quat_from_euler
-from sitl_mock.render import Renderer, RenderSettings, Scene
+from sitl_mock.render import Renderer, RenderSettings, Scene, ScenePad
 from sitl_mock.vehicle import VehicleState
 from sitl_mock.world import Sphere
 
@@ -60,12 +60,13 @@ def fly_straight(camera: str, start_ned_m: tuple[float, float, float], velocity_
                  obstacles: tuple[Sphere, ...] = (), settings: RenderSettings | None = None,
                  config: EstimatorConfig | None = None, frame_dt_s: float = FRAME_DT_S,
                  frame_filter: Callable[[int, np.ndarray], np.ndarray] | None = None,
-                 stamp: Callable[[int, float], float] | None = None) -> list[Step]:
+                 stamp: Callable[[int, float], float] | None = None, pads: tuple[ScenePad, ...] = ()
+                 ) -> list[Step]:
     """Render ``frames`` frames along a straight constant-velocity path and run the estimator on them.
 
     ``frame_filter(k, frame)`` may replace a frame; ``stamp(k, t)`` the timestamp the estimator and the
-    attitude history see (to fake a gap in the stream)."""
-    renderer = Renderer(load_mock_camera(camera), Scene(target_ned_m, obstacles), settings or RenderSettings())
+    attitude history see (to fake a gap in the stream); ``pads`` printed pads (else the settings' marker)."""
+    renderer = Renderer(load_mock_camera(camera), Scene(target_ned_m, obstacles, pads), settings or RenderSettings())
     est = Estimator(load_camera(camera), config)
     history = AttitudeHistory()
     p0, v = np.array(start_ned_m), np.array(velocity_ned_m_s)
