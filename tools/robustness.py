@@ -7,9 +7,9 @@ Flies 20 starts (x from −12 to 12 m, h from 2 to 18 m, at rest) under each con
 belief included, without and with the client's in-flight hover-thrust estimation from the simulated IMU at
 ``--imu-rate-hz``, default IMU_RATE_HZ; ``--condition`` keeps those whose label contains the text) with each
 preset (``--law``; default product and paper) and the ideal measurements' default noise or, with
-``--measurements camera``, the rendered camera and the vision estimator, and prints landed count, worst
-touchdown error, worst vertical and total touchdown speed, and collisions (``-v``: and each flight that did
-not land).
+``--measurements camera``, the rendered camera and the vision estimator, and prints landed count, how many
+landed within 10 cm, worst touchdown error, worst vertical and total touchdown speed, and collisions (``-v``:
+and each flight that did not land).
 """
 
 from __future__ import annotations
@@ -95,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     laws = args.law or ["product", "paper"]
     conditions = [k for k, c in enumerate(CONDITIONS)
                   if not args.condition or any(t in c.label for t in args.condition)]
-    print(f"{'condition':<36} {'law':<8} {'landed':>7} {'err_max_m':>9} {'vz_max':>7} {'v_max':>6} {'collided':>8}")
+    print(f"{'condition':<36} {'law':<8} {'landed':>7} {'<=10cm':>6} {'err_max_m':>9} {'vz_max':>7} {'v_max':>6} "
+          f"{'collided':>8}")
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         for k in conditions:
             for law_name in laws:
@@ -104,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
                 landed = [r for r in results if r.landed]
                 worst = [max((getattr(r, f) or 0.0) for r in landed) if landed else float("nan")
                          for f in ("touchdown_error_m", "touchdown_vertical_speed_m_s", "touchdown_speed_m_s")]
-                print(f"{CONDITIONS[k].label:<36} {law_name:<8} {len(landed):>3}/{len(results):<3} "
+                within = sum(1 for r in landed if r.touchdown_error_m is not None and r.touchdown_error_m <= 0.1)
+                print(f"{CONDITIONS[k].label:<36} {law_name:<8} {len(landed):>3}/{len(results):<3} {within:>6} "
                       f"{worst[0]:9.3f} {worst[1]:7.3f} {worst[2]:6.3f} {sum(r.collided for r in results):>8}",
                       flush=True)
                 if args.verbose:
