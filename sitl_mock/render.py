@@ -245,13 +245,7 @@ class Renderer:
             pad_layers: list[Layer] = []
             group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
             for p in self.patches[start:stop]:
-                # A nested marker can only be seen where the one it is printed in is.
-                outer = full if p.parent is None else boxes[p.parent]
-                group = self._siblings.get((pad_index, p.parent))
-                if outer is not None and group is not None:
-                    if p.parent not in group_boxes:
-                        group_boxes[p.parent] = _group_box([self.patches[k] for k in group], outer, f)
-                    outer = group_boxes[p.parent]
+                outer = self._outer_box(pad_index, p, boxes, group_boxes, full, f)
                 if outer is None:
                     layer = None
                 elif outer is full:
@@ -310,6 +304,20 @@ class Renderer:
             self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
         return finish(img, state.time_s, s)
 
+    def _outer_box(self, pad_index: int, p: MarkerPatch, boxes: list[tuple[slice, slice] | None],
+                   group_boxes: dict[int | None, tuple[slice, slice] | None], full: tuple[slice, slice],
+                   f: _Frame) -> tuple[slice, slice] | None:
+        """The image box patch ``p`` can be seen in (None: nowhere), for the reference and the compiled path
+        alike: a nested marker only where the one it is printed in is (``boxes``, the earlier patches' boxes),
+        narrowed to its siblings' common rectangle (``group_boxes``, filled once per parent per frame)."""
+        outer = full if p.parent is None else boxes[p.parent]
+        group = self._siblings.get((pad_index, p.parent))
+        if outer is not None and group is not None:
+            if p.parent not in group_boxes:
+                group_boxes[p.parent] = _group_box([self.patches[k] for k in group], outer, f)
+            outer = group_boxes[p.parent]
+        return outer
+
     def _boxes_compiled(self, f: _Frame) -> list[tuple[slice, slice] | None]:
         """Every patch's layer box (None: not in view), in order, by the compiled tests: the boxes the reference
         loop in ``render`` finds (a nested marker within its outer one's box, siblings within their common
@@ -320,12 +328,7 @@ class Renderer:
         for pad_index, (start, stop) in enumerate(self._pad_ranges):
             group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
             for p in self.patches[start:stop]:
-                outer = full if p.parent is None else boxes[p.parent]
-                group = self._siblings.get((pad_index, p.parent))
-                if outer is not None and group is not None:
-                    if p.parent not in group_boxes:
-                        group_boxes[p.parent] = _group_box([self.patches[k] for k in group], outer, f)
-                    outer = group_boxes[p.parent]
+                outer = self._outer_box(pad_index, p, boxes, group_boxes, full, f)
                 boxes.append(None if outer is None else p.box_compiled(outer, f.gn, f.ge, f.inv_fp, f.ground, f.o_ne,
                                                                         f.height))
         return boxes
