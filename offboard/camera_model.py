@@ -156,29 +156,32 @@ class CameraModel:
         """Pixels (N×2) of camera-frame directions (N×3, any length), and which of them the lens can image
         (pinhole: z > 0; fisheye: any direction except straight back) and fall inside the image."""
         b = np.asarray(bearings, dtype=np.float64).reshape(-1, 3)
-        K = self.K
+        # The matrix's entries as floats (the arithmetic of K[i, j] · array, without building K per call).
+        k00, k01, k02, _, k11, k12 = (float(c) for c in self.camera_matrix[:6])
+        bx, by = b[:, 0], b[:, 1]
         if self.model == "pinhole":
             z = b[:, 2]
             ok = z > 1e-9
             zs = np.where(ok, z, 1.0)
-            x, y = b[:, 0] / zs, b[:, 1] / zs
+            x, y = bx / zs, by / zs
             k1, k2, p1, p2, k3 = self.distortion
             r2 = x * x + y * y
             radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
             xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
             yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
         else:
-            r = np.hypot(b[:, 0], b[:, 1])
+            r = np.hypot(bx, by)
             theta = np.arctan2(r, b[:, 2])
             ok = theta < math.pi - 1e-6
             k1, k2, k3, k4 = self.distortion
             t2 = theta * theta
             theta_d = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-            scale = np.where(r > 1e-12, theta_d / np.where(r > 1e-12, r, 1.0), 1.0)
-            xd, yd = b[:, 0] * scale, b[:, 1] * scale
-        u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
-        v = K[1, 1] * yd + K[1, 2]
-        pix = np.column_stack([u, v])
+            off_axis = r > 1e-12
+            scale = np.where(off_axis, theta_d / np.where(off_axis, r, 1.0), 1.0)
+            xd, yd = bx * scale, by * scale
+        pix = np.empty((len(b), 2))
+        u = np.add(k00 * xd + k01 * yd, k02, out=pix[:, 0])
+        v = np.add(k11 * yd, k12, out=pix[:, 1])
         inside = ok & (u >= -0.5) & (v >= -0.5) & (u <= self.width_px - 0.5) & (v <= self.height_px - 0.5)
         return pix, inside
 
@@ -197,23 +200,31 @@ class CameraModel:
         # Per instance: the shared cache's lookup hashes every field of the model (~20 µs a call).
         return self.bearing_table()
 
+    @cached_property
+    def _flat_table(self) -> FloatArray:
+        return self._table.reshape(-1, 3)
+
     def unproject_interpolated(self, pixels: FloatArray) -> FloatArray:
         """``unproject`` by bilinear interpolation in ``bearing_table`` (renormalized): ~10× faster for the
         estimator's hundred points a frame; the error is below 1e-5 rad (0.002 px) for these lenses."""
-        table = self._table
+        flat = self._flat_table
+        w = self.width_px
         pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
-        x = np.clip(pts[:, 0], 0.0, self.width_px - 1.000001)
-        y = np.clip(pts[:, 1], 0.0, self.height_px - 1.000001)
+        # np.clip's arithmetic (NaN stays NaN), without its dispatch.
+        x = np.minimum(np.maximum(pts[:, 0], 0.0), w - 1.000001)
+        y = np.minimum(np.maximum(pts[:, 1], 0.0), self.height_px - 1.000001)
         x0, y0 = x.astype(np.intp), y.astype(np.intp)
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-        b = ((table[y0, x0] * (1 - fx) + table[y0, x0 + 1] * fx) * (1 - fy)
-             + (table[y0 + 1, x0] * (1 - fx) + table[y0 + 1, x0 + 1] * fx) * fy)
+        gx = 1 - fx
+        i = y0 * w + x0  # the four neighbours by flat index (the table is row-major)
+        b = ((np.take(flat, i, axis=0) * gx + np.take(flat, i + 1, axis=0) * fx) * (1 - fy)
+             + (np.take(flat, i + w, axis=0) * gx + np.take(flat, i + (w + 1), axis=0) * fx) * fy)
         out: FloatArray = b / np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
         return out
 
     def pixel_scale_rad(self) -> float:
         """Angle subtended by one pixel at the image centre (rad): converts pixel noise to bearing noise."""
-        return 1.0 / float(self.K[0, 0])
+        return 1.0 / float(self.camera_matrix[0])
 
 
 # -- loading ------------------------------------------------------------------------------------------------

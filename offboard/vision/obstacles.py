@@ -128,7 +128,7 @@ class Prospector:
         cfg = self._cfg
         if cfg.prospect_tiles <= 0 or travel_cam is None:
             return ()
-        norm = float(np.linalg.norm(travel_cam))
+        norm = math.sqrt(float(travel_cam.dot(travel_cam)))  # np.linalg.norm's arithmetic, without its checks
         if not norm > 0.0:
             return ()
         tile, gx, gy = self._tile, self._gx, self._gy
@@ -141,10 +141,11 @@ class Prospector:
         open_ = np.flatnonzero((counts == 0) & (self._centres @ (travel_cam / norm) >= self._cos_cone))
         if len(open_) == 0:
             return ()
-        k = min(cfg.prospect_tiles, len(open_))
-        first = self._turn % len(open_)
+        m = len(open_)
+        k = min(cfg.prospect_tiles, m)
+        first = self._turn % m
         self._turn += k
-        chosen = np.roll(open_, -first)[:k]
+        chosen = open_[first:first + k] if first + k <= m else np.concatenate((open_[first:], open_[:first + k - m]))
         n = cfg.prospect_per_tile
         return tuple((int(x), int(y), int(x) + tile, int(y) + tile, n) for x, y in self._origin[chosen].tolist())
 

@@ -11,7 +11,8 @@ of detection is paid only on some frames.
 rotation-predicted positions from the gyro/attitude, moved by the last ground flow, so LK only has to find
 what changed since the last frame and fast rotations do not lose the tracks; with a prediction LK searches
 ``predicted_pyramid_levels`` levels instead of ``pyramid_levels``. (OpenCV's Python binding cannot take
-prebuilt pyramids, so each of the two LK calls builds its own.)
+prebuilt pyramids — OpenCV 5.1's refuses a list of levels for prevImg/nextImg, "not a numerical tuple" — so
+each of the two LK calls builds its own; the backward call is made for the forward pass's survivors only.)
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ class Tracker:
         self._px = np.zeros((0, 2), np.float32)
         self._next_id = 0
         self._step_mask: NDArray[np.uint8] | None = None
+        self._rounded: IntArray | None = None  # np.rint(_px) while this step's boxes are searched, else None
         self._avoid: tuple[tuple[NDArray[np.int32], int], ...] = ()
 
     def reset(self) -> None:
@@ -96,6 +98,7 @@ class Tracker:
         self._prev = None
         self._ids = np.zeros(0, np.int64)
         self._px = np.zeros((0, 2), np.float32)
+        self._rounded = None
 
     @property
     def live(self) -> tuple[IntArray, FloatArray]:
@@ -120,6 +123,7 @@ class Tracker:
             self.reset()
         result = _empty_step()
         self._step_mask = None  # the detection mask of this step, built on first use
+        self._rounded = None
         self._avoid = avoid
         if self._prev is not None and len(self._ids) > 0:
             result = self._track(frame, predicted_px)
@@ -141,35 +145,44 @@ class Tracker:
         flags = 0
         guess = None
         if predicted_px is not None and predicted_px.shape == (len(self._ids), 2) and np.all(np.isfinite(predicted_px)):
-            guess = predicted_px.astype(np.float32).reshape(-1, 1, 2).copy()
+            guess = predicted_px.astype(np.float32).reshape(-1, 1, 2)
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         levels = cfg.pyramid_levels if guess is None else cfg.predicted_pyramid_levels
         p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, frame, p0, guess, winSize=win, maxLevel=levels,
                                               criteria=crit, flags=flags, minEigThreshold=cfg.min_eigen_threshold)
-        back_guess = p0.copy()
-        pb, st2, _ = cv2.calcOpticalFlowPyrLK(frame, self._prev, p1, back_guess, winSize=win,
-                                              maxLevel=levels if cfg.fb_pyramid_levels is None
-                                              else cfg.fb_pyramid_levels, criteria=crit,
-                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
-                                              minEigThreshold=cfg.min_eigen_threshold)
         p1 = p1.reshape(-1, 2)
-        fb = np.linalg.norm(pb.reshape(-1, 2) - self._px, axis=1)
         h, w = frame.shape
         b = cfg.border_px
-        ok = (
-            (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < cfg.fb_threshold_px)
-            & (p1[:, 0] >= b) & (p1[:, 1] >= b) & (p1[:, 0] <= w - 1 - b) & (p1[:, 1] <= h - 1 - b)
-        )
+        x1, y1 = p1[:, 0], p1[:, 1]
+        ok = (st1.ravel() == 1) & (x1 >= b) & (y1 >= b) & (x1 <= w - 1 - b) & (y1 <= h - 1 - b)
         if self._mask is not None:
-            ix = np.clip(np.rint(p1[:, 0]).astype(int), 0, w - 1)
-            iy = np.clip(np.rint(p1[:, 1]).astype(int), 0, h - 1)
+            ix = np.clip(np.rint(x1).astype(int), 0, w - 1)
+            iy = np.clip(np.rint(y1).astype(int), 0, h - 1)
             ok &= np.where(ok, self._mask[iy, ix] > 0, False)
-        prev = self._px[ok].astype(np.float64)
-        ids = self._ids[ok]
-        curr = p1[ok].astype(np.float64)
-        lost = int(len(ok) - ok.sum())
-        self._ids, self._px = ids, p1[ok].astype(np.float32)
-        return TrackStep(ids, prev, curr, fb[ok].astype(np.float64), np.flatnonzero(ok).astype(np.int64), lost, 0)
+        # The backward pass only for the tracks the forward pass kept (LK tracks each point on its own, so the
+        # survivors' results are the same as from one call with every track; ~5 % of them are spared).
+        cand = np.flatnonzero(ok)
+        fb = np.full(len(ok), np.inf, np.float32)
+        if len(cand):
+            start = self._px[cand]
+            pb, st2, _ = cv2.calcOpticalFlowPyrLK(frame, self._prev, p1[cand].reshape(-1, 1, 2),
+                                                  start.reshape(-1, 1, 2).copy(), winSize=win,
+                                                  maxLevel=levels if cfg.fb_pyramid_levels is None
+                                                  else cfg.fb_pyramid_levels, criteria=crit,
+                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                                  minEigThreshold=cfg.min_eigen_threshold)
+            d = pb.reshape(-1, 2) - start
+            back = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm's arithmetic, without its checks
+            fb[cand] = back
+            ok[cand] = (st2.ravel() == 1) & (back < cfg.fb_threshold_px)
+        keep = np.flatnonzero(ok)
+        prev = self._px[keep].astype(np.float64)
+        ids = self._ids[keep]
+        curr32 = p1[keep].astype(np.float32, copy=False)
+        lost = len(ok) - len(keep)
+        self._ids, self._px = ids, curr32
+        return TrackStep(ids, prev, curr32.astype(np.float64), fb[keep].astype(np.float64), keep.astype(np.int64),
+                         lost, 0)
 
     def _detect(self, frame: NDArray[np.uint8]) -> int:
         """Top up each cell of a grid to its share of ``max_tracks``: the strongest corners of a frame can all
@@ -223,7 +236,7 @@ class Tracker:
         self._step_mask = mask
         for contour, half_width in self._avoid:
             cv2.polylines(mask, [contour], True, 0, 2 * half_width + 1)
-        self._exclude(self._px)
+        self._exclude(np.rint(self._px).astype(np.int64))  # rint rounds half to even, as round() does
         return mask
 
     def _box_mask(self, h: int, w: int, x0: int, y0: int, x1: int, y1: int) -> NDArray[np.uint8]:
@@ -242,17 +255,21 @@ class Tracker:
         for contour, half_width in self._avoid:
             cv2.polylines(mask, [contour - np.array([x0, y0], np.int32)], True, 0, 2 * half_width + 1)
         r = max(1, round(cfg.min_distance_px))
-        ip = np.rint(self._px).astype(np.int64)
-        near = (ip[:, 0] >= x0 - r) & (ip[:, 0] < x1 + r) & (ip[:, 1] >= y0 - r) & (ip[:, 1] < y1 + r)
-        for x, y in (ip[near] - np.array([x0, y0])).tolist():
-            cv2.circle(mask, (x, y), r, 0, -1)
+        if self._rounded is None:  # the live tracks' pixels, rounded once per step (and extended by _add)
+            self._rounded = np.rint(self._px).astype(np.int64)
+        ip = self._rounded
+        ix, iy = ip[:, 0], ip[:, 1]
+        near = np.flatnonzero((ix >= x0 - r) & (ix < x1 + r) & (iy >= y0 - r) & (iy < y1 + r))
+        for x, y in ip[near].tolist():
+            cv2.circle(mask, (x - x0, y - y0), r, 0, -1)
         return mask
 
-    def _exclude(self, px: NDArray[np.float32]) -> None:
+    def _exclude(self, rounded: IntArray) -> None:
+        """Mark tracks at these (rounded) pixels on this step's detection mask, if it has one."""
         if self._step_mask is None:
             return
         r = max(1, round(self.config.min_distance_px))
-        for x, y in np.rint(px).astype(np.int64).tolist():  # rint rounds half to even, as round() does
+        for x, y in rounded.tolist():
             cv2.circle(self._step_mask, (x, y), r, 0, -1)
 
     def _detect_in_box(self, frame: NDArray[np.uint8], x0: int, y0: int, x1: int, y1: int, n: int) -> int:
@@ -269,16 +286,22 @@ class Tracker:
             return 0
         pts = corners.reshape(-1, 2)
         eig = cv2.cornerMinEigenVal(sub, cfg.block_size_px)
-        keep = eig[np.rint(pts[:, 1]).astype(int), np.rint(pts[:, 0]).astype(int)] >= cfg.min_corner_eigen
-        return self._add([(pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32)])
+        # A box gets a few corners: their strengths looked up one by one (round() rounds half to even, as rint).
+        keep = [k for k, (x, y) in enumerate(pts.tolist()) if eig[round(y), round(x)] >= cfg.min_corner_eigen]
+        if not keep:
+            return 0
+        return self._add([(pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32, copy=False)])
 
     def _add(self, found: list[NDArray[np.float32]]) -> int:
-        new = np.concatenate(found) if found else np.zeros((0, 2), np.float32)
+        new = (found[0] if len(found) == 1 else np.concatenate(found)) if found else np.zeros((0, 2), np.float32)
         n = len(new)
         if n == 0:
             return 0
         self._ids = np.concatenate([self._ids, np.arange(self._next_id, self._next_id + n, dtype=np.int64)])
         self._px = np.concatenate([self._px, new])
         self._next_id += n
-        self._exclude(new)
+        rounded = np.rint(new).astype(np.int64)
+        if self._rounded is not None:
+            self._rounded = np.concatenate([self._rounded, rounded])
+        self._exclude(rounded)
         return n
