@@ -314,21 +314,34 @@ class MarkerDetector:
             found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
             if found is not None:
                 return self._found(found, frame.shape)
+        # Scales at which the window around the last detection, which held the whole pad, was searched with the
+        # whole-frame detector (a board's) in this frame, in vain: the whole frame at that scale is not searched
+        # again, as it holds nothing more of the pad (on the 23 bundled camera-mode landings' 11,000 frames such
+        # a whole-frame search never found what the window had not: 80 searches of 1.6–4.4 ms spared). The pad
+        # that moved out of its window is found by the next frames' whole-frame searches.
+        failed: set[float] = set()
+        holds_pad = self._last_holds_pad and not self._single
         if self._last_box is not None:
             x0, y0, x1, y1 = self._last_box
             scale = 2.0 if self._last_side < cfg.upsample_below_px else 0.5 if large else 1.0
             found = self._detect_in(frame, (x0, y0, x1, y1), scale, window=self._single)
+            if found is None and holds_pad:
+                failed.add(scale)
             if found is None and self._multi_scale and large:
                 for fine in (1.0, 2.0):
                     found = found or self._detect_in(frame, (x0, y0, x1, y1), fine)
+                if found is None and holds_pad:
+                    failed.update((1.0, 2.0))
             if found is not None:
                 return self._found(found, frame.shape)
         found = None
         missed = self._missed  # frames in a row without the marker before this one
         whole = (0, 0, frame.shape[1], frame.shape[0])
         if missed % cfg.full_search_every == 0:
-            found = self._detect_in(frame, whole, 0.5 if large else 1.0)
-            if found is None and self._multi_scale and large:
+            coarse = 0.5 if large else 1.0
+            if coarse not in failed:
+                found = self._detect_in(frame, whole, coarse)
+            if found is None and self._multi_scale and large and 1.0 not in failed:
                 found = self._detect_in(frame, whole, 1.0)
         if found is None and not large and missed % cfg.upsampled_search_every == 0:
             box = self._last_box
@@ -338,7 +351,9 @@ class MarkerDetector:
                 # the window, so the window at twice the resolution finds what the whole frame would (a
                 # tenth of its pixels: ~1 instead of ~4.6 ms); only when it does not is the frame searched.
                 found = self._detect_in(frame, box, 2.0, window=self._single)
-            if found is None:
+                if found is None and holds_pad:
+                    failed.add(2.0)
+            if found is None and 2.0 not in failed:
                 found = self._detect_in(frame, whole, 2.0)
         if found is None:
             self._last_box = None
