@@ -179,7 +179,7 @@ class Estimator:
             self._last_u = None
         predicted = self._predict(r_nc) if not status else None
         step = self._tracker.step(frame, predicted, self._focus, self._avoid)
-        _, px_live = self._tracker.live
+        px_live = self._tracker.live_px
         cam_live = self.camera.unproject_interpolated(px_live)
         n = len(step.ids)
         p2_cam = cam_live[:n]
@@ -212,7 +212,7 @@ class Estimator:
         self._last_u = fit.u if fit is not None and fit.valid else None
         self._last_dt = dt if self._last_u is not None else None
         self._focus = self._focus_boxes(step.ids, step.curr_px, obstacles) + self._prospector.boxes(
-            self._tracker.live[1], None if self._last_u is None else self._last_u @ r_nc)
+            px_live, None if self._last_u is None else self._last_u @ r_nc)
         self._avoid = self._limbs(obstacles, r_nc)
         self._obstacle_live = np.zeros(len(cam_live), bool)
         self._obstacle_live[:n] = obstacle_of_track >= 0  # this step's tracks lead the live list
@@ -267,8 +267,7 @@ class Estimator:
             # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project().
             p_ned = np.where(down[:, None], p_ned / np.where(down, p_ned[:, 2], 1.0)[:, None] - u, p_ned)
         px, ok = self.camera.project(p_ned @ r_nc)
-        _, live_px = self._tracker.live
-        out: FloatArray = np.where(ok[:, None], px, live_px)
+        out: FloatArray = np.where(ok[:, None], px, self._tracker.live_px)
         return out
 
     def _near_obstacles(self, prev_index: IntArray, p1: FloatArray) -> BoolArray | None:

@@ -110,8 +110,7 @@ class _Problem:
         pz2 = pz * pz
         rows = np.empty((n, 12))
         outer = rows[:, :9].reshape(n, 3, 3)
-        np.multiply(q[:, :, None], q[:, None, :], out=outer)
-        np.negative(outer, out=outer)
+        np.multiply(np.negative(q)[:, :, None], q[:, None, :], out=outer)  # −q qᵀ ((−a)·b is −(a·b) exactly)
         rows[:, 0:9:4] += pz2[:, None]  # the diagonal
         np.multiply(g, pz[:, None], out=rows[:, 9:])
         self.rows = rows
@@ -254,7 +253,7 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
 
     if not dt_s > 0.0:
         return invalid("no time between frames")
-    idx = np.flatnonzero(used)
+    idx = used.nonzero()[0]
     if len(idx) < cfg.min_inliers:
         return invalid(f"{len(idx)} ground tracks (< {cfg.min_inliers})")
     # The known obstacle tracks are held out of everything, the scale included: let in, a sphere at half the
@@ -267,7 +266,7 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
         n_held = int(np.count_nonzero(held))
         if n_held and len(idx) - n_held >= cfg.min_inliers:
             free = (~held).astype(np.float64)
-    free_at = None if free is None else np.flatnonzero(free)
+    free_at = None if free is None else free.nonzero()[0]
     n_free = len(idx) if free_at is None else len(free_at)
     prob = _Problem(p1_ned[idx], p2_ned[idx])
     scale = cfg.noise_floor_rad

@@ -105,6 +105,11 @@ class Tracker:
         """The ids and current pixel positions of every live track."""
         return self._ids.copy(), self._px.astype(np.float64)
 
+    @property
+    def live_px(self) -> FloatArray:
+        """``live``'s pixel positions alone (N×2)."""
+        return self._px.astype(np.float64)
+
     def step(self, frame: NDArray[np.uint8], predicted_px: FloatArray | None = None,
              focus: tuple[tuple[int, int, int, int, int], ...] = (),
              avoid: tuple[tuple[NDArray[np.int32], int], ...] = ()) -> TrackStep:
@@ -161,7 +166,7 @@ class Tracker:
             ok &= np.where(ok, self._mask[iy, ix] > 0, False)
         # The backward pass only for the tracks the forward pass kept (LK tracks each point on its own, so the
         # survivors' results are the same as from one call with every track; ~5 % of them are spared).
-        cand = np.flatnonzero(ok)
+        cand = ok.nonzero()[0]
         fb = np.full(len(ok), np.inf, np.float32)
         if len(cand):
             start = self._px[cand]
@@ -175,7 +180,7 @@ class Tracker:
             back = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm's arithmetic, without its checks
             fb[cand] = back
             ok[cand] = (st2.ravel() == 1) & (back < cfg.fb_threshold_px)
-        keep = np.flatnonzero(ok)
+        keep = ok.nonzero()[0]
         prev = self._px[keep].astype(np.float64)
         ids = self._ids[keep]
         curr32 = p1[keep].astype(np.float32, copy=False)
@@ -259,7 +264,7 @@ class Tracker:
             self._rounded = np.rint(self._px).astype(np.int64)
         ip = self._rounded
         ix, iy = ip[:, 0], ip[:, 1]
-        near = np.flatnonzero((ix >= x0 - r) & (ix < x1 + r) & (iy >= y0 - r) & (iy < y1 + r))
+        near = ((ix >= x0 - r) & (ix < x1 + r) & (iy >= y0 - r) & (iy < y1 + r)).nonzero()[0]
         for x, y in ip[near].tolist():
             cv2.circle(mask, (x - x0, y - y0), r, 0, -1)
         return mask
