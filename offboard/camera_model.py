@@ -156,8 +156,7 @@ class CameraModel:
         """Pixels (N×2) of camera-frame directions (N×3, any length), and which of them the lens can image
         (pinhole: z > 0; fisheye: any direction except straight back) and fall inside the image."""
         b = np.asarray(bearings, dtype=np.float64).reshape(-1, 3)
-        # The matrix's entries as floats (the arithmetic of K[i, j] · array, without building K per call).
-        k00, k01, k02, _, k11, k12 = (float(c) for c in self.camera_matrix[:6])
+        k00, k01, k02, k11, k12 = self._k_floats
         bx, by = b[:, 0], b[:, 1]
         if self.model == "pinhole":
             z = b[:, 2]
@@ -201,6 +200,12 @@ class CameraModel:
         return self.bearing_table()
 
     @cached_property
+    def _k_floats(self) -> tuple[float, float, float, float, float]:
+        # K's entries (fx, skew, cx, fy, cy) as floats: the arithmetic of K[i, j] · array without building K.
+        fx, skew, cx, _, fy, cy = (float(c) for c in self.camera_matrix[:6])
+        return fx, skew, cx, fy, cy
+
+    @cached_property
     def _flat_table(self) -> FloatArray:
         return self._table.reshape(-1, 3)
 
@@ -217,8 +222,8 @@ class CameraModel:
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
         gx = 1 - fx
         i = y0 * w + x0  # the four neighbours by flat index (the table is row-major)
-        b = ((np.take(flat, i, axis=0) * gx + np.take(flat, i + 1, axis=0) * fx) * (1 - fy)
-             + (np.take(flat, i + w, axis=0) * gx + np.take(flat, i + (w + 1), axis=0) * fx) * fy)
+        b = ((flat.take(i, axis=0) * gx + flat.take(i + 1, axis=0) * fx) * (1 - fy)
+             + (flat.take(i + w, axis=0) * gx + flat.take(i + (w + 1), axis=0) * fx) * fy)
         out: FloatArray = b / np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
         return out
 

@@ -188,13 +188,16 @@ def _scale(e: FloatArray, floor: float, cut_sigmas: float) -> float:
     """Robust residual scale: MAD, then re-estimated from the residuals below ``cut_sigmas`` of it a few
     times, so that a large minority of outliers (an obstacle filling a quarter of the view) does not inflate
     it until the outliers pass as inliers."""
-    s = max(floor, 1.4826 * fast_median(e))
+    # One sort for all three medians: the residuals below a cut are a prefix of the sorted ones, and each
+    # median is an order statistic (the same value fast_median's partition picks).
+    srt = np.sort(e)
+    s = max(floor, 1.4826 * float(srt[len(srt) // 2]))
     for _ in range(2):
-        inside = e[e <= cut_sigmas * s]
-        if len(inside) < 5:
+        m = int(np.searchsorted(srt, cut_sigmas * s, side="right"))  # how many are <= the cut
+        if m < 5:
             break
         # The median of |N(0, σ)| truncated at 2.5σ is 0.6405σ (vs 0.6745σ untruncated).
-        s = max(floor, fast_median(inside) / 0.6405)
+        s = max(floor, float(srt[m // 2]) / 0.6405)
     return s
 
 
@@ -317,7 +320,7 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
             u, cond = sol
             e = prob.residuals(u)
             refit = inliers_of(e)
-            if not np.array_equal(refit, inl):
+            if not bool((refit == inl).all()):  # np.array_equal of two masks of one shape
                 inl, cond = refit, math.nan
     residual[idx] = e
     inliers = np.zeros(n, bool)

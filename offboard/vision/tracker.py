@@ -214,15 +214,16 @@ class Tracker:
                 if not sub_mask.any():
                     continue
                 sub = frame[y0:y1, x0:x1]
-                corners = cv2.goodFeaturesToTrack(sub, want, cfg.quality_level, cfg.min_distance_px, mask=sub_mask,
-                                                  blockSize=cfg.block_size_px)
+                corners, strength = cv2.goodFeaturesToTrackWithQuality(sub, want, cfg.quality_level,
+                                                                       cfg.min_distance_px, sub_mask,
+                                                                       blockSize=cfg.block_size_px)
                 if corners is None:
                     continue
                 pts = corners.reshape(-1, 2)
                 # Shi–Tomasi's quality level is relative to the cell's strongest corner, so on a flat patch it
-                # still returns noise; keep only corners whose absolute strength LK can track.
-                eig = cv2.cornerMinEigenVal(sub, cfg.block_size_px)
-                keep = eig[np.rint(pts[:, 1]).astype(int), np.rint(pts[:, 0]).astype(int)] >= cfg.min_corner_eigen
+                # still returns noise; keep only corners whose absolute strength LK can track. (The strength
+                # returned is the min-eigenvalue image's value at the corner, the one cornerMinEigenVal gives.)
+                keep = strength.ravel() >= cfg.min_corner_eigen
                 if keep.any():
                     found.append((pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32))
         return self._add(found)
@@ -285,15 +286,13 @@ class Tracker:
             return 0
         mask = self._box_mask(h, w, x0, y0, x1, y1)
         sub = frame[y0:y1, x0:x1]
-        corners = cv2.goodFeaturesToTrack(sub, n, cfg.quality_level, 0.75 * cfg.min_distance_px, mask=mask,
-                                          blockSize=cfg.block_size_px)
+        corners, strength = cv2.goodFeaturesToTrackWithQuality(sub, n, cfg.quality_level, 0.75 * cfg.min_distance_px,
+                                                               mask, blockSize=cfg.block_size_px)
         if corners is None:
             return 0
         pts = corners.reshape(-1, 2)
-        eig = cv2.cornerMinEigenVal(sub, cfg.block_size_px)
-        # A box gets a few corners: their strengths looked up one by one (round() rounds half to even, as rint).
-        keep = [k for k, (x, y) in enumerate(pts.tolist()) if eig[round(y), round(x)] >= cfg.min_corner_eigen]
-        if not keep:
+        keep = strength.ravel() >= cfg.min_corner_eigen  # as in _detect
+        if not keep.any():
             return 0
         return self._add([(pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32, copy=False)])
 
