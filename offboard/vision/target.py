@@ -151,7 +151,7 @@ def pad_centre_bearing_level(corner_rays_ned: FloatArray, corners_ne_m: FloatArr
     that each counts by its angular error); the bearing is −c/|c|. Three unknowns instead of a homography's
     eight: a small marker far from the centre still pins it. None when degenerate (a ray not pointing down)."""
     d = np.asarray(corner_rays_ned, np.float64)
-    if len(d) < 2 or not bool(np.all(d[:, 2] > 1e-3)):
+    if len(d) < 2 or not bool((d[:, 2] > 1e-3).all()):
         return None
     pts = np.asarray(corners_ne_m, np.float64)
     # The normal equations in closed form (numpy's lstsq costs ~40 µs of overhead at this size): with
@@ -451,7 +451,9 @@ class MarkerDetector:
         px, _ = camera.project(rays @ rot.T)
         maps = px.reshape(_LATTICE_K, _LATTICE_K, 2).astype(np.float32)
         full = cv2.resize(maps, (n, n), interpolation=cv2.INTER_LINEAR)
-        view = cv2.remap(frame, full[..., 0], full[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # One two-channel map (x, y pairs): the same view as from two one-channel maps (checked on 1,200 frames
+        # and maps), without copying the strided channels apart.
+        view = cv2.remap(frame, full, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         corners, ids, _ = self._search(view)
         if ids is None:
             return None

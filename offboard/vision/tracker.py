@@ -149,7 +149,8 @@ class Tracker:
         p0 = self._px.reshape(-1, 1, 2)
         flags = 0
         guess = None
-        if predicted_px is not None and predicted_px.shape == (len(self._ids), 2) and np.all(np.isfinite(predicted_px)):
+        if (predicted_px is not None and predicted_px.shape == (len(self._ids), 2)
+                and bool(np.isfinite(predicted_px).all())):
             guess = predicted_px.astype(np.float32).reshape(-1, 1, 2)
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         levels = cfg.pyramid_levels if guess is None else cfg.predicted_pyramid_levels
@@ -186,8 +187,8 @@ class Tracker:
         curr32 = p1[keep].astype(np.float32, copy=False)
         lost = len(ok) - len(keep)
         self._ids, self._px = ids, curr32
-        return TrackStep(ids, prev, curr32.astype(np.float64), fb[keep].astype(np.float64), keep.astype(np.int64),
-                         lost, 0)
+        return TrackStep(ids, prev, curr32.astype(np.float64), fb[keep].astype(np.float64),
+                         keep.astype(np.int64, copy=False), lost, 0)
 
     def _detect(self, frame: NDArray[np.uint8]) -> int:
         """Top up each cell of a grid to its share of ``max_tracks``: the strongest corners of a frame can all
