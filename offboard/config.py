@@ -22,6 +22,10 @@ STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 _STRICT = STRICT
 CONFIG_DIR_ENV = "OFLOW_CONFIG_DIR"
 
+YAML_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML was built with it (the same documents, ~8x faster), else the pure-Python
+one; every YAML file the client reads goes through it."""
+
 
 class ConfigError(ValueError):
     """A client configuration that cannot be used; the message names the file and the key."""
@@ -125,7 +129,7 @@ def _gains(raw: _GainsFile, source: str, prefix: str) -> LawGains:
 def read_yaml(path: Path) -> Any:
     """Parse a YAML file; an unreadable or malformed file raises ConfigError naming it."""
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
+        return yaml.load(path.read_text(encoding="utf-8"), Loader=YAML_LOADER)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
     except yaml.YAMLError as exc:

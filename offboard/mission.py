@@ -40,6 +40,7 @@ import yaml
 
 from offboard.camera_io import FrameSource
 from offboard.client_config import ClientConfig, FailsafeAction
+from offboard.config import YAML_LOADER
 from offboard.landing import LandingReport, visual_landing
 from offboard.link import Link, LinkError
 from offboard.pipeline import HoverEstimator
@@ -181,7 +182,7 @@ def load_mission(path: str | Path) -> Mission:
     """A mission file; MissionError naming the file for an unreadable or malformed one."""
     p = Path(path)
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = yaml.load(p.read_text(encoding="utf-8"), Loader=YAML_LOADER)
     except OSError as exc:
         raise MissionError(f"{p}: cannot read: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
