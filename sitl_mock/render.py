@@ -91,6 +91,7 @@ from sitl_mock.render_pad import (
 from sitl_mock.render_settings import RenderSettings, render_settings_from_section
 from sitl_mock.render_spheres import CullBlocks, Spheres, cull_blocks
 from sitl_mock.scenario import Scenario
+from sitl_mock.setup_cache import disk_cached
 from sitl_mock.vehicle import VehicleState
 from sitl_mock.world import Sphere
 
@@ -416,6 +417,7 @@ class _CameraTables(NamedTuple):
 
 
 @functools.lru_cache(maxsize=_SETUP_CACHE_SIZE)
+@disk_cached("camera_tables")
 def _camera_tables(camera: CameraModel) -> _CameraTables:
     h, w = camera.image_height, camera.image_width
     rays_cam = camera.pixel_rays().reshape(-1, 3).astype(np.float64)
@@ -439,6 +441,7 @@ class _Textures(NamedTuple):
 
 
 @functools.lru_cache(maxsize=_SETUP_CACHE_SIZE)
+@disk_cached("textures")
 def _textures(seed: int, ground_contrast_dn: float, marker_texture_dn: float) -> _Textures:
     rng = np.random.default_rng(seed)
     tiles = [band_limited_tile(rng) for _ in OCTAVE_TEXEL_M]

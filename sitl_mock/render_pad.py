@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from sitl_mock import render_kernels as kernels
 from sitl_mock.render_ground import F32, FADE_HI, FADE_LO, GroundTexture, Octave, absdiff, affine
+from sitl_mock.setup_cache import disk_cached
 
 Layer = tuple[tuple[slice, slice], "npt.NDArray[np.float32]", "npt.NDArray[np.float32]"]
 """A layer over the image: its box (rows, columns), α·luminance and 1 − α on it."""
@@ -38,6 +39,7 @@ class MarkerPyramid(NamedTuple):
 
 
 @functools.lru_cache(maxsize=64)
+@disk_cached("marker_print")
 def cached_marker_print(dictionary: str, marker_id: int, black_dn: float, white_dn: float) -> MarkerPyramid:
     """marker_print, computed once per process for each marker and ink (a sweep's renderers share the prints;
     the arrays are read-only)."""
