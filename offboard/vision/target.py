@@ -523,7 +523,7 @@ def _mean_side(corners: FloatArray) -> float:
     mean(norm(c − roll(c, 1), axis=1)), without numpy's generic paths (a third of the cost; called per
     marker and search)."""
     d = corners - corners[_PREVIOUS_CORNER]
-    return float(np.sqrt((d * d).sum(axis=1)).mean())
+    return float(np.sqrt((d * d).sum(axis=1)).sum() / 4.0)  # .mean()'s sum and division, without its dispatch
 
 
 _PREVIOUS_CORNER = np.array([3, 0, 1, 2])
@@ -532,7 +532,7 @@ _PREVIOUS_CORNER = np.array([3, 0, 1, 2])
 def _mean_sides(corners: FloatArray) -> FloatArray:
     """``_mean_side`` of each of k quadrilaterals (k×4×2), the same arithmetic in one pass."""
     d = corners - corners[:, _PREVIOUS_CORNER]
-    out: FloatArray = np.sqrt((d * d).sum(axis=2)).mean(axis=1)
+    out: FloatArray = np.sqrt((d * d).sum(axis=2)).sum(axis=1) / 4.0  # as .mean(axis=1)
     return out
 
 
