@@ -24,6 +24,14 @@ and estimates alongside at the camera rate. Per frame: the target bearing, w, th
 degrees, w relative to |w|, obstacles) and the frames where one side has a value the other lacks, and the
 marker detections of each.
 
+Recorded camera-mode landings (--record-frames OUT.npz [--landing ...], then --replay-frames OUT.npz [--passes N]
+[--outputs OUT.json]): the frames a camera-mode lockstep landing rendered, with the attitude and gyro samples
+the estimator was given, are saved once (they depend on the estimator that flew, so two codes are compared on
+one recording); the replay feeds them to a fresh estimator per pass and prints the thread CPU time per frame of
+``Estimator.process`` (mean and median over frames of each frame's best of N passes: the renderer's work is not
+in it, nor are the other jobs' on a shared machine), and with --outputs records the outputs per frame for
+--compare. Default landing: fig1-v1-x-5-h7, issue 10's benchmark.
+
 On a shared machine wall figures overstate (they include time waiting for the CPU); the CPU-time column does
 less so, and ``--passes N`` adds the median of each frame's best of N runs (least disturbed by other jobs).
 The machine is named in the output.
@@ -217,6 +225,80 @@ def outputs_shadow_landing(path: Path) -> list[dict[str, Any]]:
     return out
 
 
+def _record_landing(path: Path) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]:
+    """One camera-mode landing's frames (k×H×W) and, per frame, time, attitude q (w, x, y, z) and gyro (k×8)."""
+    from offboard.config import load_law
+    from offboard.sim.camera_source import CAMERA_RATE_HZ, make_camera_source
+    from offboard.sim.lockstep import SimConfig, fly
+    from sitl_mock.scenario import load_scenario
+
+    frames: list[npt.NDArray[np.uint8]] = []
+    samples: list[list[float]] = []
+
+    class Recorder:
+        name = "camera"
+
+        def __init__(self, scenario: Any) -> None:
+            self.source = make_camera_source(scenario)
+
+        def measure(self, state: Any, gyro: Any) -> Any:
+            src = self.source
+            frame = src.renderer.render(state)
+            frames.append(frame)
+            samples.append([state.time_s, *state.attitude_q, *gyro])
+            src.history.add(state.time_s, state.attitude_q, gyro)
+            return src.estimator.process(frame, state.time_s, src.history)[0]
+
+    fly(load_scenario(path), load_law("product"), Recorder, SimConfig(measurement_rate_hz=CAMERA_RATE_HZ,
+                                                                     record_every_s=None))
+    return np.stack(frames), np.array(samples, np.float64)
+
+
+def record_frames(paths: list[Path], out: Path) -> None:
+    """Fly each camera-mode landing and save, per frame, the image, its time and the attitude and gyro samples
+    the camera source added to the estimator's history (one .npz, arrays named by landing number)."""
+    arrays: dict[str, Any] = {}
+    for n, path in enumerate(paths):
+        frames, samples = _record_landing(path)
+        arrays[f"frames_{n}"], arrays[f"samples_{n}"], arrays[f"path_{n}"] = frames, samples, np.array(str(path))
+        print(f"recorded {path.name}: {len(frames)} frames", flush=True)
+    save: Any = np.savez_compressed
+    save(out, **arrays)
+
+
+def replay_frames(recording: Path, passes: int) -> tuple[dict[str, list[dict[str, Any]]], list[str]]:
+    """The estimator on recorded landings: outputs per frame (first pass) and a line of CPU figures each."""
+    from offboard.sim.camera_source import make_camera_source
+    from sitl_mock.scenario import load_scenario
+
+    data = np.load(recording)
+    outputs: dict[str, list[dict[str, Any]]] = {}
+    lines = []
+    n = 0
+    while f"frames_{n}" in data:
+        frames, samples, path = data[f"frames_{n}"], data[f"samples_{n}"], Path(str(data[f"path_{n}"]))
+        best = [math.inf] * len(frames)
+        for k in range(max(1, passes)):
+            est = make_camera_source(load_scenario(path)).estimator
+            history = AttitudeHistory()
+            rec = []
+            for i, (frame, row) in enumerate(zip(frames, samples.tolist(), strict=True)):
+                t, q, g = row[0], (row[1], row[2], row[3], row[4]), (row[5], row[6], row[7])
+                history.add(t, q, g)
+                c0 = time.thread_time()
+                meas, diag = est.process(frame, t, history)
+                best[i] = min(best[i], (time.thread_time() - c0) * 1e3)
+                if k == 0:
+                    rec.append(_frame_record(meas, diag))
+            if k == 0:
+                outputs[f"recorded landing {path.name}"] = rec
+        lines.append(f"recorded landing {path.name}: {len(frames)} frames, Estimator.process CPU per frame (best of "
+                     f"{max(1, passes)} passes): mean {statistics.fmean(best):.3f} ms, median "
+                     f"{statistics.median(best):.3f} ms, p90 {float(np.percentile(best, 90)):.3f} ms")
+        n += 1
+    return outputs, lines
+
+
 def _angle_deg(a: list[float], b: list[float]) -> float:
     # atan2 of the cross and dot products: exact down to the last bits (acos of the dot loses them near 0).
     return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(np.dot(a, b))))
@@ -274,10 +356,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--outputs", type=Path, metavar="OUT",
                     help="record the estimator's outputs per frame (benchmark sequences and shadow landings)")
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("A", "B"), help="compare two --outputs files")
+    ap.add_argument("--record-frames", type=Path, metavar="OUT.npz",
+                    help="fly the --landing camera-mode landings (default fig1-v1-x-5-h7) and save their frames")
+    ap.add_argument("--replay-frames", type=Path, metavar="IN.npz",
+                    help="time the estimator on recorded frames (with --outputs: record its outputs too)")
     args = ap.parse_args(argv)
     if args.compare is not None:
         a, b = (json.loads(p.read_text(encoding="utf-8")) for p in args.compare)
         return compare(a, b)
+    if args.record_frames is not None:
+        _pin_one_core()
+        from sitl_mock.scenario import scenario_files
+
+        record_frames(scenario_files(args.landing) if args.landing else [LANDING], args.record_frames)
+        return 0
+    if args.replay_frames is not None:
+        pin = _pin_one_core()
+        print(f"machine: {describe()} ({pin}, load average {os.getloadavg()[0]:.2f})")
+        outputs, lines = replay_frames(args.replay_frames, args.passes)
+        print("\n".join(lines))
+        if args.outputs is not None:
+            args.outputs.write_text(json.dumps(outputs) + "\n", encoding="utf-8")
+        return 0
     if args.outputs is not None:
         _pin_one_core()
         from sitl_mock.scenario import scenario_files
