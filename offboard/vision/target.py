@@ -316,9 +316,10 @@ class MarkerDetector:
                 return self._found(found, frame.shape)
         # Scales at which the window around the last detection, which held the whole pad, was searched with the
         # whole-frame detector (a board's) in this frame, in vain: the whole frame at that scale is not searched
-        # again, as it holds nothing more of the pad (on the 23 bundled camera-mode landings' 11,000 frames such
-        # a whole-frame search never found what the window had not: 80 searches of 1.6–4.4 ms spared). The pad
-        # that moved out of its window is found by the next frames' whole-frame searches.
+        # again, as it holds nothing more of the pad (on the 23 bundled camera-mode landings' 11,936 frames such
+        # a whole-frame search never found what the window had not: 84 searches of 0.5–4.4 ms spared, 16 of them
+        # on the benchmark landing). A pad that moved out of its window is found by the next frames' whole-frame
+        # searches.
         failed: set[float] = set()
         holds_pad = self._last_holds_pad and not self._single
         if self._last_box is not None:

@@ -166,7 +166,8 @@ class Tracker:
             iy = np.clip(np.rint(y1).astype(int), 0, h - 1)
             ok &= np.where(ok, self._mask[iy, ix] > 0, False)
         # The backward pass only for the tracks the forward pass kept (LK tracks each point on its own, so the
-        # survivors' results are the same as from one call with every track; ~5 % of them are spared).
+        # survivors' results are the same as from one call with every track; ~1 % of the tracks are spared on the
+        # benchmark landing, more where many are lost).
         cand = ok.nonzero()[0]
         fb = np.full(len(ok), np.inf, np.float32)
         if len(cand):
