@@ -14,6 +14,15 @@ the arithmetic of a lockstep tick's kernels. The price: nothing checks the types
 must pass exactly the example's types — the arrays the kernel modules build themselves (float64, the same
 dimensions), ints where the example has an int (a float there would be truncated).
 
+``jit(fn, ..., noalias=True)`` compiles ``fn`` with numba's ``noalias`` flag: every array argument is declared to
+LLVM as not overlapping any other (``noalias`` pointers). Without that, a loop that stores into one array while
+it reads another at computed indices (the renderer's texture samples: ``acc[j] += tile[iy, ix]``) is left scalar,
+because LLVM cannot rule out that the store changes what a later gather reads; with it, LLVM vectorizes the loop
+(AVX2/AVX-512 gathers), with the same arithmetic per pixel, so the same numbers (no fast-math either way). The
+price: such a kernel must never be called with overlapping arrays of which it writes one (read-only ones may be
+the same array). numba's decorator has no such option; the flag is set by a compiler pipeline of our own
+(``_noalias_pipeline``), and where this numba's pipeline does not accept that, the kernel is compiled without it.
+
 The kernels hold the GIL (``nogil=False``): they last a microsecond, and releasing the GIL for one lets any
 other thread of the process take it for up to a switch interval (5 ms) before the caller gets it back — with
 the setpoint kernel compiled, the live client's control loop (which shares its process with MAVSDK's threads
@@ -22,6 +31,7 @@ and the watchdog) landed 11–46 cm off under load, measured, and 0.3 mm off wit
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 from collections.abc import Callable
@@ -48,7 +58,7 @@ ENABLED = _NUMBA is not None
 
 
 def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False,
-        numpy_errors: bool = False, nogil: bool = False) -> tuple[F, bool]:
+        numpy_errors: bool = False, nogil: bool = False, noalias: bool = False) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
@@ -62,17 +72,21 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     as Python's floats do; without the check per division numba can vectorize the loop. ``nogil``: the call
     releases the GIL, for kernels that last milliseconds (the renderer's per-pixel loops: the live mock's event
     loop keeps running while its streamer thread renders, as it did while numpy and OpenCV rendered) — not for the
-    microsecond ones (the module's docstring).
+    microsecond ones (the module's docstring). ``noalias``: the array arguments never overlap where the kernel
+    writes one (the module's docstring), so that LLVM may vectorize its gathers.
     """
     if _NUMBA is None:
         return fn, False
     failure: Exception | None = None
     # cache=True: compiled once per machine into __pycache__, later processes load it (~0.1 s); where that
     # cannot be written (a read-only install), compiled in every process instead.
-    for cache in (True, False):
+    pipeline = _noalias_pipeline() if noalias else None
+    attempts = [(True, pipeline), (False, pipeline)] + ([(True, None), (False, None)] if pipeline is not None else [])
+    for cache, pipeline_class in attempts:
         try:
+            options: dict[str, Any] = {} if pipeline_class is None else {"pipeline_class": pipeline_class}
             compiled = _NUMBA.njit(cache=cache, nogil=nogil, fastmath=False,
-                                   error_model="numpy" if numpy_errors else "python")(fn)
+                                   error_model="numpy" if numpy_errors else "python", **options)(fn)
             if same is not None:
                 agrees = same(lambda c=compiled: c(*example), lambda: fn(*example))
             else:
@@ -89,6 +103,31 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
             failure = exc
     log.warning("numba could not compile %s (%s); using the Python one", fn.__name__, failure)
     return fn, False
+
+
+_NOALIAS_PIPELINE: list[Any] = []  # the pipeline class, built once (numba's compiler is imported only with numba)
+
+
+def _noalias_pipeline() -> Any:
+    """numba's default compiler pipeline with the ``noalias`` flag set (see the module's docstring), or None where
+    this numba has no such flag."""
+    if not _NOALIAS_PIPELINE:
+        try:
+            compiler: Any = importlib.import_module("numba.core.compiler")
+            if not hasattr(compiler.Flags(), "noalias"):
+                raise AttributeError("numba's compiler flags have no noalias")
+
+            class NoAliasCompiler(compiler.Compiler):  # type: ignore[misc]
+                def __init__(self, typingctx: Any, targetctx: Any, library: Any, args: Any, return_type: Any,
+                             flags: Any, locals: Any) -> None:
+                    flags.noalias = True
+                    super().__init__(typingctx, targetctx, library, args, return_type, flags, locals)
+
+            _NOALIAS_PIPELINE.append(NoAliasCompiler)
+        except Exception as exc:  # another numba's internals: compile without the flag
+            log.info("numba's noalias flag is not available (%s); kernels compile without it", exc)
+            _NOALIAS_PIPELINE.append(None)
+    return _NOALIAS_PIPELINE[0]
 
 
 def _entry_point(compiled: Any, fn: Any, example: tuple[Any, ...], same: Callable[[Any, Any], bool] | None

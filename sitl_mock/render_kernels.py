@@ -342,11 +342,12 @@ def _compile() -> tuple[dict[str, Any], bool]:
     ]
     out: dict[str, Any] = {}
     ok = True
-    helper, helper_ok = jit(_level_sample, numpy_errors=True, nogil=True)
+    helper, helper_ok = jit(_level_sample, numpy_errors=True, nogil=True, noalias=True)
     ok &= helper_ok
     globals()["_level_sample"] = helper  # marker_layer calls the compiled helper (numba resolves globals)
     for fn, example, outputs in specs:
-        compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True, nogil=True)
+        compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True, nogil=True,
+                             noalias=True)
         out[fn.__name__] = compiled
         ok &= done
     if ok:
