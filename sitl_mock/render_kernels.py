@@ -28,7 +28,6 @@ import numpy.typing as npt
 from sitl_mock.jit import jit
 
 F32 = npt.NDArray[np.float32]
-I64 = npt.NDArray[np.int64]
 Rect = tuple[int, int, int, int]
 
 TILE_PERIOD = 256  # the ground tiles' period (texels); the stored tile holds 2×2 periods plus a wrapped row/column
@@ -75,6 +74,8 @@ def octave_box(acc: F32, gn: F32, ge: F32, q: F32, q_seen: F32, r0: int, r1: int
     s_x, s_y = np.float32(sx), np.float32(sy)
     period = np.float32(TILE_PERIOD)
     inv_period = np.float32(1.0 / TILE_PERIOD)
+    flat = tile.reshape(-1)
+    stride = np.float32(tile.shape[1])
     width = c1 - c0
     for r in range(r0, r1):
         # Row views indexed from 0: the loop index is then known non-negative (no wrap-around test per access).
@@ -88,17 +89,27 @@ def octave_box(acc: F32, gn: F32, ge: F32, q: F32, q_seen: F32, r0: int, r1: int
             w = min(w, np.float32(1.0))
             x = m00 * gn_r[j] + m01 * ge_r[j] + s_x
             y = m10 * gn_r[j] + m11 * ge_r[j] + s_y
-            x -= period * np.floor(x * inv_period)
+            x -= period * np.floor(x * inv_period)  # in [0, 256]: floor is the integer part
             y -= period * np.floor(y * inv_period)
-            ix = int(x)
-            iy = int(y)
-            fx = x - np.float32(ix)
-            fy = y - np.float32(iy)
-            p00, p01 = tile[iy, ix], tile[iy, ix + 1]
-            p10, p11 = tile[iy + 1, ix], tile[iy + 1, ix + 1]
-            top = p00 + fx * (p01 - p00)
-            bot = p10 + fx * (p11 - p10)
-            acc_r[j] += w * (top + fy * (bot - top))
+            x0 = np.floor(x)
+            y0 = np.floor(y)
+            fx = x - x0
+            fy = y - y0
+            top = _texel_index(y0 * stride + x0)
+            bottom = _texel_index(y0 * stride + stride + x0)
+            p00, p01 = flat[top], flat[top + 1]
+            p10, p11 = flat[bottom], flat[bottom + 1]
+            upper = p00 + fx * (p01 - p00)
+            lower = p10 + fx * (p11 - p10)
+            acc_r[j] += w * (upper + fy * (lower - upper))
+
+
+def _texel_index(i: np.float32) -> np.uint32:
+    """A flat array index held as a float32 (a whole number, 0 ≤ i < 2^24, exact), as the kind of index LLVM
+    gathers by: an unsigned 32-bit integer whose sign bit is known clear (the mask), so that a vectorized loop
+    reads 8 or 16 texels per instruction with 32-bit offsets, and unsigned, so that numba adds no wrap-around
+    test for negative indices."""
+    return np.uint32(i) & np.uint32(0x7FFFFFFF)
 
 
 def near_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float, rho: float) -> Rect:
@@ -183,35 +194,40 @@ def exact_rect(gn: F32, ge: F32, inv_fp: F32, ground: npt.NDArray[np.bool_], r0:
     return lo_r, hi_r, lo_c, hi_c
 
 
-def _level_sample(flat: F32, offset: int, rows: int, cols: int, x: np.float32, y: np.float32) -> np.float32:
+def _level_sample(flat: F32, offset: np.float32, rows: np.float32, cols: np.float32, x: np.float32, y: np.float32
+                  ) -> np.float32:
     """Bilinear sample of one pyramid level at its texel coordinates (x, y), white outside it: the level is stored
     padded (pack_levels: ``rows``×``cols`` texels, one white texel before and two after on each axis, row-major
-    at ``flat[offset:]``), so clamping the coordinates to [−1, size] reads white wherever a border would."""
-    px = min(max(x, np.float32(-1.0)), np.float32(cols)) + np.float32(1.0)  # ≥ 0: int() is the floor
-    py = min(max(y, np.float32(-1.0)), np.float32(rows)) + np.float32(1.0)
-    ix = int(px)
-    iy = int(py)
-    fx = px - np.float32(ix)
-    fy = py - np.float32(iy)
-    stride = cols + 3
-    i = offset + iy * stride + ix
-    p00, p01 = flat[i], flat[i + 1]
-    p10, p11 = flat[i + stride], flat[i + stride + 1]
-    top = p00 + fx * (p01 - p00)
-    bot = p10 + fx * (p11 - p10)
-    return top + fy * (bot - top)  # type: ignore[no-any-return]
+    at ``flat[offset:]``), so clamping the coordinates to [−1, size] reads white wherever a border would. The
+    level's offset and size come as float32 (exact: < 2^24), so that the texel index is formed in float32 and
+    converted once (_texel_index)."""
+    px = min(max(x, np.float32(-1.0)), cols) + np.float32(1.0)  # ≥ 0: floor is the integer part
+    py = min(max(y, np.float32(-1.0)), rows) + np.float32(1.0)
+    x0 = np.floor(px)
+    y0 = np.floor(py)
+    fx = px - x0
+    fy = py - y0
+    stride = cols + np.float32(3.0)
+    top = _texel_index(offset + y0 * stride + x0)
+    bottom = _texel_index(offset + y0 * stride + stride + x0)
+    p00, p01 = flat[top], flat[top + 1]
+    p10, p11 = flat[bottom], flat[bottom + 1]
+    upper = p00 + fx * (p01 - p00)
+    lower = p10 + fx * (p11 - p10)
+    return upper + fy * (lower - upper)  # type: ignore[no-any-return]
 
 
 def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float,
-                 params: npt.NDArray[np.float64], flat: F32, offsets: I64, dims: I64, hidden: npt.NDArray[np.uint8],
+                 params: npt.NDArray[np.float64], flat: F32, levels: F32, hidden: npt.NDArray[np.uint8],
                  lum_alpha: F32, keep: F32) -> None:
     """A marker's layer on the box (MarkerPatch.layer's arithmetic, one pass): α·luminance into ``lum_alpha``
     and 1 − α into ``keep`` (both (r1 − r0)×(c1 − c0)). α is the exact box coverage of the patch by the
     footprint (``inv_fp``: 1/footprint, 1/m); the luminance is the pyramid sampled trilinearly by footprint (levels
-    packed by pack_levels in ``flat``: level k at offsets[k], dims[k] = its (rows, cols)). ``params``: half,
-    ramp, 1/texel, log2(texel), col_shift, row_shift, 2·half/max_footprint (see MarkerPatch.layer_compiled).
-    Pixels where ``hidden`` (the image's) is set get α = 0 (an opaque marker drawn later covers them: whatever is
-    drawn there is multiplied by 0); where this layer is opaque (α = 1) it is set."""
+    packed by pack_levels in ``flat``; ``levels``: its table, per level k its offset, rows, columns and scale
+    2^−k). ``params``: half, ramp, 1/texel, log2(texel), col_shift, row_shift, 2·half/max_footprint (see
+    MarkerPatch.layer_compiled). Pixels where ``hidden`` (the image's) is set get α = 0 (an opaque marker drawn
+    later covers them: whatever is drawn there is multiplied by 0); where this layer is opaque (α = 1) it is set.
+    Written without early exits, each level's constants read from the table, so that LLVM vectorizes the loop."""
     half = np.float32(params[0])
     neg_ramp = np.float32(-params[1])
     inv_texel = np.float32(params[2])
@@ -219,73 +235,68 @@ def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: in
     col_shift, row_shift = np.float32(params[4]), np.float32(params[5])
     lim_floor = np.float32(params[6])
     dn32, de32 = np.float32(dn), np.float32(de)
-    n_levels = offsets.shape[0]
+    n_levels = levels.shape[1] - 1  # the table's last column repeats the last level (the upper one of a 1-level print)
     top_level = np.float32(n_levels - 1)
+    last_lower = np.float32(max(n_levels - 2, 0))
     two_half = np.float32(2.0) * half
-    scales = np.empty(n_levels, np.float32)  # 2^−level: exact in float32
-    for k in range(n_levels):
-        scales[k] = np.float32(0.5**k)
+    t_off, t_rows, t_cols, t_scale = levels[0], levels[1], levels[2], levels[3]
     width = c1 - c0
     for r in range(r0, r1):
         gn_r, ge_r, q_r, f_r = gn[r, c0:c1], ge[r, c0:c1], q[r, c0:c1], inv_fp[r, c0:c1]
         la_r, k_r, hid_r = lum_alpha[r - r0], keep[r - r0], hidden[r, c0:c1]
         for j in range(width):
-            if hid_r[j]:
-                k_r[j] = np.float32(1.0)
-                la_r[j] = np.float32(0.0)
-                continue
+            hid = hid_r[j]
             ifp = f_r[j]
             lim = ifp * two_half
-            if not lim > lim_floor:
-                lim = np.float32(0.0)
-            elif lim > 1.0:
-                lim = np.float32(1.0)
+            lim = min(lim, np.float32(1.0)) if lim > lim_floor else np.float32(0.0)
             g_n, g_e = gn_r[j], ge_r[j]
             # (half + fp/2 − |x|)/fp: the footprint's overlap with the patch on an axis, over its width.
             cn = (half - abs(g_n + dn32)) * ifp + np.float32(0.5)
             ce = (half - abs(g_e + de32)) * ifp + np.float32(0.5)
             cn = max(min(cn, lim), np.float32(0.0))
             ce = max(min(ce, lim), np.float32(0.0))
-            alpha = cn * ce
+            alpha = np.float32(0.0) if hid != 0 else cn * ce
             k_r[j] = np.float32(1.0) - alpha
-            if alpha == 1.0:
-                hid_r[j] = 1
-            elif alpha == 0.0:
-                la_r[j] = np.float32(0.0)
-                continue
-            level = q_r[j] * neg_ramp - log2_texel
-            level = min(max(level, np.float32(0.0)), top_level)
-            lv = min(int(level), n_levels - 2) if n_levels > 1 else 0
-            frac = level - np.float32(lv)
-            col = g_e * inv_texel + col_shift  # level-0 texel coordinates
-            row = row_shift - g_n * inv_texel
-            sc = scales[lv]
-            lum = _level_sample(flat, offsets[lv], dims[lv, 0], dims[lv, 1], col * sc, row * sc)
-            if frac > 0.0:
-                sc *= np.float32(0.5)
-                upper = _level_sample(flat, offsets[lv + 1], dims[lv + 1, 0], dims[lv + 1, 1], col * sc, row * sc)
+            hid_r[j] = 1 if alpha == np.float32(1.0) else hid
+            lum = np.float32(0.0)
+            if alpha != np.float32(0.0):
+                level = q_r[j] * neg_ramp - log2_texel
+                level = min(max(level, np.float32(0.0)), top_level)
+                lower = min(np.floor(level), last_lower)
+                frac = level - lower
+                col = g_e * inv_texel + col_shift  # level-0 texel coordinates
+                row = row_shift - g_n * inv_texel
+                lv = _texel_index(lower)
+                sc = t_scale[lv]
+                lum = _level_sample(flat, t_off[lv], t_rows[lv], t_cols[lv], col * sc, row * sc)
+                # frac = 0 (an exact level, or the top one) adds 0·(upper − lum): lum unchanged.
+                sc = t_scale[lv + 1]
+                upper = _level_sample(flat, t_off[lv + 1], t_rows[lv + 1], t_cols[lv + 1], col * sc, row * sc)
                 lum = lum + frac * (upper - lum)
             la_r[j] = lum * alpha
 
 
-def pack_levels(levels: list[F32], white_dn: float) -> tuple[F32, I64, I64]:
+def pack_levels(levels: list[F32], white_dn: float) -> tuple[F32, F32]:
     """A pyramid's levels packed for marker_layer: one flat array of the levels each padded with white (one texel
-    before, two after, on each axis), each level's offset and unpadded (rows, cols)."""
-    offsets = np.zeros(len(levels), np.int64)
-    dims = np.zeros((len(levels), 2), np.int64)
+    before, two after, on each axis), and its table (4 × (n + 1), float32): per level its offset in the flat
+    array, its unpadded rows and columns and its scale 2^−k, the last column a copy of the last level's."""
+    n = len(levels)
+    table = np.zeros((4, n + 1), np.float32)
     parts = []
     pos = 0
     for k, lv in enumerate(levels):
         padded = np.full((lv.shape[0] + 3, lv.shape[1] + 3), np.float32(white_dn), np.float32)
         padded[1 : 1 + lv.shape[0], 1 : 1 + lv.shape[1]] = lv
-        offsets[k] = pos
-        dims[k] = lv.shape
+        table[:, k] = (pos, lv.shape[0], lv.shape[1], 0.5**k)
         parts.append(padded.reshape(-1))
         pos += padded.size
+    table[:, n] = table[:, n - 1]
+    if pos >= 2**24:
+        raise ValueError(f"a marker pyramid of {pos} texels is too large for float32 texel indices (< 2^24)")
     flat = np.concatenate(parts).astype(np.float32)
-    for a in (flat, offsets, dims):
+    for a in (flat, table):
         a.setflags(write=False)
-    return flat, offsets, dims
+    return flat, table
 
 
 # --- compile at import, each checked against its Python self on a tiny example (sitl_mock/jit.py) ------------
@@ -324,7 +335,7 @@ def _compile() -> tuple[dict[str, Any], bool]:
     pa = rng.uniform(0.001, 0.01, n).astype(np.float32)
     pa.setflags(write=False)
     levels = [rng.uniform(30.0, 230.0, (8, 8)).astype(np.float32), rng.uniform(30.0, 230.0, (4, 4)).astype(np.float32)]
-    flat, offsets, dims = pack_levels(levels, 230.0)
+    flat, table = pack_levels(levels, 230.0)
     params = np.array([0.3, 2.0, 10.0, math.log2(0.1), 4.0, 4.0, 0.01])
     inv_fp = rng.uniform(0.5, 30.0, (h, w)).astype(np.float32)
     lum_alpha, keep = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
@@ -337,14 +348,15 @@ def _compile() -> tuple[dict[str, Any], bool]:
         (near_rect, (gn, ge, 0, h, 0, w, 0.1, -0.1, 0.5), []),
         (range_rect, (gn, ge, 0, h, 0, w, -0.5, 0.5, -0.2, 0.8), []),
         (exact_rect, (gn, ge, inv_fp, ground, 0, h, 0, w, 0.1, -0.1, 0.3, 5.0), []),
-        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, params, flat, offsets, dims, hidden, lum_alpha,
-                        keep), [hidden, lum_alpha, keep]),
+        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, params, flat, table, hidden, lum_alpha, keep),
+         [hidden, lum_alpha, keep]),
     ]
     out: dict[str, Any] = {}
     ok = True
-    helper, helper_ok = jit(_level_sample, numpy_errors=True, nogil=True, noalias=True)
-    ok &= helper_ok
-    globals()["_level_sample"] = helper  # marker_layer calls the compiled helper (numba resolves globals)
+    for name in ("_texel_index", "_level_sample"):  # the kernels call the compiled helpers (numba resolves globals)
+        helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
+        ok &= helper_ok
+        globals()[name] = helper
     for fn, example, outputs in specs:
         compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True, nogil=True,
                              noalias=True)

@@ -218,15 +218,14 @@ class MarkerPatch:
         tn, te = self.center_ne_m
         half = self.patch_half_m
         dn, de = o_ne[0] - tn, o_ne[1] - te
-        flat, offsets, dims = self._packed
+        flat, table = self._packed
         inv_texel = 1.0 / self.texel_m
         params = np.array([half, FADE_HI - FADE_LO, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
                            (half - dn) * inv_texel - 0.5, 2.0 * half / self.max_footprint_m])
         r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
         lum = np.empty((r1 - r0, c1 - c0), np.float32)
         keep = np.empty((r1 - r0, c1 - c0), np.float32)
-        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, offsets, dims, hidden, lum,
-                               keep)
+        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, table, hidden, lum, keep)
         return box, lum, keep
 
     def reach(self, height: float, r_target: float) -> float:
@@ -336,11 +335,10 @@ class MarkerPatch:
         return np.asarray(out, np.float32)
 
 
-_PACKED: dict[int, tuple[MarkerPyramid, tuple[F32, npt.NDArray[np.int64], npt.NDArray[np.int64]]]] = {}
+_PACKED: dict[int, tuple[MarkerPyramid, tuple[F32, F32]]] = {}
 
 
-def _packed_levels(pyramid: MarkerPyramid, white_dn: float
-                   ) -> tuple[F32, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+def _packed_levels(pyramid: MarkerPyramid, white_dn: float) -> tuple[F32, F32]:
     """A marker's pyramid packed for the compiled layer, once per process for each print (keyed by identity: the
     prints are cached_marker_print's, at most 64; the entry holds the pyramid, so its id is not reused)."""
     hit = _PACKED.get(id(pyramid))
