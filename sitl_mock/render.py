@@ -172,6 +172,7 @@ class Renderer:
         self._rays_body, self._q_pa, pa = tables.rays_body, tables.q_pa, tables.pixel_angle
         self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
+        self._no_hidden = np.zeros((h, w), np.uint8)  # the print texture's mask for the compiled octaves (never set)
         pa_min, pa_max = tables.pa_min, tables.pa_max
         textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
         rng = np.random.default_rng(s.seed)
@@ -225,24 +226,15 @@ class Renderer:
         """
         if not is_finite((*state.position_ned_m, *state.attitude_q, state.time_s)):
             raise ValueError(f"cannot render a non-finite state: {state}")
-        f = self._frame_compiled(state) if kernels.ENABLED else self._frame(state)
+        if kernels.ENABLED:
+            return self._render_compiled(state)
+        f = self._frame(state)
         s = self.settings
         layers: list[Layer] = []
         pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
         boxes: list[tuple[slice, slice] | None] = []  # per patch, its layer's box (None: not in view)
         full = (slice(0, self._shape[0]), slice(0, self._shape[1]))
-        if kernels.ENABLED:
-            boxes = self._boxes_compiled(f)
         for pad_index, (start, stop) in enumerate(self._pad_ranges):
-            if kernels.ENABLED:
-                drawn = self._layers_compiled(f, boxes, start, stop)
-                if drawn:
-                    box = _union([b for b, p in zip(boxes[start:stop], self.patches[start:stop], strict=True)
-                                  if b is not None and p.parent is None])
-                    pads.append((drawn, box, print_texture_layer(self.patches[start], box, f.gn, f.ge, f.q,
-                                                                 f.o_ne, f.height)))
-                    layers.extend(drawn)
-                continue
             pad_layers: list[Layer] = []
             group_boxes: dict[int | None, tuple[slice, slice] | None] = {}
             for p in self.patches[start:stop]:
@@ -263,19 +255,13 @@ class Renderer:
                 pads.append((pad_layers, box, print_texture_layer(self.patches[start], box, f.gn, f.ge, f.q,
                                                                   f.o_ne, f.height)))
                 layers.extend(pad_layers)
-        # A nested marker covers the frame only if the one it is printed in does, and a marker only if its layer's
-        # box is the whole image.
-        h_img, w_img = self._shape
-        covered = any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne)
-                      for p, b in zip(self.patches, boxes, strict=True)
-                      if p.parent is None and b is not None and b[0].stop - b[0].start == h_img
-                      and b[1].stop - b[1].start == w_img)
+        covered = self._covered(f, boxes)
         # From here on the ground texture's copy of the ground points: rays whose footprint is too large for any
         # octave to count (dz below dz_dead) have their points clipped to the square that every other point
         # lies in (|g| ≤ h/dz_dead; their weights are 0 anyway), so the coordinates stay bounded and most octaves
         # need no per-pixel fold into the tile period.
         dz_dead = self.ground_texture.dead_dz(f.h_pos)
-        if dz_dead > MIN_RAY_DOWN and not kernels.ENABLED:  # the compiled octaves fold every coordinate
+        if dz_dead > MIN_RAY_DOWN:
             g_max = f.h_pos / dz_dead
             np.clip(f.gn, -g_max, g_max, out=f.gn)
             np.clip(f.ge, -g_max, g_max, out=f.ge)
@@ -305,6 +291,72 @@ class Renderer:
             self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
         return finish(img, state.time_s, s)
 
+    def _covered(self, f: _Frame, boxes: list[tuple[slice, slice] | None]) -> bool:
+        """Whether a marker covers the whole frame: a nested marker covers it only if the one it is printed in
+        does, and a marker only if its layer's box is the whole image."""
+        h_img, w_img = self._shape
+        return any(p.covers_frame(f.gn, f.ge, f.q, f.ground, f.o_ne)
+                   for p, b in zip(self.patches, boxes, strict=True)
+                   if p.parent is None and b is not None and b[0].stop - b[0].start == h_img
+                   and b[1].stop - b[1].start == w_img)
+
+    def _render_compiled(self, state: VehicleState) -> U8:
+        """``render`` by the compiled kernels (render_kernels): the same steps as the reference, but the layers
+        of every pad computed in one sweep, last drawn first, sharing one mask of the pixels an opaque later
+        marker covers (render_kernels.marker_layer), which is also what the ground leaves out (its q_seen), and all
+        ground octaves added in one kernel call (GroundTexture.add_octaves_compiled). The ground points are not
+        clipped (the compiled octaves fold every coordinate)."""
+        f = self._frame_compiled(state)
+        assert f.inv_fp is not None
+        s = self.settings
+        boxes = self._boxes_compiled(f)
+        hidden = np.zeros(self._shape, np.uint8)  # the pixels an opaque marker covers
+        drawn: list[Layer | None] = [None] * len(self.patches)
+        for k in range(len(self.patches) - 1, -1, -1):
+            box = boxes[k]
+            if box is not None:
+                mask = hidden if _SKIP_HIDDEN else np.zeros(self._shape, np.uint8)
+                drawn[k] = self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask)
+                if not _SKIP_HIDDEN:
+                    hidden |= mask
+        pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
+        for start, stop in self._pad_ranges:
+            pad_layers = [layer for layer in drawn[start:stop] if layer is not None]
+            if pad_layers:
+                box = _union([b for b, p in zip(boxes[start:stop], self.patches[start:stop], strict=True)
+                              if b is not None and p.parent is None])
+                pads.append((pad_layers, box, self._print_compiled(start, box, f)))
+        if self._covered(f, boxes):
+            img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
+        else:
+            img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
+            if f.ground.any():
+                h_img, w_img = self._shape
+                self.ground_texture.add_octaves_compiled(img, (0, 0), f.gn, f.ge, f.q, hidden, (0, h_img, 0, w_img),
+                                                         self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
+        for pad_layers, box, texture in pads:
+            blend_pad(img, pad_layers, box, texture)
+        cv2.copyTo(self._sky, np.logical_not(f.ground).view(np.uint8), img)
+        if self.scene.obstacles:
+            self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
+        return finish(img, state.time_s, s)
+
+    def _print_compiled(self, first: int, box: tuple[slice, slice], f: _Frame) -> F32 | None:
+        """print_texture_layer by the compiled octaves: the print texture of the pad whose first marker is patch
+        ``first``, on the image box ``box`` (None: flat print, or every weight 0 there)."""
+        patch = self.patches[first]
+        if patch.print_texture is None:
+            return None
+        if cv2.minMaxLoc(f.q[box])[1] + max((o.beta for o in patch.print_octaves), default=-math.inf) <= 0.0:
+            return None  # every weight clip(beta + q, 0, 1) is 0: adding the texture would add zeros
+        pn, pe = patch.pad_center_ne_m
+        r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
+        tex = np.zeros((r1 - r0, c1 - c0), np.float32)
+        patch.print_texture.add_octaves_compiled(tex, (r0, c0), f.gn, f.ge, f.q, self._no_hidden, (r0, r1, c0, c1),
+                                                 patch.print_octaves, (f.o_ne[0] - pn, f.o_ne[1] - pe), f.height,
+                                                 None)
+        return tex
+
     def _outer_box(self, pad_index: int, p: MarkerPatch, boxes: list[tuple[slice, slice] | None],
                    group_boxes: dict[int | None, tuple[slice, slice] | None], full: tuple[slice, slice],
                    f: _Frame) -> tuple[slice, slice] | None:
@@ -333,22 +385,6 @@ class Renderer:
                 boxes.append(None if outer is None else p.box_compiled(outer, f.gn, f.ge, f.inv_fp, f.ground, f.o_ne,
                                                                         f.height))
         return boxes
-
-    def _layers_compiled(self, f: _Frame, boxes: list[tuple[slice, slice] | None], start: int, stop: int
-                         ) -> list[Layer]:
-        """A pad's layers (patches start:stop, in drawing order) by the compiled kernel, computed last first: a
-        pixel an opaque later marker covers is not computed for the earlier ones (what they would draw there is
-        multiplied by 0 when the later one is blended: the same picture)."""
-        assert f.inv_fp is not None
-        hidden = np.zeros(self._shape, np.uint8) if _SKIP_HIDDEN else None
-        out: list[Layer] = []
-        for k in range(stop - 1, start - 1, -1):
-            box = boxes[k]
-            if box is not None:
-                mask = hidden if hidden is not None else np.zeros(self._shape, np.uint8)
-                out.append(self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask))
-        out.reverse()
-        return out
 
     def _frame_compiled(self, state: VehicleState) -> _Frame:
         """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points

@@ -176,6 +176,54 @@ class GroundTexture:
             up = cv2.resize(coarse, (wl * st, hl * st), interpolation=cv2.INTER_LINEAR)
             acc += up[st : st + h, st : st + w]
 
+    def add_octaves_compiled(self, acc: F32, acc_origin: tuple[int, int], gn: F32, ge: F32, q: F32,
+                             hidden: npt.NDArray[np.uint8], box: Box, octaves: list[Octave],
+                             origin_ne: tuple[float, float], height: float, r_nb: F32 | None) -> None:
+        """add_octaves by the compiled kernels (render_kernels.octave_boxes and octaves; only when
+        kernels.ENABLED), on ``box`` (rows r0:r1, columns c0:c1) of the whole image's ``gn``, ``ge``, ``q``:
+        ``acc`` holds that box (its pixel (0, 0) is image pixel ``acc_origin``); ``hidden`` marks the pixels
+        under an opaque marker (add_octaves's q_seen = −∞), whose ground is not computed. The same sums, octave by
+        octave in the same order, with the same coarse lattice for the smooth ones (``r_nb`` given and ``box`` the
+        whole image)."""
+        tables = octave_tables(octaves)
+        n = len(octaves)
+        r0, r1, c0, c1 = box
+        boxes = np.empty((n, 4), np.int64)
+        kernels.K_octave_boxes(q, hidden, r0, r1, c0, c1, tables.neg_betas, boxes)
+        q_min: float | None = None  # min q over the image, where an octave's box is the whole image
+        maps = tables.maps.copy()
+        on, oe = origin_ne
+        h, w = q.shape
+        whole = r1 - r0 == h and c1 - c0 == w
+        coarse: F32 | None = None
+        g_lat: tuple[F32, F32] | None = None
+        for k, ((a00, a01, a10, a11), (o0, o1), beta, tile) in enumerate(octaves):
+            br0, br1, bc0, bc1 = (int(v) for v in boxes[k])
+            if br1 == br0:
+                continue
+            sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
+            sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
+            whole_box = whole and br1 - br0 == h and bc1 - bc0 == w
+            if whole_box and q_min is None:
+                q_min = cv2.minMaxLoc(q)[0]
+            if r_nb is not None and _DECIMATE and whole_box and q_min is not None and q_min + beta >= _SMOOTH_WEIGHT:
+                # The coarse lattice, as add_octaves: this octave is left out of the kernel's pass.
+                if g_lat is None:
+                    g_lat = self.lattice_ground(r_nb, height)
+                    coarse = np.zeros(g_lat[0].shape, np.float32)
+                assert coarse is not None
+                ln, le = g_lat
+                coarse += sample_tile(tile, affine(ln, le, a00, a01, sx), affine(ln, le, a10, a11, sy))
+                boxes[k] = (r0, r0, c0, c0)
+                continue
+            maps[k, 4], maps[k, 5] = sx, sy
+        kernels.K_octaves(acc, acc_origin[0], acc_origin[1], gn, ge, q, hidden, boxes, maps, tables.tiles)
+        if coarse is not None:
+            st = _LATTICE_STEP
+            hl, wl = coarse.shape
+            up = cv2.resize(coarse, (wl * st, hl * st), interpolation=cv2.INTER_LINEAR)
+            acc += up[st : st + h, st : st + w]
+
     def _add_octave_box(self, acc: F32, gn: F32, ge: F32, q: F32, octave: Octave, origin_ne: tuple[float, float],
                         height: float, whole: tuple[float, float, float, float], r0: int, r1: int, c0: int,
                         c1: int) -> None:
@@ -253,6 +301,38 @@ class GroundTexture:
         t = np.float32(height) / np.maximum(d[2], np.float32(MIN_RAY_DOWN))
         hl, wl = self._lattice_shape
         return (d[0] * t).reshape(hl, wl), (d[1] * t).reshape(hl, wl)
+
+
+class OctaveTables(NamedTuple):
+    """A list of octaves as the compiled octaves() reads them: −beta (float32, as add_octaves compares), per
+    octave a00, a01, a10, a11, 0, 0, beta (the zeros: the frame's sx, sy) and the tiles cut to what a folded
+    coordinate reads (k × 258 × 258). Read-only."""
+
+    neg_betas: F32
+    maps: npt.NDArray[np.float64]
+    tiles: F32
+
+
+_TABLES: dict[int, tuple[list[Octave], OctaveTables]] = {}
+
+
+def octave_tables(octaves: list[Octave]) -> OctaveTables:
+    """The compiled kernels' tables of an octave list, built once per list (keyed by identity: the lists are the
+    renderer's cached ones, at most a few; the entry holds the list, so its id is not reused)."""
+    hit = _TABLES.get(id(octaves))
+    if hit is None:
+        if len(_TABLES) >= 64:
+            _TABLES.clear()
+        side = kernels.OCTAVE_TILE_SIDE
+        tiles = np.zeros((len(octaves), side, side), np.float32)
+        for k, o in enumerate(octaves):
+            tiles[k] = o.tile[:side, :side]
+        neg_betas = np.array([-o.beta for o in octaves], np.float32)
+        maps = np.array([(*o.a, 0.0, 0.0, o.beta) for o in octaves], np.float64).reshape(len(octaves), 7)
+        for a in (tiles, neg_betas, maps):
+            a.setflags(write=False)
+        hit = _TABLES[id(octaves)] = (octaves, OctaveTables(neg_betas, maps, tiles))
+    return hit[1]
 
 
 def _around(box: Box, hole: Box) -> list[Box]:

@@ -31,6 +31,7 @@ F32 = npt.NDArray[np.float32]
 Rect = tuple[int, int, int, int]
 
 TILE_PERIOD = 256  # the ground tiles' period (texels); the stored tile holds 2×2 periods plus a wrapped row/column
+OCTAVE_TILE_SIDE = TILE_PERIOD + 2  # what a folded coordinate (in [0, 256]) reads of a tile, for octaves()
 
 
 def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, min_dz: float, d: F32, dz_c: F32,
@@ -110,6 +111,131 @@ def _texel_index(i: np.float32) -> np.uint32:
     reads 8 or 16 texels per instruction with 32-bit offsets, and unsigned, so that numba adds no wrap-around
     test for negative indices."""
     return np.uint32(i) & np.uint32(0x7FFFFFFF)
+
+
+def octave_boxes(q: F32, hidden: npt.NDArray[np.uint8], r0: int, r1: int, c0: int, c1: int, neg_betas: F32,
+                 boxes: npt.NDArray[np.int64]) -> None:
+    """Each octave's box within the box r0:r1, c0:c1 (``boxes``, k × 4, rows and columns in image coordinates;
+    r1 == r0 when empty): the first and last row and column whose maximum of q over the pixels not ``hidden`` is
+    above −beta_k (``neg_betas``, float32, as add_octaves compares)."""
+    n = neg_betas.shape[0]
+    row_max = np.full(r1 - r0, -np.inf, np.float32)
+    col_max = np.full(c1 - c0, -np.inf, np.float32)
+    lanes = np.empty(_LANES, np.float32)
+    width = c1 - c0
+    for r in range(r0, r1):
+        q_r, h_r = q[r, c0:c1], hidden[r, c0:c1]
+        # The row's maximum in _LANES partial maxima (a float max reduction is not vectorized: its order matters
+        # to LLVM where NaNs could occur; elementwise maxima are).
+        lanes[:] = -np.inf
+        j0 = 0
+        while j0 + _LANES <= width:
+            for lane in range(_LANES):
+                j = j0 + lane
+                v = np.float32(-np.inf) if h_r[j] != 0 else q_r[j]
+                lanes[lane] = max(lanes[lane], v)
+                col_max[j] = max(col_max[j], v)
+            j0 += _LANES
+        m = np.float32(-np.inf)
+        for lane in range(_LANES):
+            m = max(m, lanes[lane])
+        for j in range(j0, width):
+            v = np.float32(-np.inf) if h_r[j] != 0 else q_r[j]
+            m = max(m, v)
+            col_max[j] = max(col_max[j], v)
+        row_max[r - r0] = m
+    for k in range(n):
+        t = neg_betas[k]
+        lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
+        for i in range(r1 - r0):
+            if row_max[i] > t:
+                lo_r = min(lo_r, r0 + i)
+                hi_r = r0 + i + 1
+        for j in range(width):
+            if col_max[j] > t:
+                lo_c = min(lo_c, c0 + j)
+                hi_c = c0 + j + 1
+        if hi_r <= lo_r or hi_c <= lo_c:
+            lo_r, hi_r, lo_c, hi_c = r0, r0, c0, c0
+        boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3] = lo_r, hi_r, lo_c, hi_c
+
+
+_LANES = 16  # partial maxima per row in octave_boxes: one AVX-512 register of float32
+
+
+def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.NDArray[np.uint8],
+            boxes: npt.NDArray[np.int64], maps: npt.NDArray[np.float64], tiles: F32) -> None:
+    """Every octave k with a non-empty box (``boxes``, from octave_boxes) added, in order, as octave_box adds one:
+    acc[r − ar0, c − ac0] += clip(beta_k + q, 0, 1) · tile_k(A_k·g + s_k) over its box, skipping the ``hidden``
+    pixels (under an opaque marker) and those of weight 0. ``maps``: per octave a00, a01, a10, a11, sx, sy, beta;
+    ``tiles``: the octaves' tiles, each cut to the period and one more row and column plus one (k × 258 × 258,
+    what a folded coordinate reads). One call for all octaves, and in each row the one run of hidden pixels (an
+    opaque marker's) and the pixels of weight 0 at either end of an octave's span are not visited at all."""
+    n = boxes.shape[0]
+    big_r0, big_r1, big_c0, big_c1 = 1 << 30, -1, 1 << 30, -1
+    for k in range(n):
+        if boxes[k, 1] > boxes[k, 0]:
+            big_r0, big_r1 = min(big_r0, boxes[k, 0]), max(big_r1, boxes[k, 1])
+            big_c0, big_c1 = min(big_c0, boxes[k, 2]), max(big_c1, boxes[k, 3])
+    flat = tiles.reshape(-1)
+    side = tiles.shape[1]
+    for r in range(big_r0, big_r1):
+        gn_r, ge_r, q_r, h_r, acc_r = gn[r], ge[r], q[r], hidden[r], acc[r - ar0]
+        # The row's first run of hidden pixels, [h0, h1): every octave's span is cut around it.
+        h0 = big_c0
+        while h0 < big_c1 and h_r[h0] == 0:
+            h0 += 1
+        h1 = h0
+        while h1 < big_c1 and h_r[h1] != 0:
+            h1 += 1
+        for k in range(n):
+            if not boxes[k, 0] <= r < boxes[k, 1]:
+                continue
+            b = np.float32(maps[k, 6])
+            for part in range(2):
+                s = boxes[k, 2] if part == 0 else max(boxes[k, 2], h1)
+                e = min(boxes[k, 3], h0) if part == 0 else boxes[k, 3]
+                while s < e and not q_r[s] + b > 0.0:
+                    s += 1
+                while e > s and not q_r[e - 1] + b > 0.0:
+                    e -= 1
+                if e > s:
+                    _octave_span(acc_r[s - ac0 : e - ac0], gn_r[s:e], ge_r[s:e], q_r[s:e], h_r[s:e], maps[k], flat,
+                                 k * side * side, side)
+
+
+def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np.uint8],
+                 m: npt.NDArray[np.float64], flat: F32, base: int, side: int) -> None:
+    """One octave on one row's span (views): octave_box's arithmetic, the tile at ``flat[base:]`` with rows of
+    ``side`` texels."""
+    m00, m01, m10, m11 = np.float32(m[0]), np.float32(m[1]), np.float32(m[2]), np.float32(m[3])
+    s_x, s_y, b = np.float32(m[4]), np.float32(m[5]), np.float32(m[6])
+    period = np.float32(TILE_PERIOD)
+    inv_period = np.float32(1.0 / TILE_PERIOD)
+    stride = np.float32(side)
+    base32 = np.float32(base)  # < 2^24: exact
+    for j in range(acc_r.shape[0]):
+        if h_r[j] != 0:
+            continue
+        w = q_r[j] + b
+        if w <= 0.0:
+            continue
+        w = min(w, np.float32(1.0))
+        x = m00 * gn_r[j] + m01 * ge_r[j] + s_x
+        y = m10 * gn_r[j] + m11 * ge_r[j] + s_y
+        x -= period * np.floor(x * inv_period)
+        y -= period * np.floor(y * inv_period)
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        fx = x - x0
+        fy = y - y0
+        top = _texel_index(base32 + y0 * stride + x0)
+        bottom = _texel_index(base32 + y0 * stride + stride + x0)
+        p00, p01 = flat[top], flat[top + 1]
+        p10, p11 = flat[bottom], flat[bottom + 1]
+        upper = p00 + fx * (p01 - p00)
+        lower = p10 + fx * (p11 - p10)
+        acc_r[j] += w * (upper + fy * (lower - upper))
 
 
 def near_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float, rho: float) -> Rect:
@@ -341,10 +467,22 @@ def _compile() -> tuple[dict[str, Any], bool]:
     lum_alpha, keep = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
     hidden = np.zeros((h, w), np.uint8)
     hidden[0, 0] = 1
+    hidden_ex = np.zeros((h, w), np.uint8)
+    hidden_ex[1, 1:3] = 1
+    neg_betas = np.array([-0.5, 0.2, 2.0], np.float32)
+    boxes = np.zeros((3, 4), np.int64)
+    boxes_ex = np.array([[0, h, 0, w], [1, 2, 1, 3], [0, 0, 0, 0]], np.int64)
+    maps = np.array([[3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5], [-2.0, 5.0, -5.0, -2.0, 250.0, 3.0, 0.1],
+                     [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.3]])
+    tiles = np.ascontiguousarray(np.stack([tile[:OCTAVE_TILE_SIDE, :OCTAVE_TILE_SIDE]] * 3))
+    for a in (neg_betas, tiles):  # read-only as the renderer's (OctaveTables); boxes, maps are per frame
+        a.setflags(write=False)
     specs: list[tuple[Any, tuple[Any, ...], list[npt.NDArray[Any]]]] = [
         (frame_geometry, (rays, r_nb, pa, 2.0, 1e-4, d, dz_c, ground_f, gn_f, ge_f, ifp_f),
          [d, dz_c, ground_f, gn_f, ge_f, ifp_f]),
         (octave_box, (acc, gn, ge, q, q, 0, h, 0, w, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile), [acc]),
+        (octave_boxes, (q, hidden_ex, 0, h, 0, w, neg_betas, boxes), [boxes]),
+        (octaves, (acc, 0, 0, gn, ge, q, hidden_ex, boxes_ex, maps, tiles), [acc]),
         (near_rect, (gn, ge, 0, h, 0, w, 0.1, -0.1, 0.5), []),
         (range_rect, (gn, ge, 0, h, 0, w, -0.5, 0.5, -0.2, 0.8), []),
         (exact_rect, (gn, ge, inv_fp, ground, 0, h, 0, w, 0.1, -0.1, 0.3, 5.0), []),
@@ -353,7 +491,8 @@ def _compile() -> tuple[dict[str, Any], bool]:
     ]
     out: dict[str, Any] = {}
     ok = True
-    for name in ("_texel_index", "_level_sample"):  # the kernels call the compiled helpers (numba resolves globals)
+    # The kernels call the compiled helpers (numba resolves globals when it compiles them).
+    for name in ("_texel_index", "_level_sample", "_octave_span"):
         helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
         ok &= helper_ok
         globals()[name] = helper
@@ -377,6 +516,8 @@ with its Python self on the example."""
 
 K_frame_geometry = _KERNELS["frame_geometry"]
 K_octave_box = _KERNELS["octave_box"]
+K_octave_boxes = _KERNELS["octave_boxes"]
+K_octaves = _KERNELS["octaves"]
 K_near_rect = _KERNELS["near_rect"]
 K_range_rect = _KERNELS["range_rect"]
 K_exact_rect = _KERNELS["exact_rect"]
