@@ -63,7 +63,7 @@ from sitl_mock import render_kernels as kernels
 from sitl_mock.camera_model import CameraModel, camera_from_section, rotation_matrix
 from sitl_mock.geometry import Vec3, is_finite
 from sitl_mock.pad_layout import PadLayout, single_marker_layout
-from sitl_mock.render_effects import U8, finish
+from sitl_mock.render_effects import U8, exposure_gain, finish
 from sitl_mock.render_ground import (
     F32,
     FADE_HI,
@@ -311,21 +311,45 @@ class Renderer:
         s = self.settings
         boxes = self._boxes_compiled(f)
         hidden = np.zeros(self._shape, np.uint8)  # the pixels an opaque marker covers
-        drawn: list[Layer | None] = [None] * len(self.patches)
-        for k in range(len(self.patches) - 1, -1, -1):
+        # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call).
+        n_layers = len(self.patches)
+        layer_boxes = np.zeros((n_layers, 4), np.int64)
+        offsets = np.zeros(n_layers, np.int64)
+        total = 0
+        for k, box in enumerate(boxes):
+            if box is not None:
+                layer_boxes[k] = (box[0].start, box[0].stop, box[1].start, box[1].stop)
+                offsets[k] = total
+                total += (box[0].stop - box[0].start) * (box[1].stop - box[1].start)
+        lum_all = np.empty(total, np.float32)
+        keep_all = np.empty(total, np.float32)
+        drawn: list[Layer | None] = [None] * n_layers
+        for k in range(n_layers - 1, -1, -1):
             box = boxes[k]
             if box is not None:
+                shape = (box[0].stop - box[0].start, box[1].stop - box[1].start)
+                o = int(offsets[k])
+                area = shape[0] * shape[1]
                 mask = hidden if _SKIP_HIDDEN else np.zeros(self._shape, np.uint8)
-                drawn[k] = self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask)
+                drawn[k] = self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask,
+                                                          lum_all[o : o + area].reshape(shape),
+                                                          keep_all[o : o + area].reshape(shape))
                 if not _SKIP_HIDDEN:
                     hidden |= mask
-        pads: list[tuple[list[Layer], tuple[slice, slice], F32 | None]] = []  # per pad in view: layers, box, print
+        # Per pad in view: its layers (indices into drawn, in order), its box and its print texture.
+        order: list[int] = []
+        pad_layers = [0]
+        pad_boxes: list[tuple[int, int, int, int]] = []
+        textures: list[F32 | None] = []
         for start, stop in self._pad_ranges:
-            pad_layers = [layer for layer in drawn[start:stop] if layer is not None]
-            if pad_layers:
+            ks = [k for k in range(start, stop) if drawn[k] is not None]
+            if ks:
                 box = _union([b for b, p in zip(boxes[start:stop], self.patches[start:stop], strict=True)
                               if b is not None and p.parent is None])
-                pads.append((pad_layers, box, self._print_compiled(start, box, f)))
+                order.extend(ks)
+                pad_layers.append(len(order))
+                pad_boxes.append((box[0].start, box[0].stop, box[1].start, box[1].stop))
+                textures.append(self._print_compiled(start, box, f))
         if self._covered(f, boxes):
             img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
         else:
@@ -334,12 +358,27 @@ class Renderer:
                 h_img, w_img = self._shape
                 self.ground_texture.add_octaves_compiled(img, (0, 0), f.gn, f.ge, f.q, hidden, (0, h_img, 0, w_img),
                                                          self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
-        for pad_layers, box, texture in pads:
-            blend_pad(img, pad_layers, box, texture)
-        cv2.copyTo(self._sky, np.logical_not(f.ground).view(np.uint8), img)
-        if self.scene.obstacles:
-            self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
-        return finish(img, state.time_s, s)
+        if order:
+            tex_offsets = np.full(len(pad_boxes), -1, np.int64)
+            parts = []
+            pos = 0
+            for i, tex in enumerate(textures):
+                if tex is not None:
+                    tex_offsets[i] = pos
+                    parts.append(tex.reshape(-1))
+                    pos += tex.size
+            tex_all = np.concatenate(parts) if len(parts) > 1 else parts[0] if parts else np.zeros(1, np.float32)
+            kernels.K_blend_layers(img, layer_boxes[order], offsets[order], lum_all, keep_all,
+                                   np.array(pad_layers, np.int64), np.array(pad_boxes, np.int64), tex_offsets,
+                                   tex_all, np.empty(self._shape[1], np.float32))
+        if self.scene.obstacles or s.blur_sigma_px > 0.0 or s.noise_sigma_dn > 0.0:
+            kernels.K_sky(img, f.ground, s.sky_dn)
+            if self.scene.obstacles:
+                self.spheres.draw(img.reshape(-1), f.d, f.dz_c.reshape(-1), f.ground.reshape(-1), f.o, f.r_nb)
+            return finish(img, state.time_s, s)
+        out = np.empty(self._shape, np.uint8)
+        kernels.K_sky_to_u8(img, f.ground, s.sky_dn, exposure_gain(state.time_s, s), out)
+        return out
 
     def _print_compiled(self, first: int, box: tuple[slice, slice], f: _Frame) -> F32 | None:
         """print_texture_layer by the compiled octaves: the print texture of the pad whose first marker is patch

@@ -14,12 +14,18 @@ from sitl_mock.render_settings import RenderSettings
 U8 = npt.NDArray[np.uint8]
 
 
-def finish(img: F32, time_s: float, s: RenderSettings) -> U8:
-    """Exposure gain and flicker, Gaussian blur, then Gaussian noise (seeded by the settings' seed and ``time_s``:
-    the same state gives the same frame); rounded and clipped to 0..255. ``img`` (float DN) may be changed."""
+def exposure_gain(time_s: float, s: RenderSettings) -> float:
+    """The exposure gain at ``time_s``: the settings' gain times the flicker's factor."""
     gain = s.exposure_gain
     if s.exposure_flicker:
         gain *= 1.0 + s.exposure_flicker * math.sin(2.0 * math.pi * time_s / s.exposure_flicker_period_s)
+    return gain
+
+
+def finish(img: F32, time_s: float, s: RenderSettings) -> U8:
+    """Exposure gain and flicker, Gaussian blur, then Gaussian noise (seeded by the settings' seed and ``time_s``:
+    the same state gives the same frame); rounded and clipped to 0..255. ``img`` (float DN) may be changed."""
+    gain = exposure_gain(time_s, s)
     if gain != 1.0:
         img *= np.float32(gain)
     if s.blur_sigma_px > 0.0:

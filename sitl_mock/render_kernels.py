@@ -238,6 +238,77 @@ def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np
         acc_r[j] += w * (upper + fy * (lower - upper))
 
 
+def blend_layers(img: F32, boxes: npt.NDArray[np.int64], offsets: npt.NDArray[np.int64], lum_alpha: F32,
+                 keep: F32, pad_layers: npt.NDArray[np.int64], pad_boxes: npt.NDArray[np.int64],
+                 tex_offsets: npt.NDArray[np.int64], tex: F32, keep_row: F32) -> None:
+    """render_pad.blend_pad for every pad in one pass, in place on ``img``: pad p's layers (pad_layers[p] to
+    pad_layers[p + 1] − 1, in drawing order; layer k on box boxes[k], its α·luminance and 1 − α row-major from
+    offsets[k] in ``lum_alpha`` and ``keep``) blended as v = v·(1 − α) + α·lum, then, where tex_offsets[p] ≥ 0,
+    the pad's print texture (row-major on pad_boxes[p] from that offset in ``tex``) added with weight
+    1 − Π(1 − α). The same float32 operations, per pixel in the same order, as blend_pad. ``keep_row``: scratch of
+    at least the widest pad box's width."""
+    for p in range(pad_boxes.shape[0]):
+        l0, l1 = pad_layers[p], pad_layers[p + 1]
+        pr0, pr1, pc0, pc1 = pad_boxes[p, 0], pad_boxes[p, 1], pad_boxes[p, 2], pad_boxes[p, 3]
+        pw = pc1 - pc0
+        t_off = tex_offsets[p]
+        for r in range(pr0, pr1):
+            img_r = img[r]
+            for k in range(l0, l1):
+                if boxes[k, 0] <= r < boxes[k, 1]:
+                    c0, c1 = boxes[k, 2], boxes[k, 3]
+                    o = offsets[k] + (r - boxes[k, 0]) * (c1 - c0)
+                    _blend_row(img_r[c0:c1], lum_alpha[o : o + c1 - c0], keep[o : o + c1 - c0])
+            if t_off >= 0:
+                kr = keep_row[:pw]
+                kr[:] = np.float32(1.0)
+                for k in range(l0, l1):
+                    if boxes[k, 0] <= r < boxes[k, 1]:
+                        c0, c1 = boxes[k, 2], boxes[k, 3]
+                        o = offsets[k] + (r - boxes[k, 0]) * (c1 - c0)
+                        _scale_row(kr[c0 - pc0 : c1 - pc0], keep[o : o + c1 - c0])
+                o = t_off + (r - pr0) * pw
+                _texture_row(img_r[pc0:pc1], kr, tex[o : o + pw])
+
+
+def _blend_row(v: F32, lum_alpha: F32, keep: F32) -> None:
+    for j in range(v.shape[0]):
+        t = v[j] * keep[j]
+        v[j] = t + lum_alpha[j]
+
+
+def _scale_row(v: F32, keep: F32) -> None:
+    for j in range(v.shape[0]):
+        v[j] *= keep[j]
+
+
+def _texture_row(v: F32, keep: F32, tex: F32) -> None:
+    for j in range(v.shape[0]):
+        v[j] += (np.float32(1.0) - keep[j]) * tex[j]
+
+
+def sky(img: F32, ground: npt.NDArray[np.bool_], sky_dn: float) -> None:
+    """img = sky_dn (float32) where the ray misses the ground (cv2.copyTo of the sky under not ground)."""
+    s = np.float32(sky_dn)
+    flat, g = img.reshape(-1), ground.reshape(-1)
+    for i in range(flat.shape[0]):
+        flat[i] = flat[i] if g[i] else s
+
+
+def sky_to_u8(img: F32, ground: npt.NDArray[np.bool_], sky_dn: float, gain: float, out: npt.NDArray[np.uint8]
+              ) -> None:
+    """The sky (as ``sky``), the exposure gain, +0.5, clipped to 0..255 and truncated to uint8 into ``out``:
+    render_effects.finish without blur or noise, in one pass."""
+    s = np.float32(sky_dn)
+    gain32 = np.float32(gain)
+    flat, g, o = img.reshape(-1), ground.reshape(-1), out.reshape(-1)
+    for i in range(flat.shape[0]):
+        v = flat[i] if g[i] else s
+        v = v * gain32 + np.float32(0.5)
+        v = min(max(v, np.float32(0.0)), np.float32(255.0))
+        o[i] = np.uint8(v)
+
+
 def near_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float, rho: float) -> Rect:
     """The bounding rectangle, within the box, of the pixels with max(|gn + dn|, |ge + de|) < rho."""
     lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
@@ -475,6 +546,19 @@ def _compile() -> tuple[dict[str, Any], bool]:
     maps = np.array([[3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5], [-2.0, 5.0, -5.0, -2.0, 250.0, 3.0, 0.1],
                      [1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.3]])
     tiles = np.ascontiguousarray(np.stack([tile[:OCTAVE_TILE_SIDE, :OCTAVE_TILE_SIDE]] * 3))
+    img = rng.uniform(0.0, 300.0, (h, w)).astype(np.float32)
+    layer_boxes = np.array([[0, 2, 0, 3], [1, 3, 1, 4], [0, 3, 0, 2]], np.int64)
+    layer_offsets = np.array([0, 6, 12], np.int64)
+    lum_all = rng.uniform(0.0, 200.0, 18).astype(np.float32)
+    keep_all = rng.uniform(0.0, 1.0, 18).astype(np.float32)
+    pad_layers = np.array([0, 2, 3], np.int64)
+    pad_boxes = np.array([[0, 3, 0, 4], [0, 3, 0, 2]], np.int64)
+    tex_offsets = np.array([0, -1], np.int64)
+    tex = rng.uniform(-20.0, 20.0, 12).astype(np.float32)
+    keep_row = np.zeros(w, np.float32)
+    ground_mix = np.ones((h, w), np.bool_)
+    ground_mix[0, :2] = False
+    out_u8 = np.zeros((h, w), np.uint8)
     for a in (neg_betas, tiles):  # read-only as the renderer's (OctaveTables); boxes, maps are per frame
         a.setflags(write=False)
     specs: list[tuple[Any, tuple[Any, ...], list[npt.NDArray[Any]]]] = [
@@ -483,6 +567,10 @@ def _compile() -> tuple[dict[str, Any], bool]:
         (octave_box, (acc, gn, ge, q, q, 0, h, 0, w, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile), [acc]),
         (octave_boxes, (q, hidden_ex, 0, h, 0, w, neg_betas, boxes), [boxes]),
         (octaves, (acc, 0, 0, gn, ge, q, hidden_ex, boxes_ex, maps, tiles), [acc]),
+        (blend_layers, (img, layer_boxes, layer_offsets, lum_all, keep_all, pad_layers, pad_boxes, tex_offsets, tex,
+                        keep_row), [img]),
+        (sky, (img, ground_mix, 37.0), [img]),
+        (sky_to_u8, (img, ground_mix, 37.0, 1.1, out_u8), [out_u8]),
         (near_rect, (gn, ge, 0, h, 0, w, 0.1, -0.1, 0.5), []),
         (range_rect, (gn, ge, 0, h, 0, w, -0.5, 0.5, -0.2, 0.8), []),
         (exact_rect, (gn, ge, inv_fp, ground, 0, h, 0, w, 0.1, -0.1, 0.3, 5.0), []),
@@ -492,7 +580,7 @@ def _compile() -> tuple[dict[str, Any], bool]:
     out: dict[str, Any] = {}
     ok = True
     # The kernels call the compiled helpers (numba resolves globals when it compiles them).
-    for name in ("_texel_index", "_level_sample", "_octave_span"):
+    for name in ("_texel_index", "_level_sample", "_octave_span", "_blend_row", "_scale_row", "_texture_row"):
         helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
         ok &= helper_ok
         globals()[name] = helper
@@ -518,6 +606,9 @@ K_frame_geometry = _KERNELS["frame_geometry"]
 K_octave_box = _KERNELS["octave_box"]
 K_octave_boxes = _KERNELS["octave_boxes"]
 K_octaves = _KERNELS["octaves"]
+K_blend_layers = _KERNELS["blend_layers"]
+K_sky = _KERNELS["sky"]
+K_sky_to_u8 = _KERNELS["sky_to_u8"]
 K_near_rect = _KERNELS["near_rect"]
 K_range_rect = _KERNELS["range_rect"]
 K_exact_rect = _KERNELS["exact_rect"]

@@ -210,10 +210,13 @@ class MarkerPatch:
         return slice(r0, r1), slice(c0, c1)
 
     def layer_compiled(self, box: tuple[slice, slice], gn: F32, ge: F32, q: F32, inv_fp: F32,
-                       o_ne: tuple[float, float], hidden: npt.NDArray[np.uint8]) -> Layer:
+                       o_ne: tuple[float, float], hidden: npt.NDArray[np.uint8], lum: F32 | None = None,
+                       keep: F32 | None = None) -> Layer:
         """The layer on ``box`` (from box_compiled) in one compiled pass: α and the luminance as ``layer``
         computes them, but for rounding. Pixels marked in ``hidden`` (under an opaque marker drawn later) are left
-        as they are (α = 0: what they would get is multiplied by 0); this layer's opaque pixels are marked."""
+        as they are (α = 0: what they would get is multiplied by 0); this layer's opaque pixels are marked.
+        ``lum``, ``keep``: where to write α·luminance and 1 − α (box-shaped, C-contiguous, distinct; default
+        fresh arrays)."""
         assert self._packed is not None
         tn, te = self.center_ne_m
         half = self.patch_half_m
@@ -223,8 +226,10 @@ class MarkerPatch:
         params = np.array([half, FADE_HI - FADE_LO, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
                            (half - dn) * inv_texel - 0.5, 2.0 * half / self.max_footprint_m])
         r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
-        lum = np.empty((r1 - r0, c1 - c0), np.float32)
-        keep = np.empty((r1 - r0, c1 - c0), np.float32)
+        if lum is None:
+            lum = np.empty((r1 - r0, c1 - c0), np.float32)
+        if keep is None:
+            keep = np.empty((r1 - r0, c1 - c0), np.float32)
         kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, table, hidden, lum, keep)
         return box, lum, keep
 
