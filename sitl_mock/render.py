@@ -427,21 +427,24 @@ class Renderer:
 
     def _frame_compiled(self, state: VehicleState) -> _Frame:
         """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
-        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers."""
+        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers. The NED rays
+        (``d``, ``d_img``) are empty (3×0) in a scene without spheres, the only part that reads them."""
         h_img, w_img = self._shape
         shape = self._shape
         o = state.position_ned_m
         r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
         height = -float(o[2])
-        d = np.empty((3, h_img * w_img), np.float32)
+        # The NED rays only for the spheres (an empty array otherwise: the kernel does not write them).
+        rays = bool(self.scene.obstacles)
+        d = np.empty((3, h_img * w_img if rays else 0), np.float32)
         dz_c, gn, ge, inv_fp = (np.empty(shape, np.float32) for _ in range(4))
         ground = np.empty(shape, np.bool_)
         kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, dz_c.reshape(-1),
-                                 ground.reshape(-1), gn.reshape(-1), ge.reshape(-1), inv_fp.reshape(-1))
+                                 ground.reshape(-1), gn.reshape(-1), ge.reshape(-1), inv_fp.reshape(-1), rays)
         ramp = FADE_HI - FADE_LO
         q = affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
-        f = _Frame(d, d.reshape(3, h_img, w_img), dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])),
-                   height, r_nb)
+        f = _Frame(d, d.reshape(3, h_img, w_img) if rays else d, dz_c, ground, q, gn, ge,
+                   (float(o[0]), float(o[1]), float(o[2])), height, r_nb)
         f.inv_fp = inv_fp
         return f
 

@@ -35,10 +35,11 @@ OCTAVE_TILE_SIDE = TILE_PERIOD + 2  # what a folded coordinate (in [0, 256]) rea
 
 
 def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, min_dz: float, d: F32, dz_c: F32,
-                   ground: npt.NDArray[np.bool_], gn: F32, ge: F32, inv_fp: F32) -> None:
-    """Each pixel's NED ray d = R_nb · ray_body (3×N), its downward component floored at ``min_dz`` (dz_c), whether
-    it hits the ground (dz > min_dz and the camera above the plane), its ground point − camera (gn, ge = d_n, d_e ·
-    h/dz_c with h floored at 0) and 1/footprint = dz_c²/(h·pa) (h floored at 1e-9 m); every output flat (N) but d."""
+                   ground: npt.NDArray[np.bool_], gn: F32, ge: F32, inv_fp: F32, write_rays: bool) -> None:
+    """Each pixel's NED ray d = R_nb · ray_body (3×N; only if ``write_rays``: the spheres need it), its downward
+    component floored at ``min_dz`` (dz_c), whether it hits the ground (dz > min_dz and the camera above the
+    plane), its ground point − camera (gn, ge = d_n, d_e · h/dz_c with h floored at 0) and 1/footprint =
+    dz_c²/(h·pa) (h floored at 1e-9 m); every output flat (N) but d."""
     n = rays_body.shape[1]
     above = height > 0.0
     r00, r01, r02 = np.float32(r_nb[0, 0]), np.float32(r_nb[0, 1]), np.float32(r_nb[0, 2])
@@ -53,9 +54,10 @@ def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, m
         dn = r00 * bx + r01 * by + r02 * bz
         de = r10 * bx + r11 * by + r12 * bz
         dz = r20 * bx + r21 * by + r22 * bz
-        d[0, i] = dn
-        d[1, i] = de
-        d[2, i] = dz
+        if write_rays:  # loop-invariant: LLVM unswitches it (two loops)
+            d[0, i] = dn
+            d[1, i] = de
+            d[2, i] = dz
         ground[i] = above and dz > lo
         dzc = max(dz, lo)
         dz_c[i] = dzc
@@ -119,36 +121,20 @@ def octave_boxes(q: F32, hidden: npt.NDArray[np.uint8], r0: int, r1: int, c0: in
     r1 == r0 when empty): the first and last row and column whose maximum of q over the pixels not ``hidden`` is
     above −beta_k (``neg_betas``, float32, as add_octaves compares)."""
     n = neg_betas.shape[0]
-    row_max = np.full(r1 - r0, -np.inf, np.float32)
+    row_max = np.empty(r1 - r0, np.int32)  # as order keys (_order_key)
     col_max = np.full(c1 - c0, -np.inf, np.float32)
-    lanes = np.empty(_LANES, np.float32)
     width = c1 - c0
     for r in range(r0, r1):
         q_r, h_r = q[r, c0:c1], hidden[r, c0:c1]
-        # The row's maximum in _LANES partial maxima (a float max reduction is not vectorized: its order matters
-        # to LLVM where NaNs could occur; elementwise maxima are).
-        lanes[:] = -np.inf
-        j0 = 0
-        while j0 + _LANES <= width:
-            for lane in range(_LANES):
-                j = j0 + lane
-                v = np.float32(-np.inf) if h_r[j] != 0 else q_r[j]
-                lanes[lane] = max(lanes[lane], v)
-                col_max[j] = max(col_max[j], v)
-            j0 += _LANES
-        m = np.float32(-np.inf)
-        for lane in range(_LANES):
-            m = max(m, lanes[lane])
-        for j in range(j0, width):
-            v = np.float32(-np.inf) if h_r[j] != 0 else q_r[j]
-            m = max(m, v)
-            col_max[j] = max(col_max[j], v)
-        row_max[r - r0] = m
+        _column_max(col_max, q_r, h_r)
+        row_max[r - r0] = _row_max_key(q_r, h_r)
+    keys = neg_betas.view(np.int32)
     for k in range(n):
         t = neg_betas[k]
+        t_key = _order_key(keys[k])
         lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
         for i in range(r1 - r0):
-            if row_max[i] > t:
+            if row_max[i] > t_key:
                 lo_r = min(lo_r, r0 + i)
                 hi_r = r0 + i + 1
         for j in range(width):
@@ -160,7 +146,29 @@ def octave_boxes(q: F32, hidden: npt.NDArray[np.uint8], r0: int, r1: int, c0: in
         boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3] = lo_r, hi_r, lo_c, hi_c
 
 
-_LANES = 16  # partial maxima per row in octave_boxes: one AVX-512 register of float32
+def _column_max(col_max: F32, q_r: F32, h_r: npt.NDArray[np.uint8]) -> None:
+    """col_max = max(col_max, q) where not hidden (−∞ where hidden), elementwise."""
+    for j in range(col_max.shape[0]):
+        v = np.float32(-np.inf) if h_r[j] != 0 else q_r[j]
+        col_max[j] = max(col_max[j], v)
+
+
+def _order_key(bits: np.int32) -> np.int32:
+    """A float32's bits (as int32) mapped to an int32 that orders as the floats do (NaN aside; −0 just below +0):
+    the magnitude bits of negative numbers flipped."""
+    return bits ^ ((bits >> np.int32(31)) & np.int32(0x7FFFFFFF))  # type: ignore[no-any-return]
+
+
+def _row_max_key(q_r: F32, h_r: npt.NDArray[np.uint8]) -> np.int32:
+    """The order key (_order_key) of the maximum of q over the row's pixels not hidden (−∞'s below any where
+    every pixel is hidden): an integer maximum, which LLVM vectorizes where it leaves a float one scalar (the
+    order of a float reduction matters to it where NaNs could occur; q has none)."""
+    bits = q_r.view(np.int32)
+    m = np.int32(-(2**31))
+    for j in range(bits.shape[0]):
+        key = np.int32(-(2**31)) if h_r[j] != 0 else _order_key(bits[j])
+        m = max(m, key)
+    return m
 
 
 def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.NDArray[np.uint8],
@@ -562,7 +570,7 @@ def _compile() -> tuple[dict[str, Any], bool]:
     for a in (neg_betas, tiles):  # read-only as the renderer's (OctaveTables); boxes, maps are per frame
         a.setflags(write=False)
     specs: list[tuple[Any, tuple[Any, ...], list[npt.NDArray[Any]]]] = [
-        (frame_geometry, (rays, r_nb, pa, 2.0, 1e-4, d, dz_c, ground_f, gn_f, ge_f, ifp_f),
+        (frame_geometry, (rays, r_nb, pa, 2.0, 1e-4, d, dz_c, ground_f, gn_f, ge_f, ifp_f, True),
          [d, dz_c, ground_f, gn_f, ge_f, ifp_f]),
         (octave_box, (acc, gn, ge, q, q, 0, h, 0, w, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile), [acc]),
         (octave_boxes, (q, hidden_ex, 0, h, 0, w, neg_betas, boxes), [boxes]),
@@ -580,7 +588,8 @@ def _compile() -> tuple[dict[str, Any], bool]:
     out: dict[str, Any] = {}
     ok = True
     # The kernels call the compiled helpers (numba resolves globals when it compiles them).
-    for name in ("_texel_index", "_level_sample", "_octave_span", "_blend_row", "_scale_row", "_texture_row"):
+    for name in ("_texel_index", "_level_sample", "_octave_span", "_blend_row", "_scale_row", "_texture_row",
+                 "_column_max", "_order_key", "_row_max_key"):
         helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
         ok &= helper_ok
         globals()[name] = helper
