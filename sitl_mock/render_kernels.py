@@ -156,7 +156,7 @@ def _column_max(col_max: F32, q_r: F32, h_r: npt.NDArray[np.uint8]) -> None:
 def _order_key(bits: np.int32) -> np.int32:
     """A float32's bits (as int32) mapped to an int32 that orders as the floats do (NaN aside; −0 just below +0):
     the magnitude bits of negative numbers flipped."""
-    return bits ^ ((bits >> np.int32(31)) & np.int32(0x7FFFFFFF))  # type: ignore[no-any-return]
+    return bits ^ ((bits >> np.int32(31)) & np.int32(0x7FFFFFFF))
 
 
 def _row_max_key(q_r: F32, h_r: npt.NDArray[np.uint8]) -> np.int32:
