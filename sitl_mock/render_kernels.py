@@ -187,6 +187,7 @@ def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.
             big_c0, big_c1 = min(big_c0, boxes[k, 2]), max(big_c1, boxes[k, 3])
     flat = tiles.reshape(-1)
     side = tiles.shape[1]
+    ac1 = ac0 + acc.shape[1]
     for r in range(big_r0, big_r1):
         gn_r, ge_r, q_r, h_r, acc_r = gn[r], ge[r], q[r], hidden[r], acc[r - ar0]
         # The row's first run of hidden pixels, [h0, h1): every octave's span is cut around it.
@@ -208,8 +209,19 @@ def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.
                 while e > s and not q_r[e - 1] + b > 0.0:
                     e -= 1
                 if e > s:
+                    # Widened to a multiple of _SPAN_STEP pixels, so that the vectorized loop has no scalar
+                    # remainder: within the acc's columns and this part's side of the hidden run (the two parts
+                    # overlap only in it), so the pixels added are of weight 0 or hidden (skipped per pixel).
+                    lo = ac0 if part == 0 else h0
+                    hi = (h1 if h1 > h0 else ac1) if part == 0 else ac1
+                    want = e - s + (s - e) % _SPAN_STEP
+                    e = min(s + want, hi)
+                    s = max(e - want, lo)
                     _octave_span(acc_r[s - ac0 : e - ac0], gn_r[s:e], ge_r[s:e], q_r[s:e], h_r[s:e], maps[k], flat,
                                  k * side * side, side)
+
+
+_SPAN_STEP = 8  # octaves() widens its spans to multiples of this: two 8-lane vector iterations
 
 
 def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np.uint8],
