@@ -139,7 +139,8 @@ class _Frame:
     ground point − camera (north ``gn``, east ``ge``; m), the camera position (NED m), its height (m; ``h_pos``
     floored at 0) and the NED-from-body rotation."""
 
-    __slots__ = ("d", "d_img", "dz_c", "ge", "gn", "ground", "h_pos", "height", "inv_fp", "o", "o_ne", "q", "r_nb")
+    __slots__ = ("d", "d_img", "dz_c", "ge", "gn", "ground", "h_pos", "height", "inv_fp", "n_ground", "o", "o_ne", "q",
+                 "r_nb")
 
     def __init__(self, d: F32, d_img: F32, dz_c: F32, ground: npt.NDArray[np.bool_], q: F32, gn: F32, ge: F32,
                  o: Vec3, height: float, r_nb: F32) -> None:
@@ -151,6 +152,7 @@ class _Frame:
         self.h_pos = max(height, 0.0)
         self.r_nb = r_nb
         self.inv_fp: F32 | None = None  # 1/footprint (1/m), the compiled path's (_frame_compiled)
+        self.n_ground = -1  # how many rays hit the ground, the compiled path's (−1: not counted)
 
 
 class Renderer:
@@ -354,7 +356,7 @@ class Renderer:
             img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
         else:
             img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
-            if f.ground.any():
+            if f.n_ground > 0:
                 h_img, w_img = self._shape
                 self.ground_texture.add_octaves_compiled(img, (0, 0), f.gn, f.ge, f.q, hidden, (0, h_img, 0, w_img),
                                                          self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
@@ -439,13 +441,15 @@ class Renderer:
         d = np.empty((3, h_img * w_img if rays else 0), np.float32)
         dz_c, gn, ge, inv_fp = (np.empty(shape, np.float32) for _ in range(4))
         ground = np.empty(shape, np.bool_)
-        kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, dz_c.reshape(-1),
-                                 ground.reshape(-1), gn.reshape(-1), ge.reshape(-1), inv_fp.reshape(-1), rays)
+        hits = kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d,
+                                        dz_c.reshape(-1), ground.reshape(-1), gn.reshape(-1), ge.reshape(-1),
+                                        inv_fp.reshape(-1), rays)
         ramp = FADE_HI - FADE_LO
         q = affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
         f = _Frame(d, d.reshape(3, h_img, w_img) if rays else d, dz_c, ground, q, gn, ge,
                    (float(o[0]), float(o[1]), float(o[2])), height, r_nb)
         f.inv_fp = inv_fp
+        f.n_ground = hits
         return f
 
     def _frame(self, state: VehicleState) -> _Frame:

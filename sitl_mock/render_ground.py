@@ -198,7 +198,7 @@ class GroundTexture:
         coarse: F32 | None = None
         g_lat: tuple[F32, F32] | None = None
         for k, ((a00, a01, a10, a11), (o0, o1), beta, tile) in enumerate(octaves):
-            br0, br1, bc0, bc1 = (int(v) for v in boxes[k])
+            br0, br1, bc0, bc1 = boxes[k].tolist()
             if br1 == br0:
                 continue
             sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS

@@ -35,11 +35,11 @@ OCTAVE_TILE_SIDE = TILE_PERIOD + 2  # what a folded coordinate (in [0, 256]) rea
 
 
 def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, min_dz: float, d: F32, dz_c: F32,
-                   ground: npt.NDArray[np.bool_], gn: F32, ge: F32, inv_fp: F32, write_rays: bool) -> None:
+                   ground: npt.NDArray[np.bool_], gn: F32, ge: F32, inv_fp: F32, write_rays: bool) -> int:
     """Each pixel's NED ray d = R_nb · ray_body (3×N; only if ``write_rays``: the spheres need it), its downward
     component floored at ``min_dz`` (dz_c), whether it hits the ground (dz > min_dz and the camera above the
     plane), its ground point − camera (gn, ge = d_n, d_e · h/dz_c with h floored at 0) and 1/footprint =
-    dz_c²/(h·pa) (h floored at 1e-9 m); every output flat (N) but d."""
+    dz_c²/(h·pa) (h floored at 1e-9 m); every output flat (N) but d. Returns how many rays hit the ground."""
     n = rays_body.shape[1]
     above = height > 0.0
     r00, r01, r02 = np.float32(r_nb[0, 0]), np.float32(r_nb[0, 1]), np.float32(r_nb[0, 2])
@@ -49,6 +49,7 @@ def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, m
     hp = np.float32(max(height, 0.0))
     inv_h = np.float32(1.0 / max(height, 1e-9))
     pa_min = np.float32(1e-9)
+    hits = 0
     for i in range(n):
         bx, by, bz = rays_body[0, i], rays_body[1, i], rays_body[2, i]
         dn = r00 * bx + r01 * by + r02 * bz
@@ -58,13 +59,16 @@ def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, m
             d[0, i] = dn
             d[1, i] = de
             d[2, i] = dz
-        ground[i] = above and dz > lo
+        hit = above and dz > lo
+        ground[i] = hit
+        hits += hit
         dzc = max(dz, lo)
         dz_c[i] = dzc
         t = hp / dzc
         gn[i] = dn * t
         ge[i] = de * t
         inv_fp[i] = dzc * dzc * inv_h / max(pixel_angle[i], pa_min)
+    return hits
 
 
 def octave_box(acc: F32, gn: F32, ge: F32, q: F32, q_seen: F32, r0: int, r1: int, c0: int, c1: int,
@@ -336,21 +340,17 @@ def near_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, dn: float, d
     width = c1 - c0
     for r in range(r0, r1):
         gn_r, ge_r = gn[r, c0:c1], ge[r, c0:c1]
-        count = 0  # a branch-free count first (vectorized); the row's extent only where it is > 0
+        # The row's first and last hit as integer min/max reductions (vectorized), no scan.
+        first, last = width, -1
         for j in range(width):
-            count += max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32
-        if count == 0:
-            continue
-        lo_r = min(lo_r, r)
-        hi_r = r + 1
-        j = 0
-        while not max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32:
-            j += 1
-        lo_c = min(lo_c, c0 + j)
-        j = width - 1
-        while not max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32:
-            j -= 1
-        hi_c = max(hi_c, c0 + j + 1)
+            hit = max(abs(gn_r[j] + dn32), abs(ge_r[j] + de32)) < rho32
+            first = min(first, j if hit else width)
+            last = max(last, j if hit else -1)
+        if last >= 0:
+            lo_r = min(lo_r, r)
+            hi_r = r + 1
+            lo_c = min(lo_c, c0 + first)
+            hi_c = max(hi_c, c0 + last + 1)
     if hi_r <= lo_r:
         return r0, r0, c0, c0
     return lo_r, hi_r, lo_c, hi_c
@@ -364,21 +364,16 @@ def range_rect(gn: F32, ge: F32, r0: int, r1: int, c0: int, c1: int, n_lo: float
     width = c1 - c0
     for r in range(r0, r1):
         gn_r, ge_r = gn[r, c0:c1], ge[r, c0:c1]
-        count = 0
+        first, last = width, -1
         for j in range(width):
-            count += (a <= gn_r[j]) & (gn_r[j] <= b) & (u <= ge_r[j]) & (ge_r[j] <= v)
-        if count == 0:
-            continue
-        lo_r = min(lo_r, r)
-        hi_r = r + 1
-        j = 0
-        while not (a <= gn_r[j] <= b and u <= ge_r[j] <= v):
-            j += 1
-        lo_c = min(lo_c, c0 + j)
-        j = width - 1
-        while not (a <= gn_r[j] <= b and u <= ge_r[j] <= v):
-            j -= 1
-        hi_c = max(hi_c, c0 + j + 1)
+            hit = (a <= gn_r[j]) & (gn_r[j] <= b) & (u <= ge_r[j]) & (ge_r[j] <= v)
+            first = min(first, j if hit else width)
+            last = max(last, j if hit else -1)
+        if last >= 0:
+            lo_r = min(lo_r, r)
+            hi_r = r + 1
+            lo_c = min(lo_c, c0 + first)
+            hi_c = max(hi_c, c0 + last + 1)
     if hi_r <= lo_r:
         return r0, r0, c0, c0
     return lo_r, hi_r, lo_c, hi_c
@@ -398,9 +393,9 @@ def exact_rect(gn: F32, ge: F32, inv_fp: F32, ground: npt.NDArray[np.bool_], r0:
         first, last = width, -1
         for j in range(width):
             reach = h32 + np.float32(0.5) / f_r[j]
-            if (g_r[j] and f_r[j] > min_ifp and abs(gn_r[j] + dn32) < reach and abs(ge_r[j] + de32) < reach):
-                first = min(first, j)
-                last = j
+            hit = g_r[j] & (f_r[j] > min_ifp) & (abs(gn_r[j] + dn32) < reach) & (abs(ge_r[j] + de32) < reach)
+            first = min(first, j if hit else width)
+            last = max(last, j if hit else -1)
         if last >= 0:
             lo_r = min(lo_r, r)
             hi_r = r + 1
@@ -435,22 +430,23 @@ def _level_sample(flat: F32, offset: np.float32, rows: np.float32, cols: np.floa
 
 
 def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: int, c1: int, dn: float, de: float,
-                 params: npt.NDArray[np.float64], flat: F32, levels: F32, hidden: npt.NDArray[np.uint8],
-                 lum_alpha: F32, keep: F32) -> None:
+                 col_shift: float, row_shift: float, params: npt.NDArray[np.float64], flat: F32, levels: F32,
+                 hidden: npt.NDArray[np.uint8], lum_alpha: F32, keep: F32) -> None:
     """A marker's layer on the box (MarkerPatch.layer's arithmetic, one pass): α·luminance into ``lum_alpha``
     and 1 − α into ``keep`` (both (r1 − r0)×(c1 − c0)). α is the exact box coverage of the patch by the
     footprint (``inv_fp``: 1/footprint, 1/m); the luminance is the pyramid sampled trilinearly by footprint (levels
     packed by pack_levels in ``flat``; ``levels``: its table, per level k its offset, rows, columns and scale
-    2^−k). ``params``: half, ramp, 1/texel, log2(texel), col_shift, row_shift, 2·half/max_footprint (see
-    MarkerPatch.layer_compiled). Pixels where ``hidden`` (the image's) is set get α = 0 (an opaque marker drawn
-    later covers them: whatever is drawn there is multiplied by 0); where this layer is opaque (α = 1) it is set.
+    2^−k). ``col_shift``, ``row_shift``: the level-0 texel coordinates' offsets; ``params``: half, ramp, 1/texel,
+    log2(texel), 2·half/max_footprint (see MarkerPatch.layer_compiled). Pixels where ``hidden`` (the image's) is
+    set get α = 0 (an opaque marker drawn later covers them: whatever is drawn there is multiplied by 0); where
+    this layer is opaque (α = 1) it is set.
     Written without early exits, each level's constants read from the table, so that LLVM vectorizes the loop."""
     half = np.float32(params[0])
     neg_ramp = np.float32(-params[1])
     inv_texel = np.float32(params[2])
     log2_texel = np.float32(params[3])
-    col_shift, row_shift = np.float32(params[4]), np.float32(params[5])
-    lim_floor = np.float32(params[6])
+    col_shift32, row_shift32 = np.float32(col_shift), np.float32(row_shift)
+    lim_floor = np.float32(params[4])
     dn32, de32 = np.float32(dn), np.float32(de)
     n_levels = levels.shape[1] - 1  # the table's last column repeats the last level (the upper one of a 1-level print)
     top_level = np.float32(n_levels - 1)
@@ -481,8 +477,8 @@ def marker_layer(gn: F32, ge: F32, q: F32, inv_fp: F32, r0: int, r1: int, c0: in
                 level = min(max(level, np.float32(0.0)), top_level)
                 lower = min(np.floor(level), last_lower)
                 frac = level - lower
-                col = g_e * inv_texel + col_shift  # level-0 texel coordinates
-                row = row_shift - g_n * inv_texel
+                col = g_e * inv_texel + col_shift32  # level-0 texel coordinates
+                row = row_shift32 - g_n * inv_texel
                 lv = _texel_index(lower)
                 sc = t_scale[lv]
                 lum = _level_sample(flat, t_off[lv], t_rows[lv], t_cols[lv], col * sc, row * sc)
@@ -553,7 +549,8 @@ def _compile() -> tuple[dict[str, Any], bool]:
     pa.setflags(write=False)
     levels = [rng.uniform(30.0, 230.0, (8, 8)).astype(np.float32), rng.uniform(30.0, 230.0, (4, 4)).astype(np.float32)]
     flat, table = pack_levels(levels, 230.0)
-    params = np.array([0.3, 2.0, 10.0, math.log2(0.1), 4.0, 4.0, 0.01])
+    params = np.array([0.3, 2.0, 10.0, math.log2(0.1), 0.01])
+    params.setflags(write=False)
     inv_fp = rng.uniform(0.5, 30.0, (h, w)).astype(np.float32)
     lum_alpha, keep = np.zeros((h, w), np.float32), np.zeros((h, w), np.float32)
     hidden = np.zeros((h, w), np.uint8)
@@ -594,7 +591,8 @@ def _compile() -> tuple[dict[str, Any], bool]:
         (near_rect, (gn, ge, 0, h, 0, w, 0.1, -0.1, 0.5), []),
         (range_rect, (gn, ge, 0, h, 0, w, -0.5, 0.5, -0.2, 0.8), []),
         (exact_rect, (gn, ge, inv_fp, ground, 0, h, 0, w, 0.1, -0.1, 0.3, 5.0), []),
-        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, params, flat, table, hidden, lum_alpha, keep),
+        (marker_layer, (gn, ge, q, inv_fp, 0, h, 0, w, 0.1, -0.1, 4.0, 4.0, params, flat, table, hidden, lum_alpha,
+                        keep),
          [hidden, lum_alpha, keep]),
     ]
     out: dict[str, Any] = {}

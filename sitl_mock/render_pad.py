@@ -86,6 +86,11 @@ class MarkerPatch:
         self.max_footprint_m = 32.0 * self.patch_half_m
         # The compiled layer's pyramid, packed (render_kernels.marker_layer; None: the reference code draws).
         self._packed = _packed_levels(pyramid, white_dn) if kernels.ENABLED else None
+        self._layer_params: npt.NDArray[np.float64] | None = None  # marker_layer's constants (render_kernels)
+        if kernels.ENABLED:
+            self._layer_params = np.array([self.patch_half_m, FADE_HI - FADE_LO, 1.0 / self.texel_m,
+                                           math.log2(self.texel_m), 2.0 * self.patch_half_m / self.max_footprint_m])
+            self._layer_params.setflags(write=False)
 
     def covers_frame(
         self, gn: F32, ge: F32, q: F32, ground: npt.NDArray[np.bool_], o_ne: tuple[float, float]
@@ -217,20 +222,19 @@ class MarkerPatch:
         as they are (α = 0: what they would get is multiplied by 0); this layer's opaque pixels are marked.
         ``lum``, ``keep``: where to write α·luminance and 1 − α (box-shaped, C-contiguous, distinct; default
         fresh arrays)."""
-        assert self._packed is not None
+        assert self._packed is not None and self._layer_params is not None
         tn, te = self.center_ne_m
         half = self.patch_half_m
         dn, de = o_ne[0] - tn, o_ne[1] - te
         flat, table = self._packed
         inv_texel = 1.0 / self.texel_m
-        params = np.array([half, FADE_HI - FADE_LO, inv_texel, math.log2(self.texel_m), (de + half) * inv_texel - 0.5,
-                           (half - dn) * inv_texel - 0.5, 2.0 * half / self.max_footprint_m])
         r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
         if lum is None:
             lum = np.empty((r1 - r0, c1 - c0), np.float32)
         if keep is None:
             keep = np.empty((r1 - r0, c1 - c0), np.float32)
-        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, params, flat, table, hidden, lum, keep)
+        kernels.K_marker_layer(gn, ge, q, inv_fp, r0, r1, c0, c1, dn, de, (de + half) * inv_texel - 0.5,
+                               (half - dn) * inv_texel - 0.5, self._layer_params, flat, table, hidden, lum, keep)
         return box, lum, keep
 
     def reach(self, height: float, r_target: float) -> float:
