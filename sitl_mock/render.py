@@ -33,10 +33,12 @@ points and footprints once (``_Frame``) and hands them to the parts.
 
 Two paths draw the same picture but for rounding. The numpy/OpenCV code is the reference, and the one used with
 ``OFLOW_JIT=0``, without numba, or where any kernel fails to compile or to agree with its Python self at import.
-With numba (the ``fast`` extra) the per-pixel work runs in compiled kernels (render_kernels.py): one pass each
-for the frame's geometry, each ground octave's box, each marker's box tests and each marker's layer, instead of
-~10–40 numpy/OpenCV passes with their temporaries, about 1.3–1.7× cheaper a frame (docs/camera.md, "Speed"); the
-lattice octaves, the spheres, the blending and the sensor effects are the reference's code on both paths. What
+With numba (the ``fast`` extra) the per-pixel work runs in compiled, vectorized kernels (render_kernels.py,
+``Renderer._render_compiled``): one pass for the frame's geometry, one per marker's box test and per marker's
+layer, one call for all ground octaves (and one for a pad's print texture), one for the blending of every pad and
+one for the sky, gain and rounding, instead of ~10–40 numpy/OpenCV passes each with their temporaries (on the
+benchmark landing ≈ 4× cheaper a frame than the reference; docs/camera.md, "Speed"); the lattice octaves, the
+spheres, blur and noise are the reference's code on both paths. What
 differs between them is rounding only: the kernels' own bilinear interpolation instead of ``cv2.remap``'s, the
 marker pyramid read per level instead of through the atlas, float32 texel coordinates formed in one expression (no
 fold-or-clamp choice: every coordinate is folded), the footprint as h·pa/dz² instead of 2^(−ramp·q). The test
@@ -352,24 +354,24 @@ class Renderer:
                 pad_layers.append(len(order))
                 pad_boxes.append((box[0].start, box[0].stop, box[1].start, box[1].stop))
                 textures.append(self._print_compiled(start, box, f))
-        if self._covered(f, boxes):
-            img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
-        else:
-            img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
-            if f.n_ground > 0:
-                h_img, w_img = self._shape
-                self.ground_texture.add_octaves_compiled(img, (0, 0), f.gn, f.ge, f.q, hidden, (0, h_img, 0, w_img),
-                                                         self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
+        img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
+        # The ground is not computed where a marker covers the whole frame, nor under the opaque markers (hidden).
+        if f.n_ground > 0 and not self._covered(f, boxes):
+            h_img, w_img = self._shape
+            self.ground_texture.add_octaves_compiled(img, (0, 0), f.gn, f.ge, f.q, hidden, (0, h_img, 0, w_img),
+                                                     self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
         if order:
+            # The pads' print textures in one buffer too (tex_offsets −1: a pad without one).
             tex_offsets = np.full(len(pad_boxes), -1, np.int64)
-            parts = []
+            parts: list[F32] = []
             pos = 0
             for i, tex in enumerate(textures):
                 if tex is not None:
                     tex_offsets[i] = pos
                     parts.append(tex.reshape(-1))
                     pos += tex.size
-            tex_all = np.concatenate(parts) if len(parts) > 1 else parts[0] if parts else np.zeros(1, np.float32)
+            parts = parts or [np.zeros(1, np.float32)]
+            tex_all = parts[0] if len(parts) == 1 else np.concatenate(parts)
             kernels.K_blend_layers(img, layer_boxes[order], offsets[order], lum_all, keep_all,
                                    np.array(pad_layers, np.int64), np.array(pad_boxes, np.int64), tex_offsets,
                                    tex_all, np.empty(self._shape[1], np.float32))

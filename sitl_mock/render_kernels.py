@@ -12,6 +12,13 @@ tests/render/test_render_kernels.py holds the compiled frames to the reference's
 pixels, 3 DN anywhere). Compiled once per machine into numba's cache (jit.py), loaded in ~0.05 s by later
 processes. They release the GIL (``nogil``): a threaded streamer renders while the mock's event loop runs.
 
+They are written so that LLVM vectorizes their pixel loops (8 float32 lanes here): compiled with numba's noalias
+flag (jit.py: the arrays never overlap where one is written), no early exit from a loop but data-dependent
+branches LLVM turns into masks, texel indices formed as whole float32 numbers and gathered by as 32-bit unsigned
+integers (_texel_index), reductions over integers (a float min/max reduction stays scalar), and the row spans
+padded to whole vectors where the extra pixels are skipped per pixel anyway. The arithmetic per pixel is the same
+as a scalar loop's, in the same order, so vectorizing changes no bit of a frame.
+
 Conventions shared by every kernel: images are C-contiguous float32 H×W arrays addressed by absolute image
 coordinates, boxes are rows r0:r1, columns c0:c1; a kernel returning a rectangle returns (r0, r1, c0, c1) with
 r1 == r0 when no pixel qualified.
@@ -135,7 +142,7 @@ def octave_boxes(q: F32, hidden: npt.NDArray[np.uint8], r0: int, r1: int, c0: in
     keys = neg_betas.view(np.int32)
     for k in range(n):
         t = neg_betas[k]
-        t_key = _order_key(keys[k])
+        t_key = _order_key(keys[k]) if t != 0.0 else np.int32(0)  # ±0: as +0, so that −0 > t is false
         lo_r, hi_r, lo_c, hi_c = r1, r0, c1, c0
         for i in range(r1 - r0):
             if row_max[i] > t_key:
