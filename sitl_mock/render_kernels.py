@@ -202,12 +202,8 @@ def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.
     for r in range(big_r0, big_r1):
         gn_r, ge_r, q_r, h_r, acc_r = gn[r], ge[r], q[r], hidden[r], acc[r - ar0]
         # The row's first run of hidden pixels, [h0, h1): every octave's span is cut around it.
-        h0 = big_c0
-        while h0 < big_c1 and h_r[h0] == 0:
-            h0 += 1
-        h1 = h0
-        while h1 < big_c1 and h_r[h1] != 0:
-            h1 += 1
+        h0 = big_c0 + _first_where(h_r[big_c0:big_c1], True)
+        h1 = h0 + _first_where(h_r[h0:big_c1], False)
         for k in range(n):
             if not boxes[k, 0] <= r < boxes[k, 1]:
                 continue
@@ -215,10 +211,8 @@ def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.
             for part in range(2):
                 s = boxes[k, 2] if part == 0 else max(boxes[k, 2], h1)
                 e = min(boxes[k, 3], h0) if part == 0 else boxes[k, 3]
-                while s < e and not q_r[s] + b > 0.0:
-                    s += 1
-                while e > s and not q_r[e - 1] + b > 0.0:
-                    e -= 1
+                if e > s:
+                    s, e = _weighted_extent(q_r, b, s, e)
                 if e > s:
                     # Widened to a multiple of _SPAN_STEP pixels, so that the vectorized loop has no scalar
                     # remainder: within the acc's columns and this part's side of the hidden run (the two parts
@@ -232,7 +226,31 @@ def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.
                                  k * side * side, side)
 
 
-_SPAN_STEP = 8  # octaves() widens its spans to multiples of this: two 8-lane vector iterations
+_SPAN_STEP = 8  # octaves() widens its spans to multiples of this: whole 8-lane vector iterations
+
+
+def _first_where(v: npt.NDArray[np.uint8], nonzero: bool) -> int:
+    """The index of the first element of ``v`` that is ≠ 0 (``nonzero``) or == 0 (else), len(v) if none: an
+    integer min reduction, which LLVM vectorizes (a scan that stops at the first hit is not)."""
+    n = v.shape[0]
+    first = n
+    for j in range(n):
+        hit = (v[j] != 0) == nonzero
+        first = min(first, j if hit else n)
+    return first
+
+
+def _weighted_extent(q_r: F32, b: np.float32, s: int, e: int) -> tuple[int, int]:
+    """The first and one past the last pixel of the row's columns s:e with q + b > 0 (an octave's weight above 0),
+    (s, s) if none: integer min/max reductions (vectorized)."""
+    v = q_r[s:e]
+    n = v.shape[0]
+    first, last = n, -1
+    for j in range(n):
+        hit = v[j] + b > 0.0
+        first = min(first, j if hit else n)
+        last = max(last, j if hit else -1)
+    return (s + first, s + last + 1) if last >= 0 else (s, s)
 
 
 def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np.uint8],
@@ -606,7 +624,7 @@ def _compile() -> tuple[dict[str, Any], bool]:
     ok = True
     # The kernels call the compiled helpers (numba resolves globals when it compiles them).
     for name in ("_texel_index", "_level_sample", "_octave_span", "_blend_row", "_scale_row", "_texture_row",
-                 "_column_max", "_order_key", "_row_max_key"):
+                 "_column_max", "_order_key", "_row_max_key", "_first_where", "_weighted_extent"):
         helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
         ok &= helper_ok
         globals()[name] = helper
