@@ -237,7 +237,7 @@ def _first_where(v: npt.NDArray[np.uint8], nonzero: bool) -> int:
     for j in range(n):
         hit = (v[j] != 0) == nonzero
         first = min(first, j if hit else n)
-    return first
+    return int(first)
 
 
 def _weighted_extent(q_r: F32, b: np.float32, s: int, e: int) -> tuple[int, int]:
