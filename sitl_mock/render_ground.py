@@ -203,10 +203,12 @@ class GroundTexture:
                 continue
             sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
             sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
-            whole_box = whole and br1 - br0 == h and bc1 - bc0 == w
-            if whole_box and q_min is None:
-                q_min = cv2.minMaxLoc(q)[0]
-            if r_nb is not None and _DECIMATE and whole_box and q_min is not None and q_min + beta >= _SMOOTH_WEIGHT:
+            lattice = False
+            if r_nb is not None and _DECIMATE and whole and br1 - br0 == h and bc1 - bc0 == w:
+                if q_min is None:
+                    q_min = cv2.minMaxLoc(q)[0]
+                lattice = q_min + beta >= _SMOOTH_WEIGHT
+            if lattice:
                 # The coarse lattice, as add_octaves: this octave is left out of the kernel's pass.
                 if g_lat is None:
                     g_lat = self.lattice_ground(r_nb, height)
@@ -324,6 +326,8 @@ def octave_tables(octaves: list[Octave]) -> OctaveTables:
         if len(_TABLES) >= 64:
             _TABLES.clear()
         side = kernels.OCTAVE_TILE_SIDE
+        if len(octaves) * side * side >= 2**24:
+            raise ValueError(f"{len(octaves)} octaves are too many for float32 texel indices (< 2^24 texels)")
         tiles = np.zeros((len(octaves), side, side), np.float32)
         for k, o in enumerate(octaves):
             tiles[k] = o.tile[:side, :side]
