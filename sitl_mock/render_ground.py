@@ -208,7 +208,7 @@ class GroundTexture:
                 if q_min is None:
                     q_min = cv2.minMaxLoc(q)[0]
                 lattice = q_min + beta >= _SMOOTH_WEIGHT
-            if lattice:
+            if lattice and r_nb is not None:
                 # The coarse lattice, as add_octaves: this octave is left out of the kernel's pass.
                 if g_lat is None:
                     g_lat = self.lattice_ground(r_nb, height)
