@@ -130,11 +130,9 @@ class GroundTexture:
         r0s, r1s = row_hit.argmax(axis=1), h - row_hit[:, ::-1].argmax(axis=1)
         c0s, c1s = col_hit.argmax(axis=1), w - col_hit[:, ::-1].argmax(axis=1)
         # The ground extent of the whole array: where it fits an octave's tile period, so does any box's.
-        whole = (0.0, 0.0, 0.0, 0.0)
-        if not kernels.ENABLED:
-            n_lo, n_hi, _, _ = cv2.minMaxLoc(gn)
-            e_lo, e_hi, _, _ = cv2.minMaxLoc(ge)
-            whole = (n_lo, n_hi, e_lo, e_hi)
+        n_lo, n_hi, _, _ = cv2.minMaxLoc(gn)
+        e_lo, e_hi, _, _ = cv2.minMaxLoc(ge)
+        whole = (n_lo, n_hi, e_lo, e_hi)
         on, oe = origin_ne
         coarse: F32 | None = None  # the lattice accumulator of the smooth octaves
         g_lat: tuple[F32, F32] | None = None
@@ -157,13 +155,6 @@ class GroundTexture:
                 sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
                 sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
                 coarse += sample_tile(tile, affine(ln, le, a00, a01, sx), affine(ln, le, a10, a11, sy))
-                continue
-            if kernels.ENABLED:
-                # One compiled pass over the box, skipping the pixels of weight 0 (and those under an opaque
-                # marker, by q_seen): no fold, clamp or hole needed.
-                sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
-                sy = (a10 * on + a11 * oe + o1) % TILE_TEXELS
-                kernels.K_octave_box(acc, gn, ge, q, qs, r0, r1, c0, c1, a00, a01, a10, a11, sx, sy, beta, tile)
                 continue
             boxes = [(r0, r1, c0, c1)] if hole is None else _around((r0, r1, c0, c1), hole)
             for br0, br1, bc0, bc1 in boxes:

@@ -78,46 +78,6 @@ def frame_geometry(rays_body: F32, r_nb: F32, pixel_angle: F32, height: float, m
     return hits
 
 
-def octave_box(acc: F32, gn: F32, ge: F32, q: F32, q_seen: F32, r0: int, r1: int, c0: int, c1: int,
-               a00: float, a01: float, a10: float, a11: float, sx: float, sy: float, beta: float, tile: F32) -> None:
-    """acc += clip(beta + q, 0, 1) · tile(A·g + s) on the box, bilinear in the periodic tile (float32 texel
-    coordinates, as the reference's, folded into the period per pixel); pixels whose weight from ``q_seen`` is 0
-    (under an opaque marker) are skipped."""
-    b = np.float32(beta)
-    m00, m01, m10, m11 = np.float32(a00), np.float32(a01), np.float32(a10), np.float32(a11)
-    s_x, s_y = np.float32(sx), np.float32(sy)
-    period = np.float32(TILE_PERIOD)
-    inv_period = np.float32(1.0 / TILE_PERIOD)
-    flat = tile.reshape(-1)
-    stride = np.float32(tile.shape[1])
-    width = c1 - c0
-    for r in range(r0, r1):
-        # Row views indexed from 0: the loop index is then known non-negative (no wrap-around test per access).
-        qs_r, q_r, gn_r, ge_r, acc_r = q_seen[r, c0:c1], q[r, c0:c1], gn[r, c0:c1], ge[r, c0:c1], acc[r, c0:c1]
-        for j in range(width):
-            if qs_r[j] + b <= 0.0:
-                continue
-            w = q_r[j] + b
-            if w <= 0.0:
-                continue
-            w = min(w, np.float32(1.0))
-            x = m00 * gn_r[j] + m01 * ge_r[j] + s_x
-            y = m10 * gn_r[j] + m11 * ge_r[j] + s_y
-            x -= period * np.floor(x * inv_period)  # in [0, 256]: floor is the integer part
-            y -= period * np.floor(y * inv_period)
-            x0 = np.floor(x)
-            y0 = np.floor(y)
-            fx = x - x0
-            fy = y - y0
-            top = _texel_index(y0 * stride + x0)
-            bottom = _texel_index(y0 * stride + stride + x0)
-            p00, p01 = flat[top], flat[top + 1]
-            p10, p11 = flat[bottom], flat[bottom + 1]
-            upper = p00 + fx * (p01 - p00)
-            lower = p10 + fx * (p11 - p10)
-            acc_r[j] += w * (upper + fy * (lower - upper))
-
-
 def _texel_index(i: np.float32) -> np.uint32:
     """A flat array index held as a float32 (a whole number, 0 ≤ i < 2^24, exact), as the kind of index LLVM
     gathers by: an unsigned 32-bit integer whose sign bit is known clear (the mask), so that a vectorized loop
@@ -184,12 +144,13 @@ def _row_max_key(q_r: F32, h_r: npt.NDArray[np.uint8]) -> np.int32:
 
 def octaves(acc: F32, ar0: int, ac0: int, gn: F32, ge: F32, q: F32, hidden: npt.NDArray[np.uint8],
             boxes: npt.NDArray[np.int64], maps: npt.NDArray[np.float64], tiles: F32) -> None:
-    """Every octave k with a non-empty box (``boxes``, from octave_boxes) added, in order, as octave_box adds one:
-    acc[r − ar0, c − ac0] += clip(beta_k + q, 0, 1) · tile_k(A_k·g + s_k) over its box, skipping the ``hidden``
-    pixels (under an opaque marker) and those of weight 0. ``maps``: per octave a00, a01, a10, a11, sx, sy, beta;
-    ``tiles``: the octaves' tiles, each cut to the period and one more row and column plus one (k × 258 × 258,
-    what a folded coordinate reads). One call for all octaves, and in each row the one run of hidden pixels (an
-    opaque marker's) and the pixels of weight 0 at either end of an octave's span are not visited at all."""
+    """Every octave k with a non-empty box (``boxes``, from octave_boxes) added, in order (per pixel as one pass
+    per octave would add them): acc[r − ar0, c − ac0] += clip(beta_k + q, 0, 1) · tile_k(A_k·g + s_k) over its box
+    (_octave_span), skipping the ``hidden`` pixels (under an opaque marker) and those of weight 0. ``maps``: per
+    octave a00, a01, a10, a11, sx, sy, beta; ``tiles``: the octaves' tiles, each cut to the period and one more
+    row and column plus one (k × 258 × 258, what a folded coordinate reads). One call for all octaves, and in each
+    row the one run of hidden pixels (an opaque marker's) and the pixels of weight 0 at either end of an octave's
+    span are not visited at all."""
     n = boxes.shape[0]
     big_r0, big_r1, big_c0, big_c1 = 1 << 30, -1, 1 << 30, -1
     for k in range(n):
@@ -255,8 +216,9 @@ def _weighted_extent(q_r: F32, b: np.float32, s: int, e: int) -> tuple[int, int]
 
 def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np.uint8],
                  m: npt.NDArray[np.float64], flat: F32, base: int, side: int) -> None:
-    """One octave on one row's span (views): octave_box's arithmetic, the tile at ``flat[base:]`` with rows of
-    ``side`` texels."""
+    """One octave on one row's span (views): acc += clip(beta + q, 0, 1) · tile(A·g + s), bilinear in the periodic
+    tile (float32 texel coordinates, as the reference's, folded into the period per pixel), the tile at
+    ``flat[base:]`` with rows of ``side`` texels; hidden pixels and those of weight 0 are skipped."""
     m00, m01, m10, m11 = np.float32(m[0]), np.float32(m[1]), np.float32(m[2]), np.float32(m[3])
     s_x, s_y, b = np.float32(m[4]), np.float32(m[5]), np.float32(m[6])
     period = np.float32(TILE_PERIOD)
@@ -606,7 +568,6 @@ def _compile() -> tuple[dict[str, Any], bool]:
     specs: list[tuple[Any, tuple[Any, ...], list[npt.NDArray[Any]]]] = [
         (frame_geometry, (rays, r_nb, pa, 2.0, 1e-4, d, dz_c, ground_f, gn_f, ge_f, ifp_f, True),
          [d, dz_c, ground_f, gn_f, ge_f, ifp_f]),
-        (octave_box, (acc, gn, ge, q, q, 0, h, 0, w, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile), [acc]),
         (octave_boxes, (q, hidden_ex, 0, h, 0, w, neg_betas, boxes), [boxes]),
         (octaves, (acc, 0, 0, gn, ge, q, hidden_ex, boxes_ex, maps, tiles), [acc]),
         (blend_layers, (img, layer_boxes, layer_offsets, lum_all, keep_all, pad_layers, pad_boxes, tex_offsets, tex,
@@ -633,12 +594,6 @@ def _compile() -> tuple[dict[str, Any], bool]:
                              noalias=True)
         out[fn.__name__] = compiled
         ok &= done
-    if ok:
-        # The print texture's octaves run on views of the pad's box (strided arrays: their own specialization),
-        # compiled here rather than in the middle of a flight.
-        v = np.s_[:, 1:]
-        tex = np.zeros((h, w - 1), np.float32)
-        out["octave_box"](tex, gn[v], ge[v], q[v], q[v], 0, h, 0, w - 1, 3.0, 1.0, -1.0, 3.0, 5.0, 7.0, 0.5, tile)
     return out, ok
 
 
@@ -647,7 +602,6 @@ _KERNELS, ENABLED = _compile()
 with its Python self on the example."""
 
 K_frame_geometry = _KERNELS["frame_geometry"]
-K_octave_box = _KERNELS["octave_box"]
 K_octave_boxes = _KERNELS["octave_boxes"]
 K_octaves = _KERNELS["octaves"]
 K_blend_layers = _KERNELS["blend_layers"]

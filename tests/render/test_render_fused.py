@@ -1,7 +1,8 @@
 """The compiled renderer's fused kernels (sitl_mock/render_kernels.py) against the simpler code they replace, to the
-bit: all octaves in one call against one octave_box per octave, the boxes against numpy's reductions, the pads'
-blend against render_pad.blend_pad, the sky and rounding against cv2.copyTo and render_effects.finish. Random
-inputs, with hidden runs, spans at the image's edges and a print texture's box (its own origin)."""
+bit: all octaves in one call against the former one-octave kernel (``octave_box`` below, compiled here) called per
+octave, the boxes against numpy's reductions, the pads' blend against render_pad.blend_pad, the sky and rounding
+against cv2.copyTo and render_effects.finish. Random inputs, with hidden runs, spans at the image's edges and a
+print texture's box (its own origin)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from sitl_mock import render_kernels as k
+from sitl_mock.jit import jit
 from sitl_mock.render_effects import finish
 from sitl_mock.render_pad import blend_pad
 from sitl_mock.render_settings import RenderSettings
@@ -17,6 +19,41 @@ from sitl_mock.render_settings import RenderSettings
 pytestmark = pytest.mark.skipif(not k.ENABLED, reason="the compiled kernels are off (OFLOW_JIT=0 or no numba)")
 
 H, W = 48, 64
+
+
+def octave_box(acc, gn, ge, q, q_seen, r0, r1, c0, c1, a00, a01, a10, a11, sx, sy, beta, tile):
+    """One octave on one box, as the compiled renderer added each octave before the fused kernel: acc +=
+    clip(beta + q, 0, 1) · tile(A·g + s), bilinear in the periodic tile, coordinates folded per pixel, the pixels
+    whose weight from q_seen is 0 skipped."""
+    b = np.float32(beta)
+    m00, m01, m10, m11 = np.float32(a00), np.float32(a01), np.float32(a10), np.float32(a11)
+    s_x, s_y = np.float32(sx), np.float32(sy)
+    period = np.float32(k.TILE_PERIOD)
+    inv_period = np.float32(1.0 / k.TILE_PERIOD)
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            if q_seen[r, c] + b <= 0.0:
+                continue
+            w = q[r, c] + b
+            if w <= 0.0:
+                continue
+            w = min(w, np.float32(1.0))
+            x = m00 * gn[r, c] + m01 * ge[r, c] + s_x
+            y = m10 * gn[r, c] + m11 * ge[r, c] + s_y
+            x -= period * np.floor(x * inv_period)
+            y -= period * np.floor(y * inv_period)
+            ix = int(x)
+            iy = int(y)
+            fx = x - np.float32(ix)
+            fy = y - np.float32(iy)
+            p00, p01 = tile[iy, ix], tile[iy, ix + 1]
+            p10, p11 = tile[iy + 1, ix], tile[iy + 1, ix + 1]
+            top = p00 + fx * (p01 - p00)
+            bot = p10 + fx * (p11 - p10)
+            acc[r, c] += w * (top + fy * (bot - top))
+
+
+OCTAVE_BOX, _ = jit(octave_box, numpy_errors=True)
 
 
 def scene(seed: int):
@@ -39,14 +76,13 @@ def scene(seed: int):
 
 
 def per_octave(acc, gn, ge, q, q_seen, boxes, maps, tiles, origin):
-    """The octaves one octave_box call each (the kernel the fused one replaces), on views at the acc's origin."""
+    """The octaves one octave_box call each (what the fused kernel replaces), on views at the acc's origin."""
     r_acc, c_acc = origin
     for i, (r0, r1, c0, c1) in enumerate(boxes.tolist()):
         if r1 > r0:
             a00, a01, a10, a11, sx, sy, beta = maps[i]
-            k.K_octave_box(acc, gn[r_acc:, c_acc:], ge[r_acc:, c_acc:], q[r_acc:, c_acc:], q_seen[r_acc:, c_acc:],
-                           r0 - r_acc, r1 - r_acc, c0 - c_acc, c1 - c_acc, a00, a01, a10, a11, sx, sy, beta,
-                           tiles[i])
+            OCTAVE_BOX(acc, gn[r_acc:, c_acc:], ge[r_acc:, c_acc:], q[r_acc:, c_acc:], q_seen[r_acc:, c_acc:],
+                       r0 - r_acc, r1 - r_acc, c0 - c_acc, c1 - c_acc, a00, a01, a10, a11, sx, sy, beta, tiles[i])
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
