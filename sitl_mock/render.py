@@ -88,6 +88,7 @@ from sitl_mock.render_pad import (
     MarkerPyramid,
     blend_pad,
     cached_marker_print,
+    cached_packed_levels,
     print_texture_layer,
 )
 from sitl_mock.render_settings import RenderSettings, render_settings_from_section
@@ -198,7 +199,8 @@ class Renderer:
                 patch = MarkerPatch(
                     prints[key], m.size_m, (pn + m.center_ne_m[0], pe + m.center_ne_m[1]), (pn, pe),
                     s.marker_white_dn, pa_max, self.ground_texture if s.marker_texture_dn > 0.0 else None,
-                    print_octaves)
+                    print_octaves, packed=cached_packed_levels(key[0], m.id, s.marker_black_dn, s.marker_white_dn)
+                    if kernels.ENABLED else None)
                 patch.parent = _printed_in(self.patches[first:], patch, first)
                 self.patches.append(patch)
             self._pad_ranges.append((first, len(self.patches)))

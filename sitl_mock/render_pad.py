@@ -67,8 +67,8 @@ class MarkerPatch:
 
     def __init__(self, pyramid: MarkerPyramid, size_m: float, center_ne_m: tuple[float, float],
                  pad_center_ne_m: tuple[float, float], white_dn: float, pa_max: float,
-                 print_texture: GroundTexture | None, print_octaves: list[Octave], parent: int | None = None
-                 ) -> None:
+                 print_texture: GroundTexture | None, print_octaves: list[Octave], parent: int | None = None,
+                 packed: tuple[F32, F32] | None = None) -> None:
         self.parent = parent
         self.levels = pyramid.levels
         self.atlas = pyramid.atlas
@@ -85,7 +85,9 @@ class MarkerPatch:
         # < 1/256, < 0.4 DN): that keeps the box it is computed on small.
         self.max_footprint_m = 32.0 * self.patch_half_m
         # The compiled layer's pyramid, packed (render_kernels.marker_layer; None: the reference code draws).
-        self._packed = _packed_levels(pyramid, white_dn) if kernels.ENABLED else None
+        # ``packed``: the same, given (cached_packed_levels of this print and ink).
+        self._packed = (packed if packed is not None else _packed_levels(pyramid, white_dn)) if kernels.ENABLED \
+            else None
         self._layer_params: npt.NDArray[np.float64] | None = None  # marker_layer's constants (render_kernels)
         if kernels.ENABLED:
             self._layer_params = np.array([self.patch_half_m, FADE_HI - FADE_LO, 1.0 / self.texel_m,
@@ -342,6 +344,14 @@ class MarkerPatch:
             borderValue=self.white_dn,
         )
         return np.asarray(out, np.float32)
+
+
+@functools.lru_cache(maxsize=64)
+@disk_cached("packed_levels")
+def cached_packed_levels(dictionary: str, marker_id: int, black_dn: float, white_dn: float) -> tuple[F32, F32]:
+    """The compiled layer's packing (render_kernels.pack_levels) of cached_marker_print's pyramid for this marker
+    and ink, once per process and kept in the set-up cache (the packing is ≈ 1.3 ms a marker)."""
+    return kernels.pack_levels(cached_marker_print(dictionary, marker_id, black_dn, white_dn).levels, white_dn)
 
 
 _PACKED: dict[int, tuple[MarkerPyramid, tuple[F32, F32]]] = {}

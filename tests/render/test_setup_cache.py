@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from sitl_mock import render, render_pad, setup_cache
+from sitl_mock import render, render_kernels, render_pad, setup_cache
 from sitl_mock.camera_model import load_camera
 from sitl_mock.pad_layout import load_pad_layout
 from sitl_mock.render import Renderer, RenderSettings, Scene, ScenePad
@@ -128,6 +128,7 @@ def _clear_renderer_caches() -> None:
     render._camera_tables.cache_clear()
     render._textures.cache_clear()
     render_pad.cached_marker_print.cache_clear()
+    render_pad.cached_packed_levels.cache_clear()
 
 
 def test_that_frames_from_cached_tables_are_the_computed_ones_to_the_bit(cache):
@@ -143,5 +144,6 @@ def test_that_frames_from_cached_tables_are_the_computed_ones_to_the_bit(cache):
     _clear_renderer_caches()
     names = {p.name.split("-")[0] for p in cache.glob("*.bin")}
     assert {"camera_tables", "textures", "marker_print"} <= names
+    assert ("packed_levels" in names) == render_kernels.ENABLED
     for a, b in zip(*frames, strict=True):
         assert np.array_equal(a, b)
