@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 MODULES = "param,wp,arm,mode,cmdlong,misc,ftp"
+_PROMPTS = re.compile(r"^(?:[A-Za-z0-9_]+> )+")  # one or more prompts at the start of a printed line
 
 
 def mavproxy_command() -> list[str]:
@@ -52,8 +53,10 @@ class MavProxy:
             raw = await self.proc.stdout.readline()
             if not raw:
                 return
-            # MAVProxy prints its prompt ("LOITER> ") before the text on the same line.
-            self.lines.append((time.monotonic(), raw.decode("utf-8", "replace").rstrip("\n")))
+            # MAVProxy prints its prompt ("MAV> ", "LOITER> ") before the text on the same line when the two
+            # interleave (under load): the prompts are stripped, so that "^ARMED" finds "LOITER> ARMED".
+            text = raw.decode("utf-8", "replace").rstrip("\n")
+            self.lines.append((time.monotonic(), _PROMPTS.sub("", text)))
 
     def send(self, command: str) -> float:
         """Type one command; returns the time it was sent (for ``expect(after=...)``)."""

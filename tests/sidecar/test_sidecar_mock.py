@@ -61,6 +61,9 @@ async def frames_for(source, seconds, first_timeout_s=FRAME_TIMEOUT_S):
     return out
 
 
+BOOT_CLOCK_TOLERANCE_US = 20_000  # the side-car's estimate of the mock's boot clock, against the clock itself
+
+
 def test_that_the_fallback_path_films_the_mock_on_its_boot_clock(tmp_path: Path):
     async def run():
         sc = scenario()
@@ -81,8 +84,10 @@ def test_that_the_fallback_path_films_the_mock_on_its_boot_clock(tmp_path: Path)
                     for step in np.diff(stamps):
                         k = round(step * 30 / 1e6)
                         assert k >= 1 and abs(step - k * 1e6 / 30) <= 1.0, stamps
-                    # ... of the mock's boot clock (seconds since it started), not the host's (its uptime).
-                    assert 0 <= boot_at_end_us - stamps[-1] < 2_000_000
+                    # ... of the mock's boot clock (seconds since it started), not the host's (its uptime). The
+                    # side-car estimates that clock from the telemetry's millisecond stamps, so the last frame may
+                    # be stamped a little ahead of the mock's clock (0.4 ms was seen under load): 20 ms allowed.
+                    assert -BOOT_CLOCK_TOLERANCE_US <= boot_at_end_us - stamps[-1] < 2_000_000
                     # The picture is the mock's true state (hovering in Hold) rendered: same pixels.
                     frame, _ = got[-1]
                     expect = car.renderer.render(predict(mock.state, frame.timestamp_s))
