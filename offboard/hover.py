@@ -66,11 +66,17 @@ What it does not learn from, and how it knows (each sample is then skipped: pred
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 from offboard.vec import Vec3
 
 Quat = tuple[float, float, float, float]
+
+HISTORY_S = 1.0
+"""How far back ``rewind`` can go (s of fused samples)."""
+HISTORY_STEP_S = 0.02
+"""One kept state per this much time (s): 50 states, a few µs a sample."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +222,7 @@ class HoverThrustEstimator:
     _residual_lpf: float = field(init=False)
     _signed_ratio_lpf: float = field(init=False)
     _valid_since_s: float | None = field(init=False)
+    _history: deque[tuple[float, tuple[float, ...]]] = field(init=False)
 
     def __post_init__(self) -> None:
         self.config.validate()
@@ -244,6 +251,32 @@ class HoverThrustEstimator:
         self._residual_lpf = 0.0
         self._signed_ratio_lpf = 0.0
         self._valid_since_s = None
+        self._history = deque()
+
+    def _state(self) -> tuple[float, ...]:
+        return (self.estimate, self.variance, self.beta_m_s, self.beta_var, self._cov_theta_beta,
+                self.accel_var_m2_s4, self._residual_lpf, self._signed_ratio_lpf)
+
+    def _remember(self, time_s: float) -> None:
+        """Keep the filter's state after a fused sample, one per HISTORY_STEP_S, for HISTORY_S (see rewind)."""
+        h = self._history
+        if not h or time_s - h[-1][0] >= HISTORY_STEP_S:
+            h.append((time_s, self._state()))
+        while h and time_s - h[0][0] > HISTORY_S:
+            h.popleft()
+
+    def rewind(self, to_time_s: float) -> bool:
+        """Put θ, β_v and their statistics back as they were after the last sample fused at or before
+        ``to_time_s`` (kept for HISTORY_S): for a caller that learns that the samples since were taken on the
+        ground (a touchdown detector's stillness test, which lags the impact). The clock, the counters and
+        ``valid`` stay. False (nothing changed) when no state that old is kept."""
+        kept = [state for t, state in self._history if t <= to_time_s]
+        if not kept:
+            return False
+        (self.estimate, self.variance, self.beta_m_s, self.beta_var, self._cov_theta_beta, self.accel_var_m2_s4,
+         self._residual_lpf, self._signed_ratio_lpf) = kept[-1]
+        self._history = deque(item for item in self._history if item[0] <= to_time_s)
+        return True
 
     def _skip(self, reason: str) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
@@ -351,6 +384,7 @@ class HoverThrustEstimator:
         self.accel_var_m2_s4 = min(c.accel_var_max_m2_s4, max(c.accel_var_min_m2_s4, r_new))
         self.innovation = nu
         self.test_ratio = ratio
+        self._remember(time_s)
         # Validity: a small P held for valid_hold_s; to become valid the sample must also pass the gate.
         small = self.variance < c.valid_variance and (self.valid or ratio < 1.0)
         if not small:

@@ -57,6 +57,11 @@ class Phase(StrEnum):
 _FLY = Phase.FLY
 _TRACK = LawMode.TRACK
 
+HOVER_REWIND_FILTERS = 2.0
+"""When ground contact becomes suspected, the hover estimate is taken back to this many of the stillness
+filter's time constants (``TouchdownConfig.still_filter_s``) before: the test holds only once the filtered
+acceleration has settled after the impact, ≈ 1.6 of them."""
+
 
 class HoverEstimator(Protocol):
     """An in-flight estimate of the normalized thrust that holds the vehicle (PX4's MPC_THR_HOVER)."""
@@ -70,6 +75,11 @@ class HoverEstimator(Protocol):
         measured specific force rotated to NED (m/s², −g on z when at rest); ``in_air`` False: do not learn.
         ``w_z_1_s``: the vertical flow (1/s), for a vertical drag −β_v·w_z fitted with the hover thrust (None:
         no drag in the model); ``known_beta``: (β_v in m/s, its variance) when another filter knows it."""
+        ...
+
+    def rewind(self, to_time_s: float) -> bool:
+        """Forget what was learnt after ``to_time_s`` (the samples since were taken on the ground); False when
+        it cannot go back that far."""
         ...
 
 
@@ -217,6 +227,7 @@ class Pipeline:
         self.law = LandingLaw(config.law.gains)
         self.history = history if history is not None else AttitudeHistory()
         self.touchdown = TouchdownDetector(config.touchdown)
+        self._hover_learning = False  # the hover estimator was fed in the air at the last IMU sample
         self._limits: tuple[float, ThrustLimits] | None = None
         self.limits(config.hover_thrust)  # refuses a hover thrust that does not fit the law's limits
         self.phase = Phase.FLY
@@ -272,6 +283,12 @@ class Pipeline:
             # law's downward command, is not still (|a| is large) and keeps learning.
             rz = float(r[2, 2])
             in_air = not self.touchdown.suspected
+            if not in_air and self._hover_learning:
+                # The stillness test lags the impact by the slow filter's settling (≈ 0.4 s with still_filter_s
+                # = 0.25 s; measured on the demo: the estimate walked 0.488 → 0.416 on the ground before it held):
+                # what was learnt in that time was learnt on the ground, and is taken back.
+                self.hover.rewind(time_s - HOVER_REWIND_FILTERS * self.config.touchdown.still_filter_s)
+            self._hover_learning = in_air
             if self.drag is None:
                 self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
             else:

@@ -111,3 +111,58 @@ def test_after_the_cut_the_estimator_is_no_longer_fed():
         p.add_imu(k * 0.02, (0.0, 0.0, -G), level)
         p.control(Measurements(k * 0.02, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0)))
     assert est.fused + est.rejected + sum(est.skipped.values()) == fed
+
+
+def _touchdown_on_the_pad(est: HoverThrustEstimator, true_hover: float = 0.5) -> Pipeline:
+    """A pipeline descending onto the pad (IMU consistent with ``true_hover``), then an impact and the vehicle
+    resting on the ground (the IMU at rest whatever the thrust), until the pipeline leaves FLY."""
+    p = Pipeline(PipelineConfig(load_law("product"), 0.5, 0.0), hover=est)
+    level = (1.0, 0.0, 0.0, 0.0)
+    impact_s = 4.0
+    for k in range(int(8.0 * 250)):
+        t = k / 250.0
+        sp = p.last_setpoint
+        thrust = sp.thrust if sp is not None else 0.5
+        if t < impact_s:
+            a_down = G * (1.0 - thrust / true_hover)  # flying: the thrust's own acceleration
+        elif t < impact_s + 0.04:
+            a_down = -25.0  # the gear stops the descent
+        else:
+            a_down = 0.0  # on the ground
+        p.add_imu(t, (0.0, 0.0, a_down - G), level)
+        if k % 5 == 0:
+            w_z = 0.3 if t < impact_s else 0.0
+            p.control(Measurements(t, (0.0, 0.0, 1.0), (0.0, 0.0, w_z)))
+            if p.phase is not Phase.FLY:
+                break
+    assert p.phase is not Phase.FLY
+    return p
+
+
+def test_what_the_hover_estimator_learnt_on_the_ground_before_the_stillness_held_is_taken_back():
+    # The stillness test lags the impact by its slow acceleration filter; without the rewind the estimate
+    # walks down on the ground in that time (the demo: 0.488 → 0.416), with it it ends where the flight left it.
+    learnt_in_flight = HoverThrustEstimator(0.5)
+    _touchdown_on_the_pad(learnt_in_flight)
+    assert learnt_in_flight.estimate == pytest.approx(0.5, abs=0.005)
+
+    no_rewind = HoverThrustEstimator(0.5)
+    no_rewind.rewind = lambda to_time_s: False  # type: ignore[method-assign]
+    _touchdown_on_the_pad(no_rewind)
+    assert no_rewind.estimate < 0.5 - 0.01, "the scenario must show the drift the rewind removes"
+
+
+def test_rewind_restores_the_state_kept_at_that_time_and_refuses_to_go_further_back():
+    est = HoverThrustEstimator(0.5)
+    g = G
+    for k in range(500):  # 2 s of hover at thrust 0.45, truly hovering: θ learns 0.45
+        est.update(k / 250.0, 0.45, (0.0, 0.0, -g))
+    t_mark = 499 / 250.0
+    kept = (est.estimate, est.variance)
+    for k in range(500, 600):  # 0.4 s "on the ground": the same thrust, the IMU pushed down by the contact
+        est.update(k / 250.0, 0.35, (0.0, 0.0, -g))
+    assert est.estimate < kept[0] - 0.005
+    assert est.rewind(t_mark)
+    assert (est.estimate, est.variance) == kept
+    assert not est.rewind(t_mark - 5.0)  # older than the kept history: nothing changes
+    assert (est.estimate, est.variance) == kept
