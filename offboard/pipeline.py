@@ -58,9 +58,9 @@ _FLY = Phase.FLY
 _TRACK = LawMode.TRACK
 
 HOVER_REWIND_FILTERS = 2.0
-"""When ground contact becomes suspected, the hover estimate is taken back to this many of the stillness
-filter's time constants (``TouchdownConfig.still_filter_s``) before: the test holds only once the filtered
-acceleration has settled after the impact, ≈ 1.6 of them."""
+"""When ground contact is declared, the hover estimate is taken back to what it was this many of the stillness
+filter's time constants (``TouchdownConfig.still_filter_s``) before the stillness began to hold: the test holds
+only once the filtered acceleration has settled after the impact, ≈ 1.6 of them."""
 
 
 class HoverEstimator(Protocol):
@@ -227,7 +227,6 @@ class Pipeline:
         self.law = LandingLaw(config.law.gains)
         self.history = history if history is not None else AttitudeHistory()
         self.touchdown = TouchdownDetector(config.touchdown)
-        self._hover_learning = False  # the hover estimator was fed in the air at the last IMU sample
         self._limits: tuple[float, ThrustLimits] | None = None
         self.limits(config.hover_thrust)  # refuses a hover thrust that does not fit the law's limits
         self.phase = Phase.FLY
@@ -283,12 +282,6 @@ class Pipeline:
             # law's downward command, is not still (|a| is large) and keeps learning.
             rz = float(r[2, 2])
             in_air = not self.touchdown.suspected
-            if not in_air and self._hover_learning:
-                # The stillness test lags the impact by the slow filter's settling (≈ 0.4 s with still_filter_s
-                # = 0.25 s; measured on the demo: the estimate walked 0.488 → 0.416 on the ground before it held):
-                # what was learnt in that time was learnt on the ground, and is taken back.
-                self.hover.rewind(time_s - HOVER_REWIND_FILTERS * self.config.touchdown.still_filter_s)
-            self._hover_learning = in_air
             if self.drag is None:
                 self.hover.update(time_s, sp.thrust * rz, f_ned, in_air=in_air)
             else:
@@ -381,6 +374,13 @@ class Pipeline:
         sp = acceleration_to_setpoint(out.accel_ned_m_s2, self.config.yaw_deg, limits)
         measured = diagnostics is None or diagnostics.target_source is TargetSource.DETECTED
         if touchdown.update(m, out, self._accel_down_slow, measured):
+            if self.hover is not None and touchdown._since_s is not None:
+                # The stillness test held only once its slow filter had settled after the impact (≈ 0.4 s with
+                # still_filter_s = 0.25 s), and until it held the hover estimator learnt on the ground (the demo's
+                # estimate walked 0.488 → 0.416 there): that is taken back now that the contact is declared, so
+                # the estimate reported (and kept, should the vehicle turn out to be in the air) is the flight's.
+                # Only here, at the declaration: the flight itself is not changed.
+                self.hover.rewind(touchdown._since_s - HOVER_REWIND_FILTERS * self.config.touchdown.still_filter_s)
             self.phase = Phase.CUT
             self._cut_start = (m.time_s, sp.thrust)
             return self._cutting(m, hover, diagnostics)
