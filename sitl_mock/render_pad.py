@@ -85,9 +85,9 @@ class MarkerPatch:
         # < 1/256, < 0.4 DN): that keeps the box it is computed on small.
         self.max_footprint_m = 32.0 * self.patch_half_m
         # The compiled layer's pyramid, packed (render_kernels.marker_layer; None: the reference code draws).
-        # ``packed``: the same, given (cached_packed_levels of this print and ink).
-        self._packed = (packed if packed is not None else _packed_levels(pyramid, white_dn)) if kernels.ENABLED \
-            else None
+        # ``packed``: the same, given (the renderer passes cached_packed_levels of this print and ink).
+        self._packed = (packed if packed is not None else kernels.pack_levels(pyramid.levels, white_dn)) \
+            if kernels.ENABLED else None
         self._layer_params: npt.NDArray[np.float64] | None = None  # marker_layer's constants (render_kernels)
         if kernels.ENABLED:
             self._layer_params = np.array([self.patch_half_m, FADE_HI - FADE_LO, 1.0 / self.texel_m,
@@ -352,20 +352,6 @@ def cached_packed_levels(dictionary: str, marker_id: int, black_dn: float, white
     """The compiled layer's packing (render_kernels.pack_levels) of cached_marker_print's pyramid for this marker
     and ink, once per process and kept in the set-up cache (the packing is ≈ 1.3 ms a marker)."""
     return kernels.pack_levels(cached_marker_print(dictionary, marker_id, black_dn, white_dn).levels, white_dn)
-
-
-_PACKED: dict[int, tuple[MarkerPyramid, tuple[F32, F32]]] = {}
-
-
-def _packed_levels(pyramid: MarkerPyramid, white_dn: float) -> tuple[F32, F32]:
-    """A marker's pyramid packed for the compiled layer, once per process for each print (keyed by identity: the
-    prints are cached_marker_print's, at most 64; the entry holds the pyramid, so its id is not reused)."""
-    hit = _PACKED.get(id(pyramid))
-    if hit is None:
-        if len(_PACKED) >= 64:
-            _PACKED.clear()
-        hit = _PACKED[id(pyramid)] = (pyramid, kernels.pack_levels(pyramid.levels, white_dn))
-    return hit[1]
 
 
 def print_texture_layer(patch: MarkerPatch, box: tuple[slice, slice], gn: F32, ge: F32, q: F32,
