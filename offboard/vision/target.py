@@ -57,6 +57,7 @@ FLOW_ERROR = 0.02  # ε: relative error of a frame's flow displacement (w's medi
 # E·h is the error in metres: 7.5 cm at the 0.15 m touchdown height)
 MAX_ERROR = 0.5
 ROI_MARGIN = 0.6  # search window: the last marker's bounding box grown by this fraction of its size per side
+ROI_MARGIN_PREDICTED = 0.3  # the same, around the last corners rotated into the frame (TargetConfig)
 
 
 class TargetSource(StrEnum):
@@ -82,6 +83,12 @@ class TargetConfig:
     flow_error: float = FLOW_ERROR
     max_error: float = MAX_ERROR
     roi_margin: float = ROI_MARGIN
+    # With the lens and the frame's attitude the window is drawn around the last detection's corners rotated into
+    # this frame (the rotation between the two frames' attitudes: what moves a marker most between frames), and
+    # needs only this margin: on the 16 fig. 1 camera-mode landings' 3,256 frames with a detection after one, the
+    # rotated corners were within 4 px + 0.12 × the marker's side of where it was found (the unrotated ones:
+    # 0.27 ×). The window has half the pixels and ArUco's cost is per pixel.
+    roi_margin_predicted: float = ROI_MARGIN_PREDICTED
     min_marker_px: float = 8.0  # smaller detections are not trusted (ArUco misreads at this size)
     upsample_below_px: float = 30.0  # a marker smaller than this is searched at twice the resolution
     # A marker larger than this is searched at half the resolution (a quarter of the pixels: ArUco's cost is
@@ -100,6 +107,12 @@ class TargetConfig:
     rectified_max_half_fov_deg: float = 70.0
     full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
     upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
+    # Once the marker has been missed this many frames in a row (a second at 30 Hz: not a marker cut by the
+    # frame's edge for a moment, but the acquisition climb or a search), both searches run slow_search_factor
+    # times less often: they find nothing in most of those frames (on the 16 fig. 1 landings they were 0.2 ms of
+    # every frame's 3.5), and a pad coming into view is found a few frames later.
+    slow_search_after_frames: int = 30
+    slow_search_factor: int = 2
     # In the window around the last detection the marker spans about 1/(1 + 2 roi_margin) of it, so contours
     # shorter than this fraction of the window's size (ground texture, the marker's own cells) cannot be it;
     # skipping them halves the window search (0.5 → 0.25 ms). A marker's contour has ≥ 2.8 points per side
@@ -250,6 +263,7 @@ class MarkerDetector:
         self._roi_params.minMarkerPerimeterRate = config.roi_min_perimeter_rate
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, self._roi_params)
         self._last_box: tuple[int, int, int, int] | None = None
+        self._last_rays_ned: FloatArray | None = None  # the last detection's corner rays in NED (with the attitude)
         self._last_holds_pad = False  # the last detection included a marker whose square holds the whole pad
         self._last_side = 0.0
         self._missed = 0
@@ -261,6 +275,7 @@ class MarkerDetector:
         self.markers: dict[int, FloatArray] = {}  # this frame's detected markers: id → corners (4×2 px)
         self._r_nc: FloatArray | None = None  # this frame's attitude (NED from camera), if given
         self._last_centre_cam: FloatArray | None = None  # the last detected centre, kept while the pad is lost
+        self._last_centre_ned: FloatArray | None = None  # the same in NED (with the attitude), else None
         self._last_radius_rad = 0.0  # and its angular radius (centre to farthest corner)
 
     @staticmethod
@@ -282,12 +297,14 @@ class MarkerDetector:
     def reset(self) -> None:
         """Forget where the pad was."""
         self._last_box = None
+        self._last_rays_ned = None
         self._last_holds_pad = False
         self._last_side = 0.0
         self._missed = 0
         self.centre_cam = None
         self.markers = {}
         self._last_centre_cam = None
+        self._last_centre_ned = None
 
     def detect(self, frame: NDArray[np.uint8], r_nc: FloatArray | None = None) -> FloatArray | None:
         """The detected markers' corners (4k×2 pixels: k markers, each in cv2.aruco's order; ``markers``
@@ -299,9 +316,12 @@ class MarkerDetector:
         Small markers (a far target) decode only at twice the resolution: the window around a small last
         detection is searched upsampled ×2, then the whole frame. Once the pad has been missed in a frame
         the whole frame is searched only every ``full_search_every`` frames, and upsampled every
-        ``upsampled_search_every`` frames: the costly searches are spread out (the propagated bearing covers
-        the frames between). A large marker (``downsample_above_px``; a board: its largest seen) is searched
-        first in a rectified view when the lens is a fisheye, then at half resolution in its window and, for
+        ``upsampled_search_every`` frames, both ``slow_search_factor`` times less often once it has been missed
+        ``slow_search_after_frames`` frames: the costly searches are spread out (the propagated bearing covers
+        the frames between). The window searched first is around the last detection's corners rotated into
+        this frame by the attitudes (``_window``). A large marker (``downsample_above_px``; a board: its largest
+        seen) is searched first in a rectified view when the lens is a fisheye, then at half resolution in its
+        window and, for
         ``large_lost_frames`` after it is lost, in the whole frame. A board of several marker sizes whose large
         markers are lost (near touchdown they outgrow the view) is then searched at full and twice the
         resolution in the same frame, for its small ones."""
@@ -311,7 +331,10 @@ class MarkerDetector:
         self._r_nc = r_nc
         large = self._last_side >= cfg.downsample_above_px and self._missed < cfg.large_lost_frames
         if large and self._rectify and self._camera is not None and self._last_centre_cam is not None:
-            found = self._detect_rectified(frame, self._camera, self._last_centre_cam, self._last_radius_rad)
+            # Looking at the last centre as seen from this frame's attitude (rotation moves it most), where known.
+            centre = (self._last_centre_cam if self._last_centre_ned is None or r_nc is None
+                      else self._last_centre_ned @ r_nc)
+            found = self._detect_rectified(frame, self._camera, centre, self._last_radius_rad)
             if found is not None:
                 return self._found(found, frame.shape)
         # Scales at which the window around the last detection, which held the whole pad, was searched with the
@@ -322,8 +345,9 @@ class MarkerDetector:
         # searches.
         failed: set[float] = set()
         holds_pad = self._last_holds_pad and not self._single
-        if self._last_box is not None:
-            x0, y0, x1, y1 = self._last_box
+        window = self._window(frame.shape)
+        if window is not None:
+            x0, y0, x1, y1 = window
             scale = 2.0 if self._last_side < cfg.upsample_below_px else 0.5 if large else 1.0
             found = self._detect_in(frame, (x0, y0, x1, y1), scale, window=self._single)
             if found is None and holds_pad:
@@ -338,14 +362,15 @@ class MarkerDetector:
         found = None
         missed = self._missed  # frames in a row without the marker before this one
         whole = (0, 0, frame.shape[1], frame.shape[0])
-        if missed % cfg.full_search_every == 0:
+        slow = cfg.slow_search_factor if missed >= cfg.slow_search_after_frames else 1
+        if missed % (slow * cfg.full_search_every) == 0:
             coarse = 0.5 if large else 1.0
             if coarse not in failed:
                 found = self._detect_in(frame, whole, coarse)
             if found is None and self._multi_scale and large and 1.0 not in failed:
                 found = self._detect_in(frame, whole, 1.0)
-        if found is None and not large and missed % cfg.upsampled_search_every == 0:
-            box = self._last_box
+        if found is None and not large and missed % (slow * cfg.upsampled_search_every) == 0:
+            box = window
             if box is not None and self._last_holds_pad and self._last_side >= cfg.upsample_below_px:
                 # Just seen (30-64 px: searched at full resolution above) and not found at full resolution: a
                 # blurred marker through the fisheye often decodes only upsampled. The whole pad lay inside
@@ -361,6 +386,20 @@ class MarkerDetector:
             self._missed += 1
             return None
         return self._found(found, frame.shape)
+
+    def _window(self, shape: tuple[int, ...]) -> tuple[int, int, int, int] | None:
+        """Where to search first (x0, y0, x1, y1 pixels; None: no detection in the last frame): around the last
+        detection's corners rotated into this frame by the two frames' attitudes (``roi_margin_predicted``),
+        or, without the lens or an attitude or where a rotated corner falls outside the image, around the
+        corners where they were (``roi_margin``)."""
+        if self._last_box is None:
+            return None
+        if self._last_rays_ned is None or self._r_nc is None or self._camera is None:
+            return self._last_box
+        px, inside = self._camera.project(self._last_rays_ned @ self._r_nc)
+        if not bool(inside.all()):
+            return self._last_box
+        return _box_around(px, self.config.roi_margin_predicted * self._last_side + 4.0, shape) or self._last_box
 
     def _found(self, found: dict[int, FloatArray], shape: tuple[int, ...]) -> FloatArray:
         """Record this frame's markers (window, size, centre bearing); their corners stacked."""
@@ -483,8 +522,11 @@ class MarkerDetector:
         return out or None
 
     def _remember(self, found: dict[int, FloatArray], pts: FloatArray, side: float, shape: tuple[int, ...]) -> None:
+        self._last_rays_ned = None
         if self._camera is not None:
             rays = self._camera.unproject(pts)
+            if self._r_nc is not None:
+                self._last_rays_ned = rays @ self._r_nc.T
             if self._single:
                 c = centre_bearing(rays)
             else:
@@ -497,16 +539,23 @@ class MarkerDetector:
             self.centre_cam = c
             if c is not None:
                 self._last_centre_cam = c
+                self._last_centre_ned = None if self._r_nc is None else c @ self._r_nc.T
                 # The farthest corner: arccos decreases, so it is the smallest cosine's.
                 cos_min = float((rays @ c).min())
                 self._last_radius_rad = math.acos(min(1.0, max(-1.0, cos_min))) if cos_min == cos_min else math.nan
-        m = self.config.roi_margin * side + 4.0
-        (lo_x, lo_y), (hi_x, hi_y) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
-        if not all(math.isfinite(v) for v in (lo_x, lo_y, hi_x, hi_y, m)):
-            self._last_box = None  # (corners are finite; a window cannot be drawn around any that are not)
-            return
-        self._last_box = (max(0, math.floor(lo_x - m)), max(0, math.floor(lo_y - m)),
-                          min(shape[1], math.ceil(hi_x + m)), min(shape[0], math.ceil(hi_y + m)))
+        # (Corners are finite; a window cannot be drawn around any that are not: None.)
+        self._last_box = _box_around(pts, self.config.roi_margin * side + 4.0, shape)
+
+
+def _box_around(pts: FloatArray, margin_px: float, shape: tuple[int, ...]) -> tuple[int, int, int, int] | None:
+    """The bounding box (x0, y0, x1, y1) of ``pts`` (N×2 pixels) grown by ``margin_px`` per side and cut to the
+    image (``shape``: rows, columns); None if a coordinate or the margin is not finite."""
+    (lo_x, lo_y), (hi_x, hi_y) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+    m = margin_px
+    if not all(math.isfinite(v) for v in (lo_x, lo_y, hi_x, hi_y, m)):
+        return None
+    return (max(0, math.floor(lo_x - m)), max(0, math.floor(lo_y - m)),
+            min(shape[1], math.ceil(hi_x + m)), min(shape[0], math.ceil(hi_y + m)))
 
 
 _MIN_PERIMETER_RATE = cv2.aruco.DetectorParameters().minMarkerPerimeterRate  # OpenCV's default (0.03)
