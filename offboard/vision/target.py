@@ -101,9 +101,12 @@ class TargetConfig:
     # Through a fisheye a large marker's straight edges image as curves, which ArUco's polygon fit rejects (a
     # 4 m pad seen from 2 m is not found at any scale). Such a marker is searched first in a rectified view:
     # a virtual pinhole image looking at its last centre, of rectified_px² pixels, its half field of view
-    # the marker's angular radius × rectified_margin (at most rectified_max_half_fov_deg).
-    rectified_px: int = 160
-    rectified_margin: float = 1.5
+    # the marker's angular radius × rectified_margin (at most rectified_max_half_fov_deg). Looking along the last
+    # centre rotated into the frame (detect), the view needs less margin than around the unrotated one (1.5 with
+    # 160 px): 1.275 with 136 px images the marker at the same pixels per degree with 28 % fewer pixels (ArUco's
+    # search of the view: 0.33 instead of 0.44 ms; the 23 bundled camera landings as accurate, worst 1.8 cm).
+    rectified_px: int = 136
+    rectified_margin: float = 1.275
     rectified_max_half_fov_deg: float = 70.0
     full_search_every: int = 2  # frames between full-frame searches while the marker is lost (≈ 1.2 ms each)
     upsampled_search_every: int = 6  # frames between full-frame upsampled searches while it is lost (≈ 3 ms)
