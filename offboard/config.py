@@ -6,6 +6,7 @@ file and the key. (sitl_mock has its own loader for the world side; the two pack
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, fields
@@ -108,13 +109,20 @@ def validate_as(kind: type[Any], data: Any, source: str, prefix: str = "") -> An
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: value that is not plain data: {exc}") from exc
     try:
-        return TypeAdapter(kind).validate_json(text)
+        return _adapter(kind).validate_json(text)
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
         key = ".".join(x for x in (prefix, loc) if x) or "(top level)"
         msg = {"unexpected_keyword_argument": "unknown key", "missing": "missing key"}.get(err["type"], err["msg"])
         raise ConfigError(f"{source}: {key}: {msg}") from None
+
+
+@functools.lru_cache(maxsize=64)
+def _adapter(kind: type[Any]) -> TypeAdapter[Any]:
+    """The validator of ``kind``, built once per process (building it costs ~2 ms: three per flight of a
+    campaign or a benchmark landing)."""
+    return TypeAdapter(kind)
 
 
 def _gains(raw: _GainsFile, source: str, prefix: str) -> LawGains:
