@@ -174,14 +174,27 @@ class CameraModel:
             ok = theta < math.pi - 1e-6
             k1, k2, k3, k4 = self.distortion
             t2 = theta * theta
-            theta_d = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-            off_axis = r > 1e-12
-            scale = np.where(off_axis, theta_d / np.where(off_axis, r, 1.0), 1.0)
+            # theta (1 + t2 (k1 + t2 (k2 + t2 (k3 + t2 k4)))), Horner's steps in place (the same operations).
+            theta_d = t2 * k4
+            theta_d += k3
+            theta_d *= t2
+            theta_d += k2
+            theta_d *= t2
+            theta_d += k1
+            theta_d *= t2
+            theta_d += 1
+            theta_d *= theta
+            scale = np.ones_like(r)
+            np.divide(theta_d, r, out=scale, where=r > 1e-12)  # 1 on the axis
             xd, yd = bx * scale, by * scale
         pix = np.empty((len(b), 2))
         u = np.add(k00 * xd + k01 * yd, k02, out=pix[:, 0])
         v = np.add(k11 * yd, k12, out=pix[:, 1])
-        inside = ok & (u >= -0.5) & (v >= -0.5) & (u <= self.width_px - 0.5) & (v <= self.height_px - 0.5)
+        inside = ok  # (this call's own: and-ed in place)
+        inside &= u >= -0.5
+        inside &= v >= -0.5
+        inside &= u <= self.width_px - 0.5
+        inside &= v <= self.height_px - 0.5
         return pix, inside
 
     def bearing_table(self) -> FloatArray:
@@ -209,6 +222,11 @@ class CameraModel:
     def _flat_table(self) -> FloatArray:
         return self._table.reshape(-1, 3)
 
+    @cached_property
+    def _neighbours(self) -> NDArray[np.intp]:
+        # Flat-index offsets of a pixel's bilinear neighbours: itself, right, below, below right.
+        return np.array([0, 1, self.width_px, self.width_px + 1], np.intp)
+
     def unproject_interpolated(self, pixels: FloatArray) -> FloatArray:
         """``unproject`` by bilinear interpolation in ``bearing_table`` (renormalized): ~10× faster for the
         estimator's hundred points a frame; the error is below 1e-5 rad (0.002 px) for these lenses."""
@@ -221,11 +239,11 @@ class CameraModel:
         x0, y0 = x.astype(np.intp), y.astype(np.intp)
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
         gx = 1 - fx
-        i = y0 * w + x0  # the four neighbours by flat index (the table is row-major)
-        b = ((flat.take(i, axis=0) * gx + flat.take(i + 1, axis=0) * fx) * (1 - fy)
-             + (flat.take(i + w, axis=0) * gx + flat.take(i + (w + 1), axis=0) * fx) * fy)
-        out: FloatArray = b / np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
-        return out
+        i = y0 * w + x0  # the four neighbours by flat index (the table is row-major), taken in one call
+        t = flat.take((i[:, None] + self._neighbours).ravel(), axis=0).reshape(-1, 4, 3)
+        b = (t[:, 0] * gx + t[:, 1] * fx) * (1 - fy) + (t[:, 2] * gx + t[:, 3] * fx) * fy
+        b /= np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
+        return b
 
     def pixel_scale_rad(self) -> float:
         """Angle subtended by one pixel at the image centre (rad): converts pixel noise to bearing noise."""

@@ -263,12 +263,14 @@ class Estimator:
         p_ned = self._live_cam @ self._prev_r_nc.T
         u = self._last_u
         if self.config.predict_translation and u is not None:
-            down = p_ned[:, 2] > self.config.ground.min_ground_cos
-            # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project().
-            p_ned = np.where(down[:, None], p_ned / np.where(down, p_ned[:, 2], 1.0)[:, None] - u, p_ned)
+            down = (p_ned[:, 2] > self.config.ground.min_ground_cos)[:, None]
+            # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project(). In place,
+            # on the rows below the horizon only (p_ned is this call's own).
+            np.divide(p_ned, p_ned[:, 2:3].copy(), out=p_ned, where=down)
+            np.subtract(p_ned, u, out=p_ned, where=down)
         px, ok = self.camera.project(p_ned @ r_nc)
-        out: FloatArray = np.where(ok[:, None], px, self._tracker.live_px)
-        return out
+        np.copyto(px, self._tracker.live_px, where=~ok[:, None])  # the tracks the lens cannot see stay put
+        return px
 
     def _near_obstacles(self, prev_index: IntArray, p1: FloatArray) -> BoolArray | None:
         """Tracks of the last frame's obstacles (``prev_index``: each track's place in the last live list),
@@ -325,9 +327,12 @@ class Estimator:
         assert fit.u is not None
         c12 = np.einsum("ni,ni->n", p1, p2)
         moving = 1.0 - c12 * c12 >= cfg.min_motion_rad ** 2  # |p1 × p2|² of unit bearings
-        closer = fit.used & ~fit.inliers & (depth_scale(p1, p2, fit.u) < cfg.max_depth_scale)
-        above = p2[:, 2] < -0.05  # clearly above the horizon: nothing there is ground
-        return self._obstacles.update(ids, p1, p2, (closer | above) & moving, fit.u, dt, fit.residual_rad)
+        closer = depth_scale(p1, p2, fit.u, c12) < cfg.max_depth_scale
+        closer &= fit.used
+        closer &= ~fit.inliers
+        closer |= p2[:, 2] < -0.05  # clearly above the horizon: nothing there is ground
+        closer &= moving
+        return self._obstacles.update(ids, p1, p2, closer, fit.u, dt, fit.residual_rad)
 
     def _empty_diag(self, time_s: float, status: str) -> Diagnostics:
         z = np.zeros(0)

@@ -104,24 +104,24 @@ class _Problem:
         n = len(p1)
         self.n = n
         pz = p1[:, 2]
+        pz_col = pz[:, None]
         c12 = np.einsum("ni,ni->n", p2, p1)
-        q = p2 * pz[:, None]  # (p1·η) p2
+        # For the residuals: with a = p2 × p1, r = a − (p1·η) p2 × u, and
+        # |r|² = a·a − 2 (p1·η) u·(a × p2) + (p1·η)² (|u|² − (p2·u)²): one product of a 2N×3 array with u
+        # per evaluation instead of an N×3 cross product. Its rows are written in place (no copies).
+        lin = np.empty((2 * n, 3))
+        q = np.multiply(p2, pz_col, out=lin[n:])  # (p1·η) p2
         g = p1 - c12[:, None] * p2  # (p2 × p1) × p2
         pz2 = pz * pz
         rows = np.empty((n, 12))
         outer = rows[:, :9].reshape(n, 3, 3)
         np.multiply(np.negative(q)[:, :, None], q[:, None, :], out=outer)  # −q qᵀ ((−a)·b is −(a·b) exactly)
         rows[:, 0:9:4] += pz2[:, None]  # the diagonal
-        np.multiply(g, pz[:, None], out=rows[:, 9:])
+        np.multiply(g, pz_col, out=rows[:, 9:])
         self.rows = rows
-        # For the residuals: with a = p2 × p1, r = a − (p1·η) p2 × u, and
-        # |r|² = a·a − 2 (p1·η) u·(a × p2) + (p1·η)² (|u|² − (p2·u)²): one product of a 2N×3 array with u
-        # per evaluation instead of an N×3 cross product.
         self.aa = 1.0 - c12 * c12  # |p2 × p1|²
         self.pz2 = pz2
-        lin = np.empty((2 * n, 3))
         np.multiply(g, (2.0 * pz)[:, None], out=lin[:n])
-        lin[n:] = q
         self.lin = lin
 
     def residuals(self, u: FloatArray) -> FloatArray:
@@ -129,10 +129,11 @@ class _Problem:
         v = self.lin @ u
         n = self.n
         q = v[n:]
+        np.multiply(q, q, out=q)  # v is this call's own: squared in place
         r2 = self.pz2 * float(u @ u)
         r2 += self.aa
         r2 -= v[:n]
-        r2 -= q * q
+        r2 -= q
         np.maximum(r2, 0.0, out=r2)
         out: FloatArray = np.sqrt(r2, out=r2)
         return out
@@ -178,6 +179,20 @@ def _solve3(m: list[float]) -> FloatArray | None:
     return np.array([x0, x1, x2])
 
 
+def _max_abs_diff(a: FloatArray, b: FloatArray | None) -> float:
+    """max |a − b| over two 3-vectors (max |a| without b) in float arithmetic, NaN when any term is NaN (as
+    np.abs(a − b).max() gives, at a tenth of its cost)."""
+    x: list[float] = a.tolist()
+    a0, a1, a2 = x
+    if b is not None:
+        y: list[float] = b.tolist()
+        a0, a1, a2 = a0 - y[0], a1 - y[1], a2 - y[2]
+    d0, d1, d2 = abs(a0), abs(a1), abs(a2)
+    if d0 != d0 or d1 != d1 or d2 != d2:
+        return math.nan
+    return max(d0, d1, d2)
+
+
 def fast_median(x: FloatArray) -> float:
     """Median (upper one for even sizes) by partition; np.median's generality costs ~10× more here."""
     k = len(x) // 2
@@ -190,14 +205,19 @@ def _scale(e: FloatArray, floor: float, cut_sigmas: float) -> float:
     it until the outliers pass as inliers."""
     # One sort for all three medians: the residuals below a cut are a prefix of the sorted ones, and each
     # median is an order statistic (the same value fast_median's partition picks).
-    srt = np.sort(e)
-    s = max(floor, 1.4826 * float(srt[len(srt) // 2]))
+    # (The array methods searchsorted and item, not np.searchsorted and float(srt[k]): the same values, without
+    # the dispatch, on ~100 residuals.)
+    srt = e.copy()
+    srt.sort()
+    med: float = srt.item(len(srt) // 2)
+    s = max(floor, 1.4826 * med)
     for _ in range(2):
-        m = int(np.searchsorted(srt, cut_sigmas * s, side="right"))  # how many are <= the cut
+        m = int(srt.searchsorted(cut_sigmas * s, side="right"))  # how many are <= the cut
         if m < 5:
             break
         # The median of |N(0, σ)| truncated at 2.5σ is 0.6405σ (vs 0.6745σ untruncated).
-        s = max(floor, float(srt[m // 2]) / 0.6405)
+        med = srt.item(m // 2)
+        s = max(floor, med / 0.6405)
     return s
 
 
@@ -247,7 +267,8 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
     """
     cfg = config or GroundFitConfig()
     n = len(p1_ned)
-    residual = np.full(n, np.nan)
+    residual = np.empty(n)
+    residual.fill(np.nan)  # np.full's arithmetic, without its dispatch
     used = (p1_ned[:, 2] > cfg.min_ground_cos) & (p2_ned[:, 2] > cfg.min_ground_cos) if n else np.zeros(0, bool)
     none = np.zeros(n, bool)
 
@@ -271,7 +292,8 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
             free = (~held).astype(np.float64)
     free_at = None if free is None else free.nonzero()[0]
     n_free = len(idx) if free_at is None else len(free_at)
-    prob = _Problem(p1_ned[idx], p2_ned[idx])
+    every = len(idx) == n  # every track below the horizon (the usual case): no copies by index
+    prob = _Problem(p1_ned, p2_ned) if every else _Problem(p1_ned[idx], p2_ned[idx])
     scale = cfg.noise_floor_rad
     if u_prior is None:
         start = _trimmed_start(prob, cfg.trimmed_fraction, cfg.trimmed_steps, free)
@@ -288,9 +310,11 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
         e = prob.residuals(u)
         if it < 2:  # settles in two; later iterations only reweight
             scale = _scale(e if free_at is None else e[free_at], cfg.noise_floor_rad, 2.5)
-        t = e * (1.0 / (cfg.tukey_sigmas * scale))
-        t *= t
-        wts = np.maximum(1.0 - t, 0.0)
+        # The weights in place in e (this iteration's own; the next recomputes it).
+        wts = np.multiply(e, 1.0 / (cfg.tukey_sigmas * scale), out=e)
+        wts *= wts
+        np.subtract(1.0, wts, out=wts)
+        np.maximum(wts, 0.0, out=wts)
         wts *= wts  # (1 − (e/c)²)² inside c, 0 beyond
         if free is not None:
             wts *= free
@@ -299,9 +323,9 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
         sol = prob.solve(wts)
         if sol is None:
             return invalid("degenerate geometry")
-        step = float(np.abs(sol[0] - u).max())
+        u_before = u
         u = sol[0]
-        if it >= 1 and step <= cfg.tukey_tolerance * float(np.abs(u).max()):
+        if it >= 1 and _max_abs_diff(u, u_before) <= cfg.tukey_tolerance * _max_abs_diff(u, None):
             break
     cut = cfg.inlier_sigmas * scale
 
@@ -322,9 +346,12 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
             refit = inliers_of(e)
             if not bool((refit == inl).all()):  # np.array_equal of two masks of one shape
                 inl, cond = refit, math.nan
-    residual[idx] = e
-    inliers = np.zeros(n, bool)
-    inliers[idx] = inl
+    if every:
+        residual, inliers = e, inl
+    else:
+        residual[idx] = e
+        inliers = np.zeros(n, bool)
+        inliers[idx] = inl
     n_in = int(np.count_nonzero(inl))
     if n_in < cfg.min_inliers:
         return invalid(f"{n_in} ground inliers (< {cfg.min_inliers})", inliers, scale, u)
@@ -342,17 +369,22 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
     return GroundFit(True, w, u, used, inliers, residual, scale, n_in, "")
 
 
-def depth_scale(p1_ned: FloatArray, p2_ned: FloatArray, u: FloatArray) -> FloatArray:
+def depth_scale(p1_ned: FloatArray, p2_ned: FloatArray, u: FloatArray, c12: FloatArray | None = None
+                ) -> FloatArray:
     """For each point (unit bearings), the k that best explains its motion as p2 ∥ k·p1/(p1·η) − u: its
     range relative to the ground's along the same bearing (1 on the ground, < 1 for something closer; NaN
-    above the horizon or without motion). Used to tell obstacles from mistracked ground."""
+    above the horizon or without motion). Used to tell obstacles from mistracked ground. ``c12``: p1·p2 per
+    point, when the caller has it already (as einsum gives it)."""
     # p2 × (k p1/pz − u) = 0 ⇔ k a = c with a = p2 × p1/pz, c = p2 × u: least squares k = a·c/a·a, where
     # for unit vectors a·a = (1 − (p1·p2)²)/pz² and a·c = (p1·u − (p2·u)(p1·p2))/pz.
     pz = p1_ned[:, 2]
-    c12 = np.einsum("ni,ni->n", p1_ned, p2_ned)
+    if c12 is None:
+        c12 = np.einsum("ni,ni->n", p1_ned, p2_ned)
     sin2 = 1.0 - c12 * c12
     num = pz * (p1_ned @ u - (p2_ned @ u) * c12)
-    ok = (pz > 0.0) & (sin2 > 0.0)
-    out = np.full(len(pz), np.nan)
-    out[ok] = num[ok] / sin2[ok]
+    ok = pz > 0.0
+    ok &= sin2 > 0.0
+    out = np.empty(len(pz))
+    out.fill(np.nan)
+    np.divide(num, sin2, out=out, where=ok)  # the quotient where ok, NaN elsewhere
     return out
