@@ -133,8 +133,9 @@ class CameraModel:
         per-call overhead over 12 iterations costs ~0.1 ms, this ~10 µs."""
         fx, skew, cx, _, fy, cy = self.camera_matrix[:6]
         k1, k2, k3, k4 = self.distortion
-        out = np.empty((len(pts), 3))
-        for i, (u, v) in enumerate(pts.tolist()):
+        d1, d2, d3 = 3 * k1, 5 * k2, 7 * k3  # the derivative's coefficients, hoisted (the same values)
+        out = []
+        for u, v in pts.tolist():
             y = (v - cy) / fy
             x = (u - cx - skew * y) / fx
             theta_d = math.hypot(x, y)
@@ -142,14 +143,15 @@ class CameraModel:
             for _ in range(_NEWTON_ITERATIONS):
                 t2 = theta * theta
                 f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
-                df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+                df = 1 + t2 * (d1 + t2 * (d2 + t2 * (d3 + t2 * 9 * k4)))
                 theta = theta - f / df
                 if abs(f) < 1e-13:
                     break
             theta = min(max(theta, 0.0), math.pi)
             sc = math.sin(theta) / theta_d if theta_d > 1e-12 else 1.0
-            out[i] = (x * sc, y * sc, math.cos(theta))
-        return out
+            out.append((x * sc, y * sc, math.cos(theta)))
+        arr: FloatArray = np.array(out).reshape(-1, 3)
+        return arr
 
     # -- bearings to pixels -------------------------------------------------------------------------------
     def project(self, bearings: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -224,8 +226,8 @@ class CameraModel:
 
     @cached_property
     def _neighbours(self) -> NDArray[np.intp]:
-        # Flat-index offsets of a pixel's bilinear neighbours: itself, right, below, below right.
-        return np.array([0, 1, self.width_px, self.width_px + 1], np.intp)
+        # Flat-index offsets of a pixel's bilinear neighbours (a column: itself, right, below, below right).
+        return np.array([[0], [1], [self.width_px], [self.width_px + 1]], np.intp)
 
     def unproject_interpolated(self, pixels: FloatArray) -> FloatArray:
         """``unproject`` by bilinear interpolation in ``bearing_table`` (renormalized): ~10× faster for the
@@ -240,8 +242,10 @@ class CameraModel:
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
         gx = 1 - fx
         i = y0 * w + x0  # the four neighbours by flat index (the table is row-major), taken in one call
-        t = flat.take((i[:, None] + self._neighbours).ravel(), axis=0).reshape(-1, 4, 3)
-        b = (t[:, 0] * gx + t[:, 1] * fx) * (1 - fy) + (t[:, 2] * gx + t[:, 3] * fx) * fy
+        # Neighbour-major (4×N×3): each neighbour's bearings contiguous, so the blend's products run on
+        # contiguous rows (a third faster than on the strided rows of N×4×3).
+        t = flat.take((i + self._neighbours).ravel(), axis=0).reshape(4, -1, 3)
+        b: FloatArray = (t[0] * gx + t[1] * fx) * (1 - fy) + (t[2] * gx + t[3] * fx) * fy
         b /= np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
         return b
 

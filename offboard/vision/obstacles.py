@@ -115,6 +115,7 @@ class Prospector:
         ys, xs = np.mgrid[0:self._gy, 0:self._gx]
         self._origin = np.stack([xs.ravel() * tile, ys.ravel() * tile], axis=1)
         self._centres: FloatArray = bearing_table_cam[ys.ravel() * tile + tile // 2, xs.ravel() * tile + tile // 2]
+        self._grid_size = np.array([self._gx, self._gy], np.uint64)
         self._cos_cone = math.cos(math.radians(config.prospect_cone_deg))
         self._turn = 0
 
@@ -134,10 +135,11 @@ class Prospector:
         tile, gx, gy = self._tile, self._gx, self._gy
         counts = np.zeros(gx * gy, np.int64)
         if len(live_px):
-            ix = (live_px[:, 0] // tile).astype(np.int64)
-            iy = (live_px[:, 1] // tile).astype(np.int64)
-            inside = (ix >= 0) & (ix < gx) & (iy >= 0) & (iy < gy)
-            counts = np.bincount(iy[inside] * gx + ix[inside], minlength=gx * gy)
+            ixy = (live_px // tile).astype(np.int64)  # each track's tile (column, row)
+            # 0 <= ix < gx and 0 <= iy < gy as one comparison: seen unsigned, a negative index is beyond any bound.
+            inside2 = ixy.view(np.uint64) < self._grid_size
+            inside = inside2[:, 0] & inside2[:, 1]
+            counts = np.bincount((ixy[:, 1] * gx + ixy[:, 0])[inside], minlength=gx * gy)
         open_ = np.flatnonzero((counts == 0) & (self._centres @ (travel_cam / norm) >= self._cos_cone))
         if len(open_) == 0:
             return ()

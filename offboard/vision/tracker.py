@@ -17,6 +17,7 @@ each of the two LK calls builds its own; the backward call is made for the forwa
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -254,7 +255,7 @@ class Tracker:
             return self._step_mask[y0:y1, x0:x1]
         cfg = self.config
         mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        b = int(np.ceil(cfg.border_px)) + cfg.window_px // 2
+        b = math.ceil(cfg.border_px) + cfg.window_px // 2
         ya, yb, xa, xb = max(b, y0) - y0, min(h - b, y1) - y0, max(b, x0) - x0, min(w - b, x1) - x0
         if ya < yb and xa < xb:
             mask[ya:yb, xa:xb] = 255
@@ -266,8 +267,11 @@ class Tracker:
         if self._rounded is None:  # the live tracks' pixels, rounded once per step (and extended by _add)
             self._rounded = np.rint(self._px).astype(np.int64)
         ip = self._rounded
-        ix, iy = ip[:, 0], ip[:, 1]
-        near = ((ix >= x0 - r) & (ix < x1 + r) & (iy >= y0 - r) & (iy < y1 + r)).nonzero()[0]
+        # x0 − r <= x < x1 + r and the same for y in one comparison: seen unsigned, a negative offset is beyond
+        # any bound.
+        rel = (ip - np.array([x0 - r, y0 - r], np.int64)).view(np.uint64) < np.array([x1 - x0 + 2 * r,
+                                                                                       y1 - y0 + 2 * r], np.uint64)
+        near = (rel[:, 0] & rel[:, 1]).nonzero()[0]
         for x, y in ip[near].tolist():
             cv2.circle(mask, (x - x0, y - y0), r, 0, -1)
         return mask
