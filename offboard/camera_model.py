@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from pydantic import ConfigDict
 
 from offboard.config import ConfigError, config_dir, read_yaml, validate_as
+from offboard.vision import kernels
 from offboard.vision.attitude import matrix
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -173,6 +174,12 @@ class CameraModel:
         else:
             r = np.hypot(bx, by)
             theta = np.arctan2(r, b[:, 2])
+            if kernels.ENABLED:  # the rest in one compiled loop, the same arithmetic (kernels.py)
+                pix = np.empty((len(b), 2))
+                inside_k = np.empty(len(b), np.bool_)
+                kernels.fisheye_pixels(b, r, theta, self._dist_array, self._k_array, self._fisheye_bounds, pix,
+                                       inside_k)
+                return pix, inside_k
             ok = theta < math.pi - 1e-6
             k1, k2, k3, k4 = self.distortion
             t2 = theta * theta
@@ -225,6 +232,19 @@ class CameraModel:
         return self._table.reshape(-1, 3)
 
     @cached_property
+    def _dist_array(self) -> FloatArray:
+        return np.array(self.distortion, np.float64)
+
+    @cached_property
+    def _k_array(self) -> FloatArray:
+        return np.array(self._k_floats, np.float64)
+
+    @cached_property
+    def _fisheye_bounds(self) -> FloatArray:
+        # project()'s limits: the largest θ imaged, the last pixel edges (x, y).
+        return np.array([math.pi - 1e-6, self.width_px - 0.5, self.height_px - 0.5])
+
+    @cached_property
     def _neighbours(self) -> NDArray[np.intp]:
         # Flat-index offsets of a pixel's bilinear neighbours (a column: itself, right, below, below right).
         return np.array([[0], [1], [self.width_px], [self.width_px + 1]], np.intp)
@@ -235,6 +255,11 @@ class CameraModel:
         flat = self._flat_table
         w = self.width_px
         pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        if kernels.ENABLED:  # one compiled loop, the same arithmetic (kernels.py); NaN pixels take numpy's path
+            out = np.empty((len(pts), 3))
+            if kernels.bilinear_bearings(pts, flat, w, self.height_px, out):
+                out /= np.sqrt(np.einsum("ni,ni->n", out, out))[:, None]
+                return out
         # np.clip's arithmetic (NaN stays NaN), without its dispatch.
         x = np.minimum(np.maximum(pts[:, 0], 0.0), w - 1.000001)
         y = np.minimum(np.maximum(pts[:, 1], 0.0), self.height_px - 1.000001)

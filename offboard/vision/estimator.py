@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from offboard.camera_model import CameraModel
 from offboard.measurements import Measurements, ObstacleMeasurement
+from offboard.vision import kernels
 from offboard.vision.attitude import AttitudeHistory, matrix
 from offboard.vision.ground import GroundFit, GroundFitConfig, depth_scale, fit_ground_flow
 from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker, Prospector
@@ -326,6 +327,11 @@ class Estimator:
         cfg = self.config.obstacles
         assert fit.u is not None
         c12 = np.einsum("ni,ni->n", p1, p2)
+        if kernels.ENABLED:  # the mask below in one compiled loop, the same arithmetic (kernels.py)
+            closer = np.empty(len(p1), np.bool_)
+            kernels.obstacle_candidates(p1, p2, c12, p1 @ fit.u, p2 @ fit.u, fit.used, fit.inliers,
+                                        cfg.max_depth_scale, cfg.min_motion_rad ** 2, closer)
+            return self._obstacles.update(ids, p1, p2, closer, fit.u, dt, fit.residual_rad)
         moving = 1.0 - c12 * c12 >= cfg.min_motion_rad ** 2  # |p1 × p2|² of unit bearings
         closer = depth_scale(p1, p2, fit.u, c12) < cfg.max_depth_scale
         closer &= fit.used

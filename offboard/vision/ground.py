@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.vision import kernels
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -103,9 +105,14 @@ class _Problem:
     def __init__(self, p1: FloatArray, p2: FloatArray) -> None:
         n = len(p1)
         self.n = n
+        c12 = np.einsum("ni,ni->n", p2, p1)
+        if kernels.ENABLED:  # the rows below in one compiled loop, the same arithmetic (kernels.py)
+            self.rows, self.lin = np.empty((n, 12)), np.empty((2 * n, 3))
+            self.aa, self.pz2 = np.empty(n), np.empty(n)
+            kernels.ground_rows(p1, p2, c12, self.rows, self.lin, self.aa, self.pz2)
+            return
         pz = p1[:, 2]
         pz_col = pz[:, None]
-        c12 = np.einsum("ni,ni->n", p2, p1)
         # For the residuals: with a = p2 × p1, r = a − (p1·η) p2 × u, and
         # |r|² = a·a − 2 (p1·η) u·(a × p2) + (p1·η)² (|u|² − (p2·u)²): one product of a 2N×3 array with u
         # per evaluation instead of an N×3 cross product. Its rows are written in place (no copies).
@@ -127,6 +134,10 @@ class _Problem:
     def residuals(self, u: FloatArray) -> FloatArray:
         """Each track's misfit |r_j(u)| (rad)."""
         v = self.lin @ u
+        if kernels.ENABLED:  # one compiled loop, the same arithmetic (kernels.py)
+            res = np.empty(self.n)
+            kernels.ground_residuals(v, self.pz2, self.aa, float(u @ u), res)
+            return res
         n = self.n
         q = v[n:]
         np.multiply(q, q, out=q)  # v is this call's own: squared in place
@@ -311,14 +322,20 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
         if it < 2:  # settles in two; later iterations only reweight
             scale = _scale(e if free_at is None else e[free_at], cfg.noise_floor_rad, 2.5)
         # The weights in place in e (this iteration's own; the next recomputes it).
-        wts = np.multiply(e, 1.0 / (cfg.tukey_sigmas * scale), out=e)
-        wts *= wts
-        np.subtract(1.0, wts, out=wts)
-        np.maximum(wts, 0.0, out=wts)
-        wts *= wts  # (1 − (e/c)²)² inside c, 0 beyond
-        if free is not None:
-            wts *= free
-        if np.count_nonzero(wts) < cfg.min_inliers:
+        inv_c = 1.0 / (cfg.tukey_sigmas * scale)
+        wts = e
+        if kernels.ENABLED:  # one compiled loop, the same arithmetic (kernels.py)
+            n_weighted = kernels.tukey_weights(wts, inv_c, wts if free is None else free, free is not None)
+        else:
+            np.multiply(wts, inv_c, out=wts)
+            wts *= wts
+            np.subtract(1.0, wts, out=wts)
+            np.maximum(wts, 0.0, out=wts)
+            wts *= wts  # (1 − (e/c)²)² inside c, 0 beyond
+            if free is not None:
+                wts *= free
+            n_weighted = np.count_nonzero(wts)
+        if n_weighted < cfg.min_inliers:
             break
         sol = prob.solve(wts)
         if sol is None:
@@ -344,7 +361,7 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
             u, cond = sol
             e = prob.residuals(u)
             refit = inliers_of(e)
-            if not bool((refit == inl).all()):  # np.array_equal of two masks of one shape
+            if refit.tobytes() != inl.tobytes():  # np.array_equal of two masks of one shape, without its checks
                 inl, cond = refit, math.nan
     if every:
         residual, inliers = e, inl

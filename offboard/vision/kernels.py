@@ -1,0 +1,182 @@
+"""Optional compiled kernels (numba) for the estimator's per-point arithmetic, with the numpy code as fallback.
+
+Each kernel fuses a chain of numpy calls on ~100 points (the camera model's bilinear unprojection and fisheye
+projection, the ground fit's closed-form rows and residuals) into one loop: at this size numpy's per-call
+overhead (~1 µs a call), not the arithmetic, is the cost. The kernels give the numpy code's numbers to the bit:
+they use only IEEE-754 +, −, ×, ÷, sqrt and comparisons, each element's operations in numpy's order, no
+fast-math (so no reassociation or fused multiply-add) and no Intel SVML; tests/vision/test_fast_paths.py holds
+each against the numpy code it replaces. Functions numpy computes with its own vectorized routines (hypot,
+arctan2) stay numpy calls around them.
+
+``ENABLED`` is False without numba or with ``OFLOW_JIT=0``; the callers then run their numpy code. The kernels
+compile on first use (or load from numba's cache beside this file).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+
+def _numba() -> Any:
+    if os.environ.get("OFLOW_JIT", "1") == "0":
+        return None
+    os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba
+
+
+_NUMBA = _numba()
+ENABLED = _NUMBA is not None
+
+
+def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
+    if _NUMBA is None:
+        return fn
+    # error_model="numpy": a division by zero gives inf/nan as numpy's does, instead of raising.
+    compiled: Callable[..., Any] = _NUMBA.njit(cache=True, error_model="numpy")(fn)
+    return compiled
+
+
+@_jit
+def bilinear_bearings(pts: Any, flat: Any, w: int, h: int, out: Any) -> bool:
+    """CameraModel.unproject_interpolated's blend, before the renormalization: ``out`` (N×3) from pixels
+    ``pts`` (N×2) and the row-major bearing table ``flat`` (H·W×3). False (``out`` unspecified) when a pixel
+    is NaN: the caller then runs the numpy code. (The norm stays numpy's einsum, whose order of summation
+    over the three components is its own.)"""
+    xmax, ymax = w - 1.000001, h - 1.000001
+    for j in range(pts.shape[0]):
+        x, y = pts[j, 0], pts[j, 1]
+        if x != x or y != y:
+            return False
+        if x <= 0.0:  # np.maximum(x, 0.0), which gives +0.0 for −0.0, then np.minimum
+            x = 0.0
+        if x > xmax:
+            x = xmax
+        if y <= 0.0:
+            y = 0.0
+        if y > ymax:
+            y = ymax
+        x0, y0 = int(x), int(y)
+        fx, fy = x - x0, y - y0
+        gx, gy = 1 - fx, 1 - fy
+        i = y0 * w + x0
+        for k in range(3):
+            out[j, k] = ((flat[i, k] * gx + flat[i + 1, k] * fx) * gy
+                         + (flat[i + w, k] * gx + flat[i + w + 1, k] * fx) * fy)
+    return True
+
+
+@_jit
+def fisheye_pixels(b: Any, r: Any, theta: Any, dist: Any, kf: Any, bounds: Any, pix: Any, inside: Any
+                   ) -> None:
+    """CameraModel.project's fisheye arithmetic after r = hypot(x, y) and θ = arctan2(r, z): pixels ``pix``
+    (N×2) and ``inside`` (N). ``dist`` = k1..k4, ``kf`` = (fx, skew, cx, fy, cy), ``bounds`` = (max θ,
+    width − 0.5, height − 0.5)."""
+    k1, k2, k3, k4 = dist[0], dist[1], dist[2], dist[3]
+    k00, k01, k02, k11, k12 = kf[0], kf[1], kf[2], kf[3], kf[4]
+    for j in range(b.shape[0]):
+        t = theta[j]
+        t2 = t * t
+        td = ((((t2 * k4 + k3) * t2 + k2) * t2 + k1) * t2 + 1.0) * t
+        rj = r[j]
+        sc = td / rj if rj > 1e-12 else 1.0
+        xd, yd = b[j, 0] * sc, b[j, 1] * sc
+        u = (k00 * xd + k01 * yd) + k02
+        v = k11 * yd + k12
+        pix[j, 0] = u
+        pix[j, 1] = v
+        inside[j] = t < bounds[0] and u >= -0.5 and v >= -0.5 and u <= bounds[1] and v <= bounds[2]
+
+
+@_jit
+def ground_rows(p1: Any, p2: Any, c12: Any, rows: Any, lin: Any, aa: Any, pz2: Any) -> None:
+    """ground._Problem's closed-form rows (N×12), residual terms ``lin`` (2N×3), |p2 × p1|² and (p1·η)²."""
+    n = p1.shape[0]
+    for j in range(n):
+        pz = p1[j, 2]
+        c = c12[j]
+        z2 = pz * pz
+        q0, q1, q2 = p2[j, 0] * pz, p2[j, 1] * pz, p2[j, 2] * pz
+        g0, g1, g2 = p1[j, 0] - c * p2[j, 0], p1[j, 1] - c * p2[j, 1], p1[j, 2] - c * p2[j, 2]
+        rows[j, 0] = (-q0) * q0 + z2
+        rows[j, 1] = (-q0) * q1
+        rows[j, 2] = (-q0) * q2
+        rows[j, 3] = (-q1) * q0
+        rows[j, 4] = (-q1) * q1 + z2
+        rows[j, 5] = (-q1) * q2
+        rows[j, 6] = (-q2) * q0
+        rows[j, 7] = (-q2) * q1
+        rows[j, 8] = (-q2) * q2 + z2
+        rows[j, 9] = g0 * pz
+        rows[j, 10] = g1 * pz
+        rows[j, 11] = g2 * pz
+        aa[j] = 1.0 - c * c
+        pz2[j] = z2
+        tz = 2.0 * pz
+        lin[j, 0] = g0 * tz
+        lin[j, 1] = g1 * tz
+        lin[j, 2] = g2 * tz
+        lin[n + j, 0] = q0
+        lin[n + j, 1] = q1
+        lin[n + j, 2] = q2
+
+
+@_jit
+def ground_residuals(v: Any, pz2: Any, aa: Any, uu: float, out: Any) -> None:
+    """ground._Problem.residuals after v = lin @ u: out = sqrt(max(pz2·|u|² + aa − v₁ − v₂², 0))."""
+    n = pz2.shape[0]
+    for j in range(n):
+        q = v[n + j]
+        r2 = ((pz2[j] * uu + aa[j]) - v[j]) - q * q
+        if r2 <= 0.0:  # np.maximum(r2, 0.0): NaN stays, −0.0 becomes +0.0
+            r2 = 0.0
+        out[j] = math.sqrt(r2)
+
+
+@_jit
+def tukey_weights(e: Any, inv_c: float, free: Any, use_free: bool) -> int:
+    """The ground fit's biweight in place in ``e``: ((1 − (e/c)²)⁺)², times ``free`` when ``use_free``; the
+    number of non-zero weights (NaN counts, as np.count_nonzero counts it)."""
+    count = 0
+    for j in range(e.shape[0]):
+        t = e[j] * inv_c
+        w = 1.0 - t * t
+        if w <= 0.0:  # np.maximum(w, 0.0)
+            w = 0.0
+        w = w * w
+        if use_free:
+            w = w * free[j]
+        e[j] = w
+        if w != 0.0:
+            count += 1
+    return count
+
+
+@_jit
+def obstacle_candidates(p1: Any, p2: Any, c12: Any, p1u: Any, p2u: Any, used: Any, inliers: Any,
+                        max_depth_scale: float, min_motion2: float, out: Any) -> None:
+    """Estimator._find_obstacles' candidate mask after c12 = p1·p2, p1·u, p2·u: a moving track that is
+    used but not a ground inlier and whose depth scale (ground.depth_scale) is below ``max_depth_scale``,
+    or that is clearly above the horizon."""
+    for j in range(p1.shape[0]):
+        c = c12[j]
+        sin2 = 1.0 - c * c
+        pz = p1[j, 2]
+        closer = False
+        if pz > 0.0 and sin2 > 0.0:
+            closer = (pz * (p1u[j] - p2u[j] * c)) / sin2 < max_depth_scale
+        out[j] = ((closer and used[j] and not inliers[j]) or p2[j, 2] < -0.05) and sin2 >= min_motion2
