@@ -264,13 +264,19 @@ class Estimator:
         p_ned = self._live_cam @ self._prev_r_nc.T
         u = self._last_u
         if self.config.predict_translation and u is not None:
-            down = (p_ned[:, 2] > self.config.ground.min_ground_cos)[:, None]
+            down = p_ned[:, 2] > self.config.ground.min_ground_cos
             # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project(). In place,
-            # on the rows below the horizon only (p_ned is this call's own).
-            np.divide(p_ned, p_ned[:, 2:3].copy(), out=p_ned, where=down)
-            np.subtract(p_ned, u, out=p_ned, where=down)
+            # on the rows below the horizon only (p_ned is this call's own; usually every row is below it).
+            if down.all():
+                p_ned /= p_ned[:, 2:3].copy()
+                p_ned -= u
+            else:
+                np.divide(p_ned, p_ned[:, 2:3].copy(), out=p_ned, where=down[:, None])
+                np.subtract(p_ned, u, out=p_ned, where=down[:, None])
         px, ok = self.camera.project(p_ned @ r_nc)
-        np.copyto(px, self._tracker.live_px, where=~ok[:, None])  # the tracks the lens cannot see stay put
+        if not ok.all():  # the tracks the lens cannot see stay put
+            lost = ~ok
+            px[lost] = self._tracker.live_px[lost]
         return px
 
     def _near_obstacles(self, prev_index: IntArray, p1: FloatArray) -> BoolArray | None:

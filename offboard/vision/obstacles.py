@@ -140,7 +140,7 @@ class Prospector:
             inside2 = ixy.view(np.uint64) < self._grid_size
             inside = inside2[:, 0] & inside2[:, 1]
             counts = np.bincount((ixy[:, 1] * gx + ixy[:, 0])[inside], minlength=gx * gy)
-        open_ = np.flatnonzero((counts == 0) & (self._centres @ (travel_cam / norm) >= self._cos_cone))
+        open_ = ((counts == 0) & (self._centres @ (travel_cam / norm) >= self._cos_cone)).nonzero()[0]
         if len(open_) == 0:
             return ()
         m = len(open_)
@@ -441,7 +441,7 @@ class ObstacleTracker:
         sphere is refitted: near the focus of expansion an obstacle's flow is too small to fail the ground
         fit, yet those tracks carry most of its divergence."""
         cfg = self.config
-        idx = np.flatnonzero(candidates)
+        idx = candidates.nonzero()[0]  # np.flatnonzero without its ravel and dispatch (candidates is 1-D)
         if len(idx) < cfg.min_cluster_tracks:  # no cluster could be large enough
             if self._owner:
                 alive = set(track_ids.tolist())

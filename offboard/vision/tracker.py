@@ -127,12 +127,11 @@ class Tracker:
             raise ValueError(f"expected a grayscale uint8 image, got {frame.dtype} {frame.shape}")
         if self._prev is not None and self._prev.shape != frame.shape:
             self.reset()
-        result = _empty_step()
         self._step_mask = None  # the detection mask of this step, built on first use
         self._rounded = None
         self._avoid = avoid
-        if self._prev is not None and len(self._ids) > 0:
-            result = self._track(frame, predicted_px)
+        tracking = self._prev is not None and len(self._ids) > 0
+        result = self._track(frame, predicted_px) if tracking else _empty_step()
         detected = 0
         if len(self._ids) < cfg.redetect_below:
             detected = self._detect(frame)
@@ -269,8 +268,7 @@ class Tracker:
         ip = self._rounded
         # x0 − r <= x < x1 + r and the same for y in one comparison: seen unsigned, a negative offset is beyond
         # any bound.
-        rel = (ip - np.array([x0 - r, y0 - r], np.int64)).view(np.uint64) < np.array([x1 - x0 + 2 * r,
-                                                                                       y1 - y0 + 2 * r], np.uint64)
+        rel = (ip - (x0 - r, y0 - r)).view(np.uint64) < np.array((x1 - x0 + 2 * r, y1 - y0 + 2 * r), np.uint64)
         near = (rel[:, 0] & rel[:, 1]).nonzero()[0]
         for x, y in ip[near].tolist():
             cv2.circle(mask, (x - x0, y - y0), r, 0, -1)
