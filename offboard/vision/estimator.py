@@ -102,6 +102,10 @@ class Diagnostics:
     status: str
 
 
+_NO_DISCS = np.zeros((0, 4))  # (read only: replaced, never written)
+_NO_DISCS.setflags(write=False)
+
+
 def _vec(a: FloatArray) -> tuple[float, float, float]:
     return (float(a[0]), float(a[1]), float(a[2]))
 
@@ -188,7 +192,8 @@ class Estimator:
 
         fit: GroundFit | None = None
         obstacles: list[ObstacleEstimate] = []
-        obstacle_of_track = np.full(n, -1, np.int64)
+        obstacle_of_track = np.empty(n, np.int64)
+        obstacle_of_track.fill(-1)  # np.full without its dispatch
         w: FloatArray | None = None
         if not status and self._prev_r_nc is not None:
             p1 = p1_cam @ self._prev_r_nc.T
@@ -219,7 +224,7 @@ class Estimator:
         self._obstacle_live[:n] = obstacle_of_track >= 0  # this step's tracks lead the live list
         margin = cfg.obstacle_margin_px * self.camera.pixel_scale_rad()
         self._obstacle_discs = np.array([(*o.bearing_ned, math.cos(min(math.pi, o.angular_radius_rad + margin)))
-                                         for o in obstacles]).reshape(-1, 4)
+                                         for o in obstacles]).reshape(-1, 4) if obstacles else _NO_DISCS
 
         corners = self._marker.detect(frame, r_nc)
         # The detector has the lens and computed the centre bearing (camera frame; a board's with the attitude);

@@ -180,3 +180,27 @@ def obstacle_candidates(p1: Any, p2: Any, c12: Any, p1u: Any, p2u: Any, used: An
         if pz > 0.0 and sin2 > 0.0:
             closer = (pz * (p1u[j] - p2u[j] * c)) / sin2 < max_depth_scale
         out[j] = ((closer and used[j] and not inliers[j]) or p2[j, 2] < -0.05) and sin2 >= min_motion2
+
+
+@_jit
+def in_bounds_f32(p: Any, status: Any, bounds: Any, out: Any) -> None:
+    """Tracker._track's survivors of the forward pass: status 1 and bounds[0] <= x <= bounds[2],
+    bounds[1] <= y <= bounds[3], compared in float32 (``p`` and ``bounds`` float32: numpy compares a float32
+    array with a Python float in float32)."""
+    x_lo, y_lo, x_hi, y_hi = bounds[0], bounds[1], bounds[2], bounds[3]
+    for j in range(p.shape[0]):
+        x, y = p[j, 0], p[j, 1]
+        out[j] = status[j] == 1 and x >= x_lo and y >= y_lo and x <= x_hi and y <= y_hi
+
+
+@_jit
+def points_in_box(ip: Any, x_lo: int, y_lo: int, x_hi: int, y_hi: int) -> Any:
+    """Indices of the integer points (N×2) with x_lo <= x < x_hi and y_lo <= y < y_hi, in order."""
+    out = np.empty(ip.shape[0], np.int64)
+    m = 0
+    for j in range(ip.shape[0]):
+        x, y = ip[j, 0], ip[j, 1]
+        if x >= x_lo and x < x_hi and y >= y_lo and y < y_hi:
+            out[m] = j
+            m += 1
+    return out[:m]

@@ -24,6 +24,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.vision import kernels
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -160,7 +162,11 @@ class Tracker:
         h, w = frame.shape
         b = cfg.border_px
         x1, y1 = p1[:, 0], p1[:, 1]
-        ok = (st1.ravel() == 1) & (x1 >= b) & (y1 >= b) & (x1 <= w - 1 - b) & (y1 <= h - 1 - b)
+        if kernels.ENABLED:  # one compiled loop, the same float32 comparisons (kernels.py)
+            ok = np.empty(len(p1), np.bool_)
+            kernels.in_bounds_f32(p1, st1.ravel(), np.array([b, b, w - 1 - b, h - 1 - b], np.float32), ok)
+        else:
+            ok = (st1.ravel() == 1) & (x1 >= b) & (y1 >= b) & (x1 <= w - 1 - b) & (y1 <= h - 1 - b)
         if self._mask is not None:
             ix = np.clip(np.rint(x1).astype(int), 0, w - 1)
             iy = np.clip(np.rint(y1).astype(int), 0, h - 1)
@@ -266,10 +272,13 @@ class Tracker:
         if self._rounded is None:  # the live tracks' pixels, rounded once per step (and extended by _add)
             self._rounded = np.rint(self._px).astype(np.int64)
         ip = self._rounded
-        # x0 − r <= x < x1 + r and the same for y in one comparison: seen unsigned, a negative offset is beyond
-        # any bound.
-        rel = (ip - (x0 - r, y0 - r)).view(np.uint64) < np.array((x1 - x0 + 2 * r, y1 - y0 + 2 * r), np.uint64)
-        near = (rel[:, 0] & rel[:, 1]).nonzero()[0]
+        if kernels.ENABLED:  # one compiled loop (kernels.py)
+            near = kernels.points_in_box(ip, x0 - r, y0 - r, x1 + r, y1 + r)
+        else:
+            # x0 − r <= x < x1 + r and the same for y in one comparison: seen unsigned, a negative offset is
+            # beyond any bound.
+            rel = (ip - (x0 - r, y0 - r)).view(np.uint64) < np.array((x1 - x0 + 2 * r, y1 - y0 + 2 * r), np.uint64)
+            near = (rel[:, 0] & rel[:, 1]).nonzero()[0]
         for x, y in ip[near].tolist():
             cv2.circle(mask, (x - x0, y - y0), r, 0, -1)
         return mask

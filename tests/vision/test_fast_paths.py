@@ -350,7 +350,10 @@ def _prospector_reference(pr: Prospector, live_px: np.ndarray, travel_cam: np.nd
     return np.flatnonzero((counts == 0) & (pr._centres @ unit >= pr._cos_cone)).tolist()
 
 
-def test_that_the_tile_and_box_membership_by_one_comparison_is_the_four_comparisons() -> None:
+@pytest.mark.parametrize("compiled", [True, False])
+def test_that_the_tile_and_box_membership_by_one_comparison_is_the_four_comparisons(
+        compiled: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(kernels, "ENABLED", compiled and kernels.ENABLED)
     camera = load_camera("fisheye-320")
     rng = np.random.default_rng(12)
     cfg = ObstacleConfig(prospect_tiles=1000)  # every open tile in one call
@@ -380,3 +383,17 @@ def test_that_the_tile_and_box_membership_by_one_comparison_is_the_four_comparis
         for x, y in ip[near].tolist():
             cv2.circle(want_mask, (x - x0, y - y0), r, 0, -1)
         assert np.array_equal(got_mask, want_mask)
+
+
+def test_that_the_compiled_track_bounds_compare_in_float32_as_numpy_does() -> None:
+    _compiled()
+    rng = np.random.default_rng(14)
+    for b, w, h in ((4.0, 320, 240), (0.7, 320, 240), (3.3, 64, 48)):
+        p = np.column_stack([rng.uniform(-2.0, w + 2.0, 400), rng.uniform(-2.0, h + 2.0, 400)]).astype(np.float32)
+        p[:4] = np.array([[b, b], [w - 1 - b, h - 1 - b], [0.7, 0.7], [np.nan, 5.0]], np.float32)
+        st = (rng.random(400) < 0.9).astype(np.uint8)
+        x, y = p[:, 0], p[:, 1]
+        want = (st == 1) & (x >= b) & (y >= b) & (x <= w - 1 - b) & (y <= h - 1 - b)
+        got = np.empty(400, bool)
+        kernels.in_bounds_f32(p, st, np.array([b, b, w - 1 - b, h - 1 - b], np.float32), got)
+        assert np.array_equal(got, want)
