@@ -268,7 +268,7 @@ class CameraModel:
         gx = 1 - fx
         i = y0 * w + x0  # the four neighbours by flat index (the table is row-major), taken in one call
         # Neighbour-major (4×N×3): each neighbour's bearings contiguous, so the blend's products run on
-        # contiguous rows (a third faster than on the strided rows of N×4×3).
+        # contiguous rows (measured ~30 % faster than on the strided rows of N×4×3).
         t = flat.take((i + self._neighbours).ravel(), axis=0).reshape(4, -1, 3)
         b: FloatArray = (t[0] * gx + t[1] * fx) * (1 - fy) + (t[2] * gx + t[3] * fx) * fy
         b /= np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]

@@ -192,7 +192,7 @@ def _solve3(m: list[float]) -> FloatArray | None:
 
 def _max_abs_diff(a: FloatArray, b: FloatArray | None) -> float:
     """max |a − b| over two 3-vectors (max |a| without b) in float arithmetic, NaN when any term is NaN (as
-    np.abs(a − b).max() gives, at a tenth of its cost)."""
+    np.abs(a − b).max() gives, without numpy's per-call cost on a 3-vector)."""
     x: list[float] = a.tolist()
     a0, a1, a2 = x
     if b is not None:

@@ -1,20 +1,21 @@
 """Optional compiled kernels (numba) for the estimator's per-point arithmetic, with the numpy code as fallback.
 
 Each kernel fuses a chain of numpy calls on ~100 points (the camera model's bilinear unprojection and fisheye
-projection, the ground fit's closed-form rows and residuals) into one loop: at this size numpy's per-call
-overhead (~1 µs a call), not the arithmetic, is the cost. The kernels give the numpy code's numbers to the bit:
+projection, the ground fit's closed-form rows, residuals and biweights, the obstacle candidates' mask, the
+tracker's bounds check and box membership) into one loop: at this size numpy's per-call overhead (~1 µs a
+call), not the arithmetic, is the cost. The kernels give the numpy code's numbers to the bit:
 they use only IEEE-754 +, −, ×, ÷, sqrt and comparisons, each element's operations in numpy's order, no
 fast-math (so no reassociation or fused multiply-add) and no Intel SVML; tests/vision/test_fast_paths.py holds
 each against the numpy code it replaces. Functions numpy computes with its own vectorized routines (hypot,
-arctan2) stay numpy calls around them.
+arctan2) and sums whose order is numpy's own (einsum's, BLAS products) stay numpy calls around them.
 
 ``ENABLED`` is False without numba or with ``OFLOW_JIT=0``; the callers then run their numpy code. The kernels
-compile on first use (or load from numba's cache beside this file).
+compile on first use (or load from numba's cache beside this file); their argument types are the ones the
+callers build themselves (float64, bool, int64, uint8 and float32 arrays).
 """
 
 from __future__ import annotations
 
-import logging
 import math
 import os
 from collections.abc import Callable
@@ -22,8 +23,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
-log = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 
