@@ -133,6 +133,15 @@ class CameraModel:
         """The same Newton inversion per point in float arithmetic: for a marker's four corners numpy's
         per-call overhead over 12 iterations costs ~0.1 ms, this ~10 µs."""
         fx, skew, cx, _, fy, cy = self.camera_matrix[:6]
+        if kernels.ENABLED:  # the Newton steps compiled, the same arithmetic (kernels.py); hypot stays CPython's
+            xyt = []
+            for u, v in pts.tolist():
+                y = (v - cy) / fy
+                x = (u - cx - skew * y) / fx
+                xyt.append((x, y, math.hypot(x, y)))
+            rays = np.empty((len(xyt), 3))
+            kernels.fisheye_newton(np.array(xyt).reshape(-1, 3), self._dist_array, _NEWTON_ITERATIONS, rays)
+            return rays
         k1, k2, k3, k4 = self.distortion
         d1, d2, d3 = 3 * k1, 5 * k2, 7 * k3  # the derivative's coefficients, hoisted (the same values)
         out = []

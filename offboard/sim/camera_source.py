@@ -25,6 +25,7 @@ import cv2
 from offboard.camera_model import camera_from_section as client_camera
 from offboard.measurements import Measurements
 from offboard.vec import Vec3
+from offboard.vision import kernels as vision_kernels
 from offboard.vision.attitude import AttitudeHistory
 from offboard.vision.estimator import Diagnostics, Estimator, EstimatorConfig
 from offboard.vision.pad_layout import load_pad_layout as client_pad_layout
@@ -38,6 +39,10 @@ from sitl_mock.vehicle import VehicleState
 
 CAMERA_RATE_HZ = 30.0
 """The rate the lockstep simulator runs this source at (the default camera files' frame rate)."""
+
+# The estimator's compiled kernels (offboard/vision/kernels.py: the same numbers, ~0.1 ms less per frame), compiled
+# or loaded here, at import, as the lockstep loop compiles the setpoint kernel; the live client runs the numpy code.
+VISION_COMPILED = vision_kernels.enable()
 
 # The camera section a scenario starts from (~200° fisheye, 4 m pad for a scenario whose render section sets the
 # marker) is the mock's own default, so that the lockstep simulator's camera mode, the mock's camera stream and

@@ -334,7 +334,7 @@ def fit_ground_flow(p1_ned: FloatArray, p2_ned: FloatArray, dt_s: float,
             wts *= wts  # (1 − (e/c)²)² inside c, 0 beyond
             if free is not None:
                 wts *= free
-            n_weighted = np.count_nonzero(wts)
+            n_weighted = int(np.count_nonzero(wts))
         if n_weighted < cfg.min_inliers:
             break
         sol = prob.solve(wts)

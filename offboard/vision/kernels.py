@@ -2,29 +2,38 @@
 
 Each kernel fuses a chain of numpy calls on ~100 points (the camera model's bilinear unprojection and fisheye
 projection, the ground fit's closed-form rows, residuals and biweights, the obstacle candidates' mask, the
-tracker's bounds check and box membership) into one loop: at this size numpy's per-call overhead (~1 µs a
-call), not the arithmetic, is the cost. The kernels give the numpy code's numbers to the bit:
-they use only IEEE-754 +, −, ×, ÷, sqrt and comparisons, each element's operations in numpy's order, no
-fast-math (so no reassociation or fused multiply-add) and no Intel SVML; tests/vision/test_fast_paths.py holds
-each against the numpy code it replaces. Functions numpy computes with its own vectorized routines (hypot,
-arctan2) and sums whose order is numpy's own (einsum's, BLAS products) stay numpy calls around them.
+tracker's bounds check and box membership, the fisheye's scalar Newton inversion) into one loop: at this size
+numpy's per-call overhead (~1 µs a call), not the arithmetic, is the cost. The kernels give the numpy code's
+numbers to the bit: they use only IEEE-754 +, −, ×, ÷, sqrt and comparisons, each element's operations in
+numpy's order, no fast-math (so no reassociation or fused multiply-add), no Intel SVML, and the C library's sin
+and cos where CPython's math module calls them; functions numpy or CPython compute with their own routines
+(hypot, arctan2) and sums whose order is numpy's own (einsum's, BLAS products) stay numpy/CPython calls around
+them. tests/vision/test_fast_paths.py holds each against the code it stands in for.
 
-``ENABLED`` is False without numba or with ``OFLOW_JIT=0``; the callers then run their numpy code. The kernels
-compile on first use (or load from numba's cache beside this file); their argument types are the ones the
-callers build themselves (float64, bool, int64, uint8 and float32 arrays).
+Off unless a composition root calls ``enable()`` (the simulator's camera source does, as the lockstep loop
+compiles the setpoint kernel): the live client runs the numpy code, and nothing compiles in a control loop.
+``enable()`` compiles every kernel (or loads it from numba's cache beside this file) and runs it once on an
+example of the argument types the callers build (float64, bool, int64, uint8 and float32 arrays), so the cost
+is paid there; it returns False, leaving the numpy code, without numba, with ``OFLOW_JIT=0``, or when a kernel
+fails to compile or to reproduce its example's numpy result. Until then each kernel here is its plain Python
+self (correct, slow; the callers do not call it while ``ENABLED`` is False).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+log = logging.getLogger(__name__)
+
 FloatArray = NDArray[np.float64]
+
+ENABLED = False  # the callers use the kernels only when True (after enable())
 
 
 def _numba() -> Any:
@@ -38,19 +47,6 @@ def _numba() -> Any:
     return numba
 
 
-_NUMBA = _numba()
-ENABLED = _NUMBA is not None
-
-
-def _jit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    if _NUMBA is None:
-        return fn
-    # error_model="numpy": a division by zero gives inf/nan as numpy's does, instead of raising.
-    compiled: Callable[..., Any] = _NUMBA.njit(cache=True, error_model="numpy")(fn)
-    return compiled
-
-
-@_jit
 def bilinear_bearings(pts: Any, flat: Any, w: int, h: int, out: Any) -> bool:
     """CameraModel.unproject_interpolated's blend, before the renormalization: ``out`` (N×3) from pixels
     ``pts`` (N×2) and the row-major bearing table ``flat`` (H·W×3). False (``out`` unspecified) when a pixel
@@ -79,7 +75,6 @@ def bilinear_bearings(pts: Any, flat: Any, w: int, h: int, out: Any) -> bool:
     return True
 
 
-@_jit
 def fisheye_pixels(b: Any, r: Any, theta: Any, dist: Any, kf: Any, bounds: Any, pix: Any, inside: Any
                    ) -> None:
     """CameraModel.project's fisheye arithmetic after r = hypot(x, y) and θ = arctan2(r, z): pixels ``pix``
@@ -101,7 +96,6 @@ def fisheye_pixels(b: Any, r: Any, theta: Any, dist: Any, kf: Any, bounds: Any, 
         inside[j] = t < bounds[0] and u >= -0.5 and v >= -0.5 and u <= bounds[1] and v <= bounds[2]
 
 
-@_jit
 def ground_rows(p1: Any, p2: Any, c12: Any, rows: Any, lin: Any, aa: Any, pz2: Any) -> None:
     """ground._Problem's closed-form rows (N×12), residual terms ``lin`` (2N×3), |p2 × p1|² and (p1·η)²."""
     n = p1.shape[0]
@@ -134,7 +128,6 @@ def ground_rows(p1: Any, p2: Any, c12: Any, rows: Any, lin: Any, aa: Any, pz2: A
         lin[n + j, 2] = q2
 
 
-@_jit
 def ground_residuals(v: Any, pz2: Any, aa: Any, uu: float, out: Any) -> None:
     """ground._Problem.residuals after v = lin @ u: out = sqrt(max(pz2·|u|² + aa − v₁ − v₂², 0))."""
     n = pz2.shape[0]
@@ -146,7 +139,6 @@ def ground_residuals(v: Any, pz2: Any, aa: Any, uu: float, out: Any) -> None:
         out[j] = math.sqrt(r2)
 
 
-@_jit
 def tukey_weights(e: Any, inv_c: float, free: Any, use_free: bool) -> int:
     """The ground fit's biweight in place in ``e``: ((1 − (e/c)²)⁺)², times ``free`` when ``use_free``; the
     number of non-zero weights (NaN counts, as np.count_nonzero counts it)."""
@@ -165,7 +157,6 @@ def tukey_weights(e: Any, inv_c: float, free: Any, use_free: bool) -> int:
     return count
 
 
-@_jit
 def obstacle_candidates(p1: Any, p2: Any, c12: Any, p1u: Any, p2u: Any, used: Any, inliers: Any,
                         max_depth_scale: float, min_motion2: float, out: Any) -> None:
     """Estimator._find_obstacles' candidate mask after c12 = p1·p2, p1·u, p2·u: a moving track that is
@@ -181,7 +172,6 @@ def obstacle_candidates(p1: Any, p2: Any, c12: Any, p1u: Any, p2u: Any, used: An
         out[j] = ((closer and used[j] and not inliers[j]) or p2[j, 2] < -0.05) and sin2 >= min_motion2
 
 
-@_jit
 def in_bounds_f32(p: Any, status: Any, bounds: Any, out: Any) -> None:
     """Tracker._track's survivors of the forward pass: status 1 and bounds[0] <= x <= bounds[2],
     bounds[1] <= y <= bounds[3], compared in float32 (``p`` and ``bounds`` float32: numpy compares a float32
@@ -192,7 +182,6 @@ def in_bounds_f32(p: Any, status: Any, bounds: Any, out: Any) -> None:
         out[j] = status[j] == 1 and x >= x_lo and y >= y_lo and x <= x_hi and y <= y_hi
 
 
-@_jit
 def points_in_box(ip: Any, x_lo: int, y_lo: int, x_hi: int, y_hi: int) -> Any:
     """Indices of the integer points (N×2) with x_lo <= x < x_hi and y_lo <= y < y_hi, in order."""
     out = np.empty(ip.shape[0], np.int64)
@@ -203,3 +192,95 @@ def points_in_box(ip: Any, x_lo: int, y_lo: int, x_hi: int, y_hi: int) -> Any:
             out[m] = j
             m += 1
     return out[:m]
+
+
+def fisheye_newton(xyt: Any, dist: Any, iterations: int, out: Any) -> None:
+    """CameraModel._unproject_fisheye_scalar's Newton inversion of θ_d = θ (1 + k1 θ² + … + k4 θ⁸) and its
+    bearing, per point of ``xyt`` (N×3: normalized x, y and θ_d = math.hypot(x, y), which stays CPython's):
+    the same float operations in the same order, Python's min/max on NaN, and the C library's sin and cos
+    (which CPython's math module calls too)."""
+    k1, k2, k3, k4 = dist[0], dist[1], dist[2], dist[3]
+    d1, d2, d3 = 3 * k1, 5 * k2, 7 * k3
+    for j in range(xyt.shape[0]):
+        x, y, theta_d = xyt[j, 0], xyt[j, 1], xyt[j, 2]
+        theta = theta_d
+        for _ in range(iterations):
+            t2 = theta * theta
+            f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
+            df = 1 + t2 * (d1 + t2 * (d2 + t2 * (d3 + t2 * 9 * k4)))
+            theta = theta - f / df
+            if abs(f) < 1e-13:
+                break
+        if theta < 0.0:  # min(max(theta, 0.0), math.pi) as Python's builtins pick (NaN stays)
+            theta = 0.0
+        if math.pi < theta:
+            theta = math.pi
+        sc = math.sin(theta) / theta_d if theta_d > 1e-12 else 1.0
+        out[j, 0] = x * sc
+        out[j, 1] = y * sc
+        out[j, 2] = math.cos(theta)
+
+
+def _examples() -> dict[str, tuple[Any, ...]]:
+    """One call per kernel, with the argument types its caller passes."""
+    rng = np.random.default_rng(0)
+    n = 5
+    p1 = rng.normal(size=(n, 3))
+    p1 /= np.sqrt((p1 * p1).sum(axis=1))[:, None]
+    p2 = p1 + 0.01
+    c12 = (p1 * p2).sum(axis=1)
+    flat = rng.normal(size=(12, 3))
+    pts = rng.uniform(0.0, 2.5, (n, 2))
+    return {
+        "bilinear_bearings": (pts, flat, 4, 3, np.empty((n, 3))),
+        "fisheye_pixels": (p1, np.hypot(p1[:, 0], p1[:, 1]), np.arctan2(np.hypot(p1[:, 0], p1[:, 1]), p1[:, 2]),
+                           np.array([0.01, -0.01, 0.001, 0.0]), np.array([160.0, 0.0, 160.0, 160.0, 120.0]),
+                           np.array([math.pi - 1e-6, 319.5, 239.5]), np.empty((n, 2)), np.empty(n, np.bool_)),
+        "ground_rows": (p1, p2, c12, np.empty((n, 12)), np.empty((2 * n, 3)), np.empty(n), np.empty(n)),
+        "ground_residuals": (rng.normal(size=2 * n), rng.random(n), rng.random(n), 0.5, np.empty(n)),
+        "tukey_weights": (rng.random(n), 1.5, rng.random(n), True),
+        "obstacle_candidates": (p1, p2, c12, rng.normal(size=n), rng.normal(size=n), rng.random(n) < 0.5,
+                                rng.random(n) < 0.5, 0.85, 2.25e-6, np.empty(n, np.bool_)),
+        "in_bounds_f32": (rng.uniform(0.0, 10.0, (n, 2)).astype(np.float32), np.ones(n, np.uint8),
+                          np.array([1.0, 1.0, 8.0, 8.0], np.float32), np.empty(n, np.bool_)),
+        "points_in_box": (rng.integers(0, 10, (n, 2)).astype(np.int64), 2, 2, 8, 8),
+        "fisheye_newton": (np.column_stack([pts, np.hypot(pts[:, 0], pts[:, 1])]), np.array([0.01, -0.01, 0.001, 0.0]),
+                           12, np.empty((n, 3))),
+    }
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    return bool(a == b)
+
+
+def enable() -> bool:
+    """Compile the kernels and have the callers use them (module docstring); True if they now do."""
+    global ENABLED
+    if ENABLED:
+        return True
+    numba = _numba()
+    if numba is None:
+        return False
+    compiled: dict[str, Any] = {}
+    for name, args in _examples().items():
+        fn = globals()[name]
+        try:
+            # error_model="numpy": a division by zero gives inf/nan as numpy's does, instead of raising.
+            jitted = numba.njit(cache=True, error_model="numpy")(fn)
+            fast_args = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
+            slow_args = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
+            ok = _same(jitted(*fast_args), fn(*slow_args)) and all(
+                _same(a, b) for a, b in zip(fast_args, slow_args, strict=True))
+        except Exception as exc:  # a numba that cannot compile it: the numpy code stays
+            log.warning("vision kernel %s not compiled (%s): the numpy code runs", name, exc)
+            return False
+        if not ok:
+            log.warning("compiled vision kernel %s differs from its Python self on its example: the numpy code runs",
+                        name)
+            return False
+        compiled[name] = jitted
+    globals().update(compiled)
+    ENABLED = True
+    return True

@@ -194,7 +194,7 @@ def _same_fit(a: GroundFit, b: GroundFit) -> bool:
 
 
 def _compiled() -> None:
-    if not kernels.ENABLED:
+    if not kernels.enable():
         pytest.skip("numba not installed or OFLOW_JIT=0: only the numpy code runs")
 
 
@@ -330,13 +330,14 @@ def test_that_the_fisheye_projection_and_scalar_unprojection_compute_what_they_r
     dirs[:3] = [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1e-14, 0.0, 1.0]]
     want_px, want_in = _project_fisheye_reference(camera, dirs)
     for enabled in (True, False):
-        monkeypatch.setattr(kernels, "ENABLED", enabled and kernels.ENABLED)
+        monkeypatch.setattr(kernels, "ENABLED", enabled and kernels.enable())
         px, inside = camera.project(dirs)
         assert px.tobytes() == want_px.tobytes() and np.array_equal(inside, want_in)
-    for _ in range(100):
-        pts = np.column_stack([rng.uniform(0.0, 320.0, 8), rng.uniform(0.0, 240.0, 8)])
-        pts[0] = (camera.camera_matrix[2], camera.camera_matrix[5])  # the principal point
-        assert camera.unproject(pts).tobytes() == _unproject_scalar_reference(camera, pts).tobytes()
+        for _ in range(100):
+            pts = np.column_stack([rng.uniform(-20.0, 340.0, 8), rng.uniform(-20.0, 260.0, 8)])
+            pts[0] = (camera.camera_matrix[2], camera.camera_matrix[5])  # the principal point
+            pts[1, 1] = np.nan
+            assert camera.unproject(pts).tobytes() == _unproject_scalar_reference(camera, pts).tobytes()
 
 
 def _prospector_reference(pr: Prospector, live_px: np.ndarray, travel_cam: np.ndarray) -> list[int]:
@@ -353,7 +354,7 @@ def _prospector_reference(pr: Prospector, live_px: np.ndarray, travel_cam: np.nd
 @pytest.mark.parametrize("compiled", [True, False])
 def test_that_the_tile_and_box_membership_by_one_comparison_is_the_four_comparisons(
         compiled: bool, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(kernels, "ENABLED", compiled and kernels.ENABLED)
+    monkeypatch.setattr(kernels, "ENABLED", compiled and kernels.enable())
     camera = load_camera("fisheye-320")
     rng = np.random.default_rng(12)
     cfg = ObstacleConfig(prospect_tiles=1000)  # every open tile in one call
