@@ -15,8 +15,8 @@ compiles the setpoint kernel): the live client runs the numpy code, and nothing 
 ``enable()`` compiles every kernel (or loads it from numba's cache beside this file) and runs it once on an
 example of the argument types the callers build (float64, bool, int64, uint8 and float32 arrays), so the cost
 is paid there; it returns False, leaving the numpy code, without numba, with ``OFLOW_JIT=0``, or when a kernel
-fails to compile or to reproduce its example's numpy result. Until then each kernel here is its plain Python
-self (correct, slow; the callers do not call it while ``ENABLED`` is False).
+fails to compile or to give its plain Python self's result on the example. Until then each kernel here is that
+plain Python self (the same arithmetic, slow; the callers do not call it while ``ENABLED`` is False).
 """
 
 from __future__ import annotations
@@ -27,11 +27,8 @@ import os
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 log = logging.getLogger(__name__)
-
-FloatArray = NDArray[np.float64]
 
 ENABLED = False  # the callers use the kernels only when True (after enable())
 
