@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from pydantic import ConfigDict
 
 from offboard.config import ConfigError, config_dir, read_yaml, validate_as
+from offboard.vision import kernels
 from offboard.vision.attitude import matrix
 
 _STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -132,9 +133,19 @@ class CameraModel:
         """The same Newton inversion per point in float arithmetic: for a marker's four corners numpy's
         per-call overhead over 12 iterations costs ~0.1 ms, this ~10 µs."""
         fx, skew, cx, _, fy, cy = self.camera_matrix[:6]
+        if kernels.ENABLED:  # the Newton steps compiled, the same arithmetic (kernels.py); hypot stays CPython's
+            xyt = []
+            for u, v in pts.tolist():
+                y = (v - cy) / fy
+                x = (u - cx - skew * y) / fx
+                xyt.append((x, y, math.hypot(x, y)))
+            rays = np.empty((len(xyt), 3))
+            kernels.fisheye_newton(np.array(xyt).reshape(-1, 3), self._dist_array, _NEWTON_ITERATIONS, rays)
+            return rays
         k1, k2, k3, k4 = self.distortion
-        out = np.empty((len(pts), 3))
-        for i, (u, v) in enumerate(pts.tolist()):
+        d1, d2, d3 = 3 * k1, 5 * k2, 7 * k3  # the derivative's coefficients, hoisted (the same values)
+        out = []
+        for u, v in pts.tolist():
             y = (v - cy) / fy
             x = (u - cx - skew * y) / fx
             theta_d = math.hypot(x, y)
@@ -142,14 +153,15 @@ class CameraModel:
             for _ in range(_NEWTON_ITERATIONS):
                 t2 = theta * theta
                 f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
-                df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+                df = 1 + t2 * (d1 + t2 * (d2 + t2 * (d3 + t2 * 9 * k4)))
                 theta = theta - f / df
                 if abs(f) < 1e-13:
                     break
             theta = min(max(theta, 0.0), math.pi)
             sc = math.sin(theta) / theta_d if theta_d > 1e-12 else 1.0
-            out[i] = (x * sc, y * sc, math.cos(theta))
-        return out
+            out.append((x * sc, y * sc, math.cos(theta)))
+        arr: FloatArray = np.array(out).reshape(-1, 3)
+        return arr
 
     # -- bearings to pixels -------------------------------------------------------------------------------
     def project(self, bearings: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
@@ -171,17 +183,36 @@ class CameraModel:
         else:
             r = np.hypot(bx, by)
             theta = np.arctan2(r, b[:, 2])
+            if kernels.ENABLED:  # the rest in one compiled loop, the same arithmetic (kernels.py)
+                pix = np.empty((len(b), 2))
+                inside_k = np.empty(len(b), np.bool_)
+                kernels.fisheye_pixels(b, r, theta, self._dist_array, self._k_array, self._fisheye_bounds, pix,
+                                       inside_k)
+                return pix, inside_k
             ok = theta < math.pi - 1e-6
             k1, k2, k3, k4 = self.distortion
             t2 = theta * theta
-            theta_d = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
-            off_axis = r > 1e-12
-            scale = np.where(off_axis, theta_d / np.where(off_axis, r, 1.0), 1.0)
+            # theta (1 + t2 (k1 + t2 (k2 + t2 (k3 + t2 k4)))), Horner's steps in place (the same operations).
+            theta_d = t2 * k4
+            theta_d += k3
+            theta_d *= t2
+            theta_d += k2
+            theta_d *= t2
+            theta_d += k1
+            theta_d *= t2
+            theta_d += 1
+            theta_d *= theta
+            scale = np.ones_like(r)
+            np.divide(theta_d, r, out=scale, where=r > 1e-12)  # 1 on the axis
             xd, yd = bx * scale, by * scale
         pix = np.empty((len(b), 2))
         u = np.add(k00 * xd + k01 * yd, k02, out=pix[:, 0])
         v = np.add(k11 * yd, k12, out=pix[:, 1])
-        inside = ok & (u >= -0.5) & (v >= -0.5) & (u <= self.width_px - 0.5) & (v <= self.height_px - 0.5)
+        inside = ok  # (this call's own: and-ed in place)
+        inside &= u >= -0.5
+        inside &= v >= -0.5
+        inside &= u <= self.width_px - 0.5
+        inside &= v <= self.height_px - 0.5
         return pix, inside
 
     def bearing_table(self) -> FloatArray:
@@ -209,23 +240,48 @@ class CameraModel:
     def _flat_table(self) -> FloatArray:
         return self._table.reshape(-1, 3)
 
+    @cached_property
+    def _dist_array(self) -> FloatArray:
+        return np.array(self.distortion, np.float64)
+
+    @cached_property
+    def _k_array(self) -> FloatArray:
+        return np.array(self._k_floats, np.float64)
+
+    @cached_property
+    def _fisheye_bounds(self) -> FloatArray:
+        # project()'s limits: the largest θ imaged, the last pixel edges (x, y).
+        return np.array([math.pi - 1e-6, self.width_px - 0.5, self.height_px - 0.5])
+
+    @cached_property
+    def _neighbours(self) -> NDArray[np.intp]:
+        # Flat-index offsets of a pixel's bilinear neighbours (a column: itself, right, below, below right).
+        return np.array([[0], [1], [self.width_px], [self.width_px + 1]], np.intp)
+
     def unproject_interpolated(self, pixels: FloatArray) -> FloatArray:
         """``unproject`` by bilinear interpolation in ``bearing_table`` (renormalized): ~10× faster for the
         estimator's hundred points a frame; the error is below 1e-5 rad (0.002 px) for these lenses."""
         flat = self._flat_table
         w = self.width_px
         pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        if kernels.ENABLED:  # one compiled loop, the same arithmetic (kernels.py); NaN pixels take numpy's path
+            out = np.empty((len(pts), 3))
+            if kernels.bilinear_bearings(pts, flat, w, self.height_px, out):
+                out /= np.sqrt(np.einsum("ni,ni->n", out, out))[:, None]
+                return out
         # np.clip's arithmetic (NaN stays NaN), without its dispatch.
         x = np.minimum(np.maximum(pts[:, 0], 0.0), w - 1.000001)
         y = np.minimum(np.maximum(pts[:, 1], 0.0), self.height_px - 1.000001)
         x0, y0 = x.astype(np.intp), y.astype(np.intp)
         fx, fy = (x - x0)[:, None], (y - y0)[:, None]
         gx = 1 - fx
-        i = y0 * w + x0  # the four neighbours by flat index (the table is row-major)
-        b = ((flat.take(i, axis=0) * gx + flat.take(i + 1, axis=0) * fx) * (1 - fy)
-             + (flat.take(i + w, axis=0) * gx + flat.take(i + (w + 1), axis=0) * fx) * fy)
-        out: FloatArray = b / np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
-        return out
+        i = y0 * w + x0  # the four neighbours by flat index (the table is row-major), taken in one call
+        # Neighbour-major (4×N×3): each neighbour's bearings contiguous, so the blend's products run on
+        # contiguous rows (measured ~30 % faster than on the strided rows of N×4×3).
+        t = flat.take((i + self._neighbours).ravel(), axis=0).reshape(4, -1, 3)
+        b: FloatArray = (t[0] * gx + t[1] * fx) * (1 - fy) + (t[2] * gx + t[3] * fx) * fy
+        b /= np.sqrt(np.einsum("ni,ni->n", b, b))[:, None]
+        return b
 
     def pixel_scale_rad(self) -> float:
         """Angle subtended by one pixel at the image centre (rad): converts pixel noise to bearing noise."""

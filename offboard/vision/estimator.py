@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from offboard.camera_model import CameraModel
 from offboard.measurements import Measurements, ObstacleMeasurement
+from offboard.vision import kernels
 from offboard.vision.attitude import AttitudeHistory, matrix
 from offboard.vision.ground import GroundFit, GroundFitConfig, depth_scale, fit_ground_flow
 from offboard.vision.obstacles import ObstacleConfig, ObstacleEstimate, ObstacleTracker, Prospector
@@ -99,6 +100,10 @@ class Diagnostics:
     detected: int
     lost: int
     status: str
+
+
+_NO_DISCS = np.zeros((0, 4))  # (read only: replaced, never written)
+_NO_DISCS.setflags(write=False)
 
 
 def _vec(a: FloatArray) -> tuple[float, float, float]:
@@ -187,7 +192,8 @@ class Estimator:
 
         fit: GroundFit | None = None
         obstacles: list[ObstacleEstimate] = []
-        obstacle_of_track = np.full(n, -1, np.int64)
+        obstacle_of_track = np.empty(n, np.int64)
+        obstacle_of_track.fill(-1)  # np.full without its dispatch
         w: FloatArray | None = None
         if not status and self._prev_r_nc is not None:
             p1 = p1_cam @ self._prev_r_nc.T
@@ -218,7 +224,7 @@ class Estimator:
         self._obstacle_live[:n] = obstacle_of_track >= 0  # this step's tracks lead the live list
         margin = cfg.obstacle_margin_px * self.camera.pixel_scale_rad()
         self._obstacle_discs = np.array([(*o.bearing_ned, math.cos(min(math.pi, o.angular_radius_rad + margin)))
-                                         for o in obstacles]).reshape(-1, 4)
+                                         for o in obstacles]).reshape(-1, 4) if obstacles else _NO_DISCS
 
         corners = self._marker.detect(frame, r_nc)
         # The detector has the lens and computed the centre bearing (camera frame; a board's with the attitude);
@@ -264,11 +270,19 @@ class Estimator:
         u = self._last_u
         if self.config.predict_translation and u is not None:
             down = p_ned[:, 2] > self.config.ground.min_ground_cos
-            # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project().
-            p_ned = np.where(down[:, None], p_ned / np.where(down, p_ned[:, 2], 1.0)[:, None] - u, p_ned)
+            # Ground points move as p/(p·η) − u (ground.py); the length does not matter to project(). In place,
+            # on the rows below the horizon only (p_ned is this call's own; usually every row is below it).
+            if down.all():
+                p_ned /= p_ned[:, 2:3].copy()
+                p_ned -= u
+            else:
+                np.divide(p_ned, p_ned[:, 2:3].copy(), out=p_ned, where=down[:, None])
+                np.subtract(p_ned, u, out=p_ned, where=down[:, None])
         px, ok = self.camera.project(p_ned @ r_nc)
-        out: FloatArray = np.where(ok[:, None], px, self._tracker.live_px)
-        return out
+        if not ok.all():  # the tracks the lens cannot see stay put
+            lost = ~ok
+            px[lost] = self._tracker.live_px[lost]
+        return px
 
     def _near_obstacles(self, prev_index: IntArray, p1: FloatArray) -> BoolArray | None:
         """Tracks of the last frame's obstacles (``prev_index``: each track's place in the last live list),
@@ -324,10 +338,18 @@ class Estimator:
         cfg = self.config.obstacles
         assert fit.u is not None
         c12 = np.einsum("ni,ni->n", p1, p2)
+        if kernels.ENABLED:  # the mask below in one compiled loop, the same arithmetic (kernels.py)
+            closer = np.empty(len(p1), np.bool_)
+            kernels.obstacle_candidates(p1, p2, c12, p1 @ fit.u, p2 @ fit.u, fit.used, fit.inliers,
+                                        cfg.max_depth_scale, cfg.min_motion_rad ** 2, closer)
+            return self._obstacles.update(ids, p1, p2, closer, fit.u, dt, fit.residual_rad)
         moving = 1.0 - c12 * c12 >= cfg.min_motion_rad ** 2  # |p1 × p2|² of unit bearings
-        closer = fit.used & ~fit.inliers & (depth_scale(p1, p2, fit.u) < cfg.max_depth_scale)
-        above = p2[:, 2] < -0.05  # clearly above the horizon: nothing there is ground
-        return self._obstacles.update(ids, p1, p2, (closer | above) & moving, fit.u, dt, fit.residual_rad)
+        closer = depth_scale(p1, p2, fit.u, c12) < cfg.max_depth_scale
+        closer &= fit.used
+        closer &= ~fit.inliers
+        closer |= p2[:, 2] < -0.05  # clearly above the horizon: nothing there is ground
+        closer &= moving
+        return self._obstacles.update(ids, p1, p2, closer, fit.u, dt, fit.residual_rad)
 
     def _empty_diag(self, time_s: float, status: str) -> Diagnostics:
         z = np.zeros(0)
