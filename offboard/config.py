@@ -119,7 +119,7 @@ def validate_as(kind: type[Any], data: Any, source: str, prefix: str = "") -> An
 
 
 @functools.lru_cache(maxsize=64)
-def _adapter(kind: type[Any]) -> TypeAdapter[Any]:
+def _adapter(kind: Any) -> TypeAdapter[Any]:
     """The validator of ``kind``, built once per process (building it costs ~2 ms: three per flight of a
     campaign or a benchmark landing)."""
     return TypeAdapter(kind)
