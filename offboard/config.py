@@ -11,7 +11,7 @@ import json
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from pydantic import ConfigDict, TypeAdapter, ValidationError
@@ -109,7 +109,7 @@ def validate_as(kind: type[Any], data: Any, source: str, prefix: str = "") -> An
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: value that is not plain data: {exc}") from exc
     try:
-        return _adapter(kind).validate_json(text)
+        return _adapter(cast(Any, kind)).validate_json(text)
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = ".".join(str(p) for p in err["loc"])
