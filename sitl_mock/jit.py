@@ -58,7 +58,8 @@ ENABLED = _NUMBA is not None
 
 
 def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False,
-        numpy_errors: bool = False, nogil: bool = False, noalias: bool = False) -> tuple[F, bool]:
+        numpy_errors: bool = False, nogil: bool = False, noalias: bool = False, inline: bool = False
+        ) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
@@ -73,7 +74,10 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     releases the GIL, for kernels that last milliseconds (the renderer's per-pixel loops: the live mock's event
     loop keeps running while its streamer thread renders, as it did while numpy and OpenCV rendered) — not for the
     microsecond ones (the module's docstring). ``noalias``: the array arguments never overlap where the kernel
-    writes one (the module's docstring), so that LLVM may vectorize its gathers.
+    writes one (the module's docstring), so that LLVM may vectorize its gathers. ``inline``: numba's
+    ``inline="always"`` — a helper called from other compiled kernels is inlined into them at numba's level
+    (compiled on its own it is a call into another LLVM module, which LLVM inlines only where it is small; the same
+    arithmetic).
     """
     if _NUMBA is None:
         return fn, False
@@ -85,6 +89,8 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     for cache, pipeline_class in attempts:
         try:
             options: dict[str, Any] = {} if pipeline_class is None else {"pipeline_class": pipeline_class}
+            if inline:
+                options["inline"] = "always"
             compiled = _NUMBA.njit(cache=cache, nogil=nogil, fastmath=False,
                                    error_model="numpy" if numpy_errors else "python", **options)(fn)
             if same is not None:

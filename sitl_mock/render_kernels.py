@@ -517,6 +517,10 @@ def _same_outputs(outputs: list[npt.NDArray[Any]]) -> Any:
     return same
 
 
+_INLINED = ("_octave_span", "_weighted_extent", "_column_max", "_row_max_key", "_order_key", "_first_where")
+"""The helpers inlined into the kernels by numba (see _compile)."""
+
+
 def _compile() -> tuple[dict[str, Any], bool]:
     rng = np.random.default_rng(0)
     h, w = 3, 4
@@ -583,10 +587,17 @@ def _compile() -> tuple[dict[str, Any], bool]:
     ]
     out: dict[str, Any] = {}
     ok = True
-    # The kernels call the compiled helpers (numba resolves globals when it compiles them).
+    # The kernels call the compiled helpers (numba resolves globals when it compiles them). Those called once per
+    # row or span (_INLINED) are inlined into the kernel at numba's level: compiled on their own they are calls
+    # into another LLVM module, which LLVM inlines only where they are small (not _octave_span's vectorized loop),
+    # each array view passed costing a reference count up and down; inlined, the views' counts are pruned. The
+    # same arithmetic in the same order, so the same bits (measured on the fig. 1 landings' frames: ≈ 0.09 ms a
+    # frame less, most of it in octaves). Not inlined so: _level_sample and _texel_index (LLVM inlines them into
+    # marker_layer's pixel loop, which numba's inlining leaves scalar) and the blend rows (they vectorize less).
     for name in ("_texel_index", "_level_sample", "_octave_span", "_blend_row", "_scale_row", "_texture_row",
                  "_column_max", "_order_key", "_row_max_key", "_first_where", "_weighted_extent"):
-        helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
+        helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True,
+                                inline=name in _INLINED)
         ok &= helper_ok
         globals()[name] = helper
     for fn, example, outputs in specs:
