@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -158,12 +159,32 @@ class _Frame:
         self.n_ground = -1  # how many rays hit the ground, the compiled path's (−1: not counted)
 
 
+class _FrameBuffers:
+    """The compiled path's frame-size working arrays, reused from frame to frame by one thread (each is written
+    whole, or cleared, before it is read in a frame): _Frame's NED rays (3×N, only with spheres; else 3×0), dz_c,
+    ground, q, gn, ge and 1/footprint, the mask of pixels an opaque marker covers and the float picture. The flat
+    views are frame_geometry's outputs."""
+
+    def __init__(self, shape: tuple[int, int], rays: bool) -> None:
+        h, w = shape
+        self.d = np.empty((3, h * w if rays else 0), np.float32)
+        self.d_img = self.d.reshape(3, h, w) if rays else self.d
+        self.dz_c, self.q, self.gn, self.ge, self.inv_fp, self.img = (np.empty(shape, np.float32) for _ in range(6))
+        self.ground = np.empty(shape, np.bool_)
+        self.hidden = np.empty(shape, np.uint8)
+        self.dz_c_flat, self.gn_flat, self.ge_flat, self.inv_fp_flat = (a.reshape(-1) for a in (self.dz_c, self.gn,
+                                                                                                 self.ge, self.inv_fp))
+        self.ground_flat = self.ground.reshape(-1)
+
+
 class Renderer:
     """Renders grayscale frames (H×W uint8, the camera's size) of a Scene from vehicle states.
 
     Construction precomputes everything pose-independent (rays, pixel angles, texture tiles in DN, each
     marker's pyramid and atlas, the blocks spheres are culled by); ``render`` is then a pure function of the
-    state (no mutable state is shared between calls).
+    state. The compiled path reuses its frame-size working arrays (``_FrameBuffers``) from one call to the next,
+    one set per thread (so threads may render with one Renderer at once); the frame returned is always a fresh
+    array, never one of them.
     """
 
     def __init__(self, camera: CameraModel, scene: Scene, settings: RenderSettings | None = None) -> None:
@@ -178,6 +199,7 @@ class Renderer:
         self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         self._no_hidden = np.zeros((h, w), np.uint8)  # the print texture's mask for the compiled octaves (never set)
+        self._per_thread = threading.local()  # the compiled path's _FrameBuffers, one set per thread
         pa_min, pa_max = tables.pa_min, tables.pa_max
         textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
         rng = np.random.default_rng(s.seed)
@@ -316,7 +338,9 @@ class Renderer:
         assert f.inv_fp is not None
         s = self.settings
         boxes = self._boxes_compiled(f)
-        hidden = np.zeros(self._shape, np.uint8)  # the pixels an opaque marker covers
+        buffers = self._buffers()
+        hidden = buffers.hidden  # the pixels an opaque marker covers
+        hidden.fill(0)
         # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call).
         n_layers = len(self.patches)
         layer_boxes = np.zeros((n_layers, 4), np.int64)
@@ -356,7 +380,8 @@ class Renderer:
                 pad_layers.append(len(order))
                 pad_boxes.append((box[0].start, box[0].stop, box[1].start, box[1].stop))
                 textures.append(self._print_compiled(start, box, f))
-        img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
+        img = buffers.img
+        img.fill(np.float32(s.ground_mean_dn))
         # The ground is not computed where a marker covers the whole frame, nor under the opaque markers (hidden).
         if f.n_ground > 0 and not self._covered(f, boxes):
             h_img, w_img = self._shape
@@ -431,27 +456,33 @@ class Renderer:
                                                                         f.height))
         return boxes
 
+    def _buffers(self) -> _FrameBuffers:
+        """This thread's working arrays for the compiled path (made at its first frame)."""
+        b: _FrameBuffers | None = getattr(self._per_thread, "buffers", None)
+        if b is None:
+            b = self._per_thread.buffers = _FrameBuffers(self._shape, bool(self.scene.obstacles))
+        return b
+
     def _frame_compiled(self, state: VehicleState) -> _Frame:
         """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
-        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers. The NED rays
-        (``d``, ``d_img``) are empty (3×0) in a scene without spheres, the only part that reads them."""
-        h_img, w_img = self._shape
-        shape = self._shape
+        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers, in this
+        thread's buffers (valid until its next frame). The NED rays (``d``, ``d_img``) are empty (3×0) in a scene
+        without spheres, the only part that reads them."""
         o = state.position_ned_m
         r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
         height = -float(o[2])
         # The NED rays only for the spheres (an empty array otherwise: the kernel does not write them).
         rays = bool(self.scene.obstacles)
-        d = np.empty((3, h_img * w_img if rays else 0), np.float32)
-        dz_c, gn, ge, inv_fp = (np.empty(shape, np.float32) for _ in range(4))
-        ground = np.empty(shape, np.bool_)
-        hits = kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d,
-                                        dz_c.reshape(-1), ground.reshape(-1), gn.reshape(-1), ge.reshape(-1),
-                                        inv_fp.reshape(-1), rays)
+        b = self._buffers()
+        d, dz_c, gn, ge, inv_fp, ground, q = b.d, b.dz_c, b.gn, b.ge, b.inv_fp, b.ground, b.q
+        hits = kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, b.dz_c_flat,
+                                        b.ground_flat, b.gn_flat, b.ge_flat, b.inv_fp_flat, rays)
+        # q as the reference computes it (numpy's log2, then cv2.addWeighted: the same bits), into q's buffer.
         ramp = FADE_HI - FADE_LO
-        q = affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
-        f = _Frame(d, d.reshape(3, h_img, w_img) if rays else d, dz_c, ground, q, gn, ge,
-                   (float(o[0]), float(o[1]), float(o[2])), height, r_nb)
+        np.log2(dz_c, out=q)
+        cv2.addWeighted(q, 2.0 / ramp, self._q_pa, 1.0, -math.log2(max(height, 1e-9)) / ramp, dst=q)
+        f = _Frame(d, b.d_img if rays else d, dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])),
+                   height, r_nb)
         f.inv_fp = inv_fp
         f.n_ground = hits
         return f

@@ -600,9 +600,13 @@ def _compile() -> tuple[dict[str, Any], bool]:
                                 inline=name in _INLINED)
         ok &= helper_ok
         globals()[name] = helper
+    # Each kernel as its entry point for the example's types (jit's ``direct``): a frame makes ~20 kernel calls,
+    # and the dispatcher's typing of their up to 18 arguments cost ~1 µs a call more. The renderer passes exactly
+    # those types: C-contiguous arrays of the example's dtypes and dimensions (a float where the example has an
+    # int would be truncated, a strided view read as if contiguous; dtypes and dimensions are checked).
     for fn, example, outputs in specs:
         compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True, nogil=True,
-                             noalias=True)
+                             noalias=True, direct=True)
         out[fn.__name__] = compiled
         ok &= done
     return out, ok
