@@ -162,8 +162,8 @@ class _Frame:
 class _FrameBuffers:
     """The compiled path's frame-size working arrays, reused from frame to frame by one thread (each is written
     whole, or cleared, before it is read in a frame): _Frame's NED rays (3×N, only with spheres; else 3×0), dz_c,
-    ground, q, gn, ge and 1/footprint, the mask of pixels an opaque marker covers and the float picture. The flat
-    views are frame_geometry's outputs."""
+    ground, q, gn, ge and 1/footprint, the mask of pixels an opaque marker covers, the float picture and a row of
+    scratch. The flat views are frame_geometry's outputs."""
 
     def __init__(self, shape: tuple[int, int], rays: bool) -> None:
         h, w = shape
@@ -172,6 +172,7 @@ class _FrameBuffers:
         self.dz_c, self.q, self.gn, self.ge, self.inv_fp, self.img = (np.empty(shape, np.float32) for _ in range(6))
         self.ground = np.empty(shape, np.bool_)
         self.hidden = np.empty(shape, np.uint8)
+        self.row = np.empty(w, np.float32)  # blend_layers' scratch row
         self.dz_c_flat, self.gn_flat, self.ge_flat, self.inv_fp_flat = (a.reshape(-1) for a in (self.dz_c, self.gn,
                                                                                                  self.ge, self.inv_fp))
         self.ground_flat = self.ground.reshape(-1)
@@ -341,24 +342,27 @@ class Renderer:
         buffers = self._buffers()
         hidden = buffers.hidden  # the pixels an opaque marker covers
         hidden.fill(0)
-        # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call).
+        # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call); per layer its
+        # box (r0, r1, c0, c1) and offset in them, as Python lists until blend_layers' arrays are built.
         n_layers = len(self.patches)
-        layer_boxes = np.zeros((n_layers, 4), np.int64)
-        offsets = np.zeros(n_layers, np.int64)
+        layer_boxes: list[tuple[int, int, int, int]] = [(0, 0, 0, 0)] * n_layers
+        offsets = [0] * n_layers
         total = 0
         for k, box in enumerate(boxes):
             if box is not None:
-                layer_boxes[k] = (box[0].start, box[0].stop, box[1].start, box[1].stop)
+                r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
+                layer_boxes[k] = (r0, r1, c0, c1)
                 offsets[k] = total
-                total += (box[0].stop - box[0].start) * (box[1].stop - box[1].start)
+                total += (r1 - r0) * (c1 - c0)
         lum_all = np.empty(total, np.float32)
         keep_all = np.empty(total, np.float32)
         drawn: list[Layer | None] = [None] * n_layers
         for k in range(n_layers - 1, -1, -1):
             box = boxes[k]
             if box is not None:
-                shape = (box[0].stop - box[0].start, box[1].stop - box[1].start)
-                o = int(offsets[k])
+                r0, r1, c0, c1 = layer_boxes[k]
+                shape = (r1 - r0, c1 - c0)
+                o = offsets[k]
                 area = shape[0] * shape[1]
                 mask = hidden if _SKIP_HIDDEN else np.zeros(self._shape, np.uint8)
                 drawn[k] = self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask,
@@ -389,19 +393,20 @@ class Renderer:
                                                      self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
         if order:
             # The pads' print textures in one buffer too (tex_offsets −1: a pad without one).
-            tex_offsets = np.full(len(pad_boxes), -1, np.int64)
+            tex_offsets: list[int] = []
             parts: list[F32] = []
             pos = 0
-            for i, tex in enumerate(textures):
+            for tex in textures:
+                tex_offsets.append(-1 if tex is None else pos)
                 if tex is not None:
-                    tex_offsets[i] = pos
                     parts.append(tex.reshape(-1))
                     pos += tex.size
             parts = parts or [np.zeros(1, np.float32)]
             tex_all = parts[0] if len(parts) == 1 else np.concatenate(parts)
-            kernels.K_blend_layers(img, layer_boxes[order], offsets[order], lum_all, keep_all,
-                                   np.array(pad_layers, np.int64), np.array(pad_boxes, np.int64), tex_offsets,
-                                   tex_all, np.empty(self._shape[1], np.float32))
+            kernels.K_blend_layers(img, np.array([layer_boxes[k] for k in order], np.int64),
+                                   np.array([offsets[k] for k in order], np.int64), lum_all, keep_all,
+                                   np.array(pad_layers, np.int64), np.array(pad_boxes, np.int64),
+                                   np.array(tex_offsets, np.int64), tex_all, buffers.row)
         if self.scene.obstacles or s.blur_sigma_px > 0.0 or s.noise_sigma_dn > 0.0:
             kernels.K_sky(img, f.ground, s.sky_dn)
             if self.scene.obstacles:

@@ -181,6 +181,7 @@ class GroundTexture:
         r0, r1, c0, c1 = box
         boxes = np.empty((n, 4), np.int64)
         kernels.K_octave_boxes(q, hidden, r0, r1, c0, c1, tables.neg_betas, boxes)
+        box_list = boxes.tolist()
         q_min: float | None = None  # min q over the image, where an octave's box is the whole image
         maps = tables.maps.copy()
         on, oe = origin_ne
@@ -189,7 +190,7 @@ class GroundTexture:
         coarse: F32 | None = None
         g_lat: tuple[F32, F32] | None = None
         for k, ((a00, a01, a10, a11), (o0, o1), beta, tile) in enumerate(octaves):
-            br0, br1, bc0, bc1 = boxes[k].tolist()
+            br0, br1, bc0, bc1 = box_list[k]
             if br1 == br0:
                 continue
             sx = (a00 * on + a01 * oe + o0) % TILE_TEXELS
