@@ -197,6 +197,7 @@ class Renderer:
         self._shape = (h, w)
         tables = _camera_tables(camera)
         self._rays_body, self._q_pa, pa = tables.rays_body, tables.q_pa, tables.pixel_angle
+        self._q_pa_max = float(tables.q_pa.max())  # for a bound on q (see _print_compiled)
         self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         self._no_hidden = np.zeros((h, w), np.uint8)  # the print texture's mask for the compiled octaves (never set)
@@ -422,7 +423,12 @@ class Renderer:
         patch = self.patches[first]
         if patch.print_texture is None:
             return None
-        if cv2.minMaxLoc(f.q[box])[1] + max((o.beta for o in patch.print_octaves), default=-math.inf) <= 0.0:
+        beta_max = max((o.beta for o in patch.print_octaves), default=-math.inf)
+        # Every pixel's q is at most q_pa's maximum − log2(h)/ramp (its log2(dz_c) term is ≤ 0 but for float32
+        # rounding, in the margin): where that bound already gives every weight 0, so would the box's maximum (the
+        # test below, the reference's), without a pass over the box; above ~2 m with the fisheye.
+        q_bound = self._q_pa_max - math.log2(max(f.height, 1e-9)) / (FADE_HI - FADE_LO) + 1e-3
+        if q_bound + beta_max <= 0.0 or cv2.minMaxLoc(f.q[box])[1] + beta_max <= 0.0:
             return None  # every weight clip(beta + q, 0, 1) is 0: adding the texture would add zeros
         pn, pe = patch.pad_center_ne_m
         r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop

@@ -224,6 +224,7 @@ def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np
     period = np.float32(TILE_PERIOD)
     inv_period = np.float32(1.0 / TILE_PERIOD)
     stride = np.float32(side)
+    row = np.uint32(side)
     base32 = np.float32(base)  # < 2^24: exact
     for j in range(acc_r.shape[0]):
         if h_r[j] != 0:
@@ -241,7 +242,7 @@ def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np
         fx = x - x0
         fy = y - y0
         top = _texel_index(base32 + y0 * stride + x0)
-        bottom = _texel_index(base32 + y0 * stride + stride + x0)
+        bottom = top + row  # the same index as base + (y0 + 1)·stride + x0 formed in float32 (exact integers)
         p00, p01 = flat[top], flat[top + 1]
         p10, p11 = flat[bottom], flat[bottom + 1]
         upper = p00 + fx * (p01 - p00)
