@@ -10,9 +10,11 @@ tests/scale/test_speed.py checks each compiled kernel against its Python self.
 ``jit(fn, *example, direct=True)`` gives the compiled function's entry point for the example's argument
 types instead of numba's dispatcher: a call then costs what unboxing the arguments costs (~0.2 µs for a few
 arrays) instead of ~0.5–1 µs more for typing them and choosing the compiled version, which was more than
-the arithmetic of a lockstep tick's kernels. The price: nothing checks the types at the call. The callers
-must pass exactly the example's types — the arrays the kernel modules build themselves (float64, the same
-dimensions), ints where the example has an int (a float there would be truncated).
+the arithmetic of a lockstep tick's kernels (or, for the renderer's ~20 kernel calls a frame with up to 18
+arguments, ~1 µs a call). The price: little is checked at the call (an array's dtype and dimensions are, its
+strides are not). The callers must pass exactly the example's types — C-contiguous arrays of the example's dtypes
+and dimensions (the arrays the kernel modules build themselves; a strided view would be read as if contiguous),
+ints where the example has an int (a float there would be truncated).
 
 ``jit(fn, ..., noalias=True)`` compiles ``fn`` with numba's ``noalias`` flag: every array argument is declared to
 LLVM as not overlapping any other (``noalias`` pointers). Without that, a loop that stores into one array while

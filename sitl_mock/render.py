@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import functools
 import math
-import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -160,10 +159,10 @@ class _Frame:
 
 
 class _FrameBuffers:
-    """The compiled path's frame-size working arrays, reused from frame to frame by one thread (each is written
-    whole, or cleared, before it is read in a frame): _Frame's NED rays (3×N, only with spheres; else 3×0), dz_c,
-    ground, q, gn, ge and 1/footprint, the mask of pixels an opaque marker covers, the float picture and a row of
-    scratch. The flat views are frame_geometry's outputs."""
+    """The compiled path's frame-size working arrays, reused from frame to frame by one call at a time (each is
+    written whole, or cleared, before it is read in a frame): _Frame's NED rays (3×N, only with spheres; else
+    3×0), dz_c, ground, q, gn, ge and 1/footprint, the mask of pixels an opaque marker covers, the float picture and
+    a row of scratch. The flat views are frame_geometry's outputs."""
 
     def __init__(self, shape: tuple[int, int], rays: bool) -> None:
         h, w = shape
@@ -183,9 +182,10 @@ class Renderer:
 
     Construction precomputes everything pose-independent (rays, pixel angles, texture tiles in DN, each
     marker's pyramid and atlas, the blocks spheres are culled by); ``render`` is then a pure function of the
-    state. The compiled path reuses its frame-size working arrays (``_FrameBuffers``) from one call to the next,
-    one set per thread (so threads may render with one Renderer at once); the frame returned is always a fresh
-    array, never one of them.
+    state. The compiled path reuses its frame-size working arrays (``_FrameBuffers``) from one call to the next:
+    a call takes a set from the renderer's pool (or makes one) and puts it back when done, so that calls at once
+    (threads: the kernels release the GIL) each have their own; the frame returned is always a fresh array, never
+    one of them.
     """
 
     def __init__(self, camera: CameraModel, scene: Scene, settings: RenderSettings | None = None) -> None:
@@ -201,7 +201,7 @@ class Renderer:
         self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         self._no_hidden = np.zeros((h, w), np.uint8)  # the print texture's mask for the compiled octaves (never set)
-        self._per_thread = threading.local()  # the compiled path's _FrameBuffers, one set per thread
+        self._pool: list[_FrameBuffers] = []  # the compiled path's working arrays not in use (_render_compiled)
         pa_min, pa_max = tables.pa_min, tables.pa_max
         textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
         rng = np.random.default_rng(s.seed)
@@ -335,12 +335,23 @@ class Renderer:
         of every pad computed in one sweep, last drawn first, sharing one mask of the pixels an opaque later
         marker covers (render_kernels.marker_layer), which is also what the ground leaves out (its q_seen), and all
         ground octaves added in one kernel call (GroundTexture.add_octaves_compiled). The ground points are not
-        clipped (the compiled octaves fold every coordinate)."""
-        f = self._frame_compiled(state)
+        clipped (the compiled octaves fold every coordinate). The working arrays: a set from the pool, put back when
+        done (list.pop and append are atomic, so a call at the same time takes another set or makes its own)."""
+        try:
+            buffers = self._pool.pop()
+        except IndexError:
+            buffers = _FrameBuffers(self._shape, bool(self.scene.obstacles))
+        try:
+            return self._render_into(state, buffers)
+        finally:
+            self._pool.append(buffers)
+
+    def _render_into(self, state: VehicleState, buffers: _FrameBuffers) -> U8:
+        """_render_compiled with the working arrays ``buffers``."""
+        f = self._frame_compiled(state, buffers)
         assert f.inv_fp is not None
         s = self.settings
         boxes = self._boxes_compiled(f)
-        buffers = self._buffers()
         hidden = buffers.hidden  # the pixels an opaque marker covers
         hidden.fill(0)
         # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call); per layer its
@@ -467,24 +478,16 @@ class Renderer:
                                                                         f.height))
         return boxes
 
-    def _buffers(self) -> _FrameBuffers:
-        """This thread's working arrays for the compiled path (made at its first frame)."""
-        b: _FrameBuffers | None = getattr(self._per_thread, "buffers", None)
-        if b is None:
-            b = self._per_thread.buffers = _FrameBuffers(self._shape, bool(self.scene.obstacles))
-        return b
-
-    def _frame_compiled(self, state: VehicleState) -> _Frame:
+    def _frame_compiled(self, state: VehicleState, b: _FrameBuffers) -> _Frame:
         """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
-        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers, in this
-        thread's buffers (valid until its next frame). The NED rays (``d``, ``d_img``) are empty (3×0) in a scene
+        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers, in the
+        working arrays ``b``. The NED rays (``d``, ``d_img``) are empty (3×0) in a scene
         without spheres, the only part that reads them."""
         o = state.position_ned_m
         r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
         height = -float(o[2])
         # The NED rays only for the spheres (an empty array otherwise: the kernel does not write them).
         rays = bool(self.scene.obstacles)
-        b = self._buffers()
         d, dz_c, gn, ge, inv_fp, ground, q = b.d, b.dz_c, b.gn, b.ge, b.inv_fp, b.ground, b.q
         hits = kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, b.dz_c_flat,
                                         b.ground_flat, b.gn_flat, b.ge_flat, b.inv_fp_flat, rays)

@@ -197,3 +197,40 @@ def test_that_the_geometry_without_the_rays_is_the_geometry_with_them():
             np.testing.assert_array_equal(d, r_nb @ rays)
     for a, b in zip(*outs, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_that_renders_at_once_in_threads_draw_what_renders_one_by_one_draw():
+    # The compiled path reuses working arrays between calls (Renderer's pool); calls at once must each get their
+    # own (the kernels release the GIL), and a returned frame must not be overwritten by later calls.
+    import threading
+
+    from sitl_mock.camera_model import load_camera
+    from sitl_mock.pad_layout import load_pad_layout
+    from sitl_mock.render import Renderer, Scene, ScenePad
+    from sitl_mock.world import Sphere
+
+    from .helpers import state_at
+
+    scene = Scene((0.0, 0.0, 0.0), (Sphere((2.0, 1.0, -2.0), 0.7),),
+                  (ScenePad((0.0, 0.0, 0.0), load_pad_layout("board-4m")),))
+    renderer = Renderer(load_camera("fisheye-320"), scene)
+    states = [state_at((0.3 * i - 3.0, 0.1 * i, -0.5 - 0.4 * i), roll_deg=3.0 * i, yaw_deg=10.0 * i, time_s=0.1 * i)
+              for i in range(24)]
+    one_by_one = [renderer.render(s) for s in states]
+    kept = [f.copy() for f in one_by_one]
+    results: dict[int, np.ndarray] = {}
+
+    def work(offset: int) -> None:
+        for i in range(offset, len(states), 3):
+            results[i] = renderer.render(states[i])
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60.0)
+    assert not any(t.is_alive() for t in threads)
+    assert sorted(results) == list(range(len(states)))
+    for i, frame in enumerate(one_by_one):
+        np.testing.assert_array_equal(frame, kept[i])  # not overwritten by the later calls
+        np.testing.assert_array_equal(results[i], frame)
