@@ -10,9 +10,11 @@ tests/scale/test_speed.py checks each compiled kernel against its Python self.
 ``jit(fn, *example, direct=True)`` gives the compiled function's entry point for the example's argument
 types instead of numba's dispatcher: a call then costs what unboxing the arguments costs (~0.2 µs for a few
 arrays) instead of ~0.5–1 µs more for typing them and choosing the compiled version, which was more than
-the arithmetic of a lockstep tick's kernels. The price: nothing checks the types at the call. The callers
-must pass exactly the example's types — the arrays the kernel modules build themselves (float64, the same
-dimensions), ints where the example has an int (a float there would be truncated).
+the arithmetic of a lockstep tick's kernels (or, for the renderer's ~20 kernel calls a frame with up to 18
+arguments, ~1 µs a call). The price: little is checked at the call (an array's dtype and dimensions are, its
+strides are not). The callers must pass exactly the example's types — C-contiguous arrays of the example's dtypes
+and dimensions (the arrays the kernel modules build themselves; a strided view would be read as if contiguous),
+ints where the example has an int (a float there would be truncated).
 
 ``jit(fn, ..., noalias=True)`` compiles ``fn`` with numba's ``noalias`` flag: every array argument is declared to
 LLVM as not overlapping any other (``noalias`` pointers). Without that, a loop that stores into one array while
@@ -58,7 +60,8 @@ ENABLED = _NUMBA is not None
 
 
 def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, direct: bool = False,
-        numpy_errors: bool = False, nogil: bool = False, noalias: bool = False) -> tuple[F, bool]:
+        numpy_errors: bool = False, nogil: bool = False, noalias: bool = False, inline: bool = False
+        ) -> tuple[F, bool]:
     """(the compiled ``fn``, True) with numba, else (``fn``, False).
 
     ``example``: arguments to call it with once now, so that it is compiled (or loaded from numba's cache)
@@ -73,7 +76,10 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     releases the GIL, for kernels that last milliseconds (the renderer's per-pixel loops: the live mock's event
     loop keeps running while its streamer thread renders, as it did while numpy and OpenCV rendered) — not for the
     microsecond ones (the module's docstring). ``noalias``: the array arguments never overlap where the kernel
-    writes one (the module's docstring), so that LLVM may vectorize its gathers.
+    writes one (the module's docstring), so that LLVM may vectorize its gathers. ``inline``: numba's
+    ``inline="always"`` — a helper called from other compiled kernels is inlined into them at numba's level
+    (compiled on its own it is a call into another LLVM module, which LLVM inlines only where it is small; the same
+    arithmetic).
     """
     if _NUMBA is None:
         return fn, False
@@ -85,6 +91,8 @@ def jit(fn: F, *example: Any, same: Callable[[Any, Any], bool] | None = None, di
     for cache, pipeline_class in attempts:
         try:
             options: dict[str, Any] = {} if pipeline_class is None else {"pipeline_class": pipeline_class}
+            if inline:
+                options["inline"] = "always"
             compiled = _NUMBA.njit(cache=cache, nogil=nogil, fastmath=False,
                                    error_model="numpy" if numpy_errors else "python", **options)(fn)
             if same is not None:

@@ -158,12 +158,34 @@ class _Frame:
         self.n_ground = -1  # how many rays hit the ground, the compiled path's (−1: not counted)
 
 
+class _FrameBuffers:
+    """The compiled path's frame-size working arrays, reused from frame to frame by one call at a time (each is
+    written whole, or cleared, before it is read in a frame): _Frame's NED rays (3×N, only with spheres; else
+    3×0), dz_c, ground, q, gn, ge and 1/footprint, the mask of pixels an opaque marker covers, the float picture and
+    a row of scratch. The flat views are frame_geometry's outputs."""
+
+    def __init__(self, shape: tuple[int, int], rays: bool) -> None:
+        h, w = shape
+        self.d = np.empty((3, h * w if rays else 0), np.float32)
+        self.d_img = self.d.reshape(3, h, w) if rays else self.d
+        self.dz_c, self.q, self.gn, self.ge, self.inv_fp, self.img = (np.empty(shape, np.float32) for _ in range(6))
+        self.ground = np.empty(shape, np.bool_)
+        self.hidden = np.empty(shape, np.uint8)
+        self.row = np.empty(w, np.float32)  # blend_layers' scratch row
+        self.dz_c_flat, self.gn_flat, self.ge_flat, self.inv_fp_flat = (a.reshape(-1) for a in (self.dz_c, self.gn,
+                                                                                                 self.ge, self.inv_fp))
+        self.ground_flat = self.ground.reshape(-1)
+
+
 class Renderer:
     """Renders grayscale frames (H×W uint8, the camera's size) of a Scene from vehicle states.
 
     Construction precomputes everything pose-independent (rays, pixel angles, texture tiles in DN, each
     marker's pyramid and atlas, the blocks spheres are culled by); ``render`` is then a pure function of the
-    state (no mutable state is shared between calls).
+    state. The compiled path reuses its frame-size working arrays (``_FrameBuffers``) from one call to the next:
+    a call takes a set from the renderer's pool (or makes one) and puts it back when done, so that calls at once
+    (threads: the kernels release the GIL) each have their own; the frame returned is always a fresh array, never
+    one of them.
     """
 
     def __init__(self, camera: CameraModel, scene: Scene, settings: RenderSettings | None = None) -> None:
@@ -175,9 +197,11 @@ class Renderer:
         self._shape = (h, w)
         tables = _camera_tables(camera)
         self._rays_body, self._q_pa, pa = tables.rays_body, tables.q_pa, tables.pixel_angle
+        self._q_pa_max = float(tables.q_pa.max())  # for a bound on q (see _print_compiled)
         self._pa_flat = pa
         self._sky = np.full((h, w), np.float32(s.sky_dn), np.float32)
         self._no_hidden = np.zeros((h, w), np.uint8)  # the print texture's mask for the compiled octaves (never set)
+        self._pool: list[_FrameBuffers] = []  # the compiled path's working arrays not in use (_render_compiled)
         pa_min, pa_max = tables.pa_min, tables.pa_max
         textures = _textures(s.seed, s.ground_contrast_dn, s.marker_texture_dn)
         rng = np.random.default_rng(s.seed)
@@ -311,30 +335,46 @@ class Renderer:
         of every pad computed in one sweep, last drawn first, sharing one mask of the pixels an opaque later
         marker covers (render_kernels.marker_layer), which is also what the ground leaves out (its q_seen), and all
         ground octaves added in one kernel call (GroundTexture.add_octaves_compiled). The ground points are not
-        clipped (the compiled octaves fold every coordinate)."""
-        f = self._frame_compiled(state)
+        clipped (the compiled octaves fold every coordinate). The working arrays: a set from the pool, put back when
+        done (list.pop and append are atomic, so a call at the same time takes another set or makes its own)."""
+        try:
+            buffers = self._pool.pop()
+        except IndexError:
+            buffers = _FrameBuffers(self._shape, bool(self.scene.obstacles))
+        try:
+            return self._render_into(state, buffers)
+        finally:
+            self._pool.append(buffers)
+
+    def _render_into(self, state: VehicleState, buffers: _FrameBuffers) -> U8:
+        """_render_compiled with the working arrays ``buffers``."""
+        f = self._frame_compiled(state, buffers)
         assert f.inv_fp is not None
         s = self.settings
         boxes = self._boxes_compiled(f)
-        hidden = np.zeros(self._shape, np.uint8)  # the pixels an opaque marker covers
-        # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call).
+        hidden = buffers.hidden  # the pixels an opaque marker covers
+        hidden.fill(0)
+        # Every layer's α·luminance and 1 − α in two buffers (blend_layers reads them in one call); per layer its
+        # box (r0, r1, c0, c1) and offset in them, as Python lists until blend_layers' arrays are built.
         n_layers = len(self.patches)
-        layer_boxes = np.zeros((n_layers, 4), np.int64)
-        offsets = np.zeros(n_layers, np.int64)
+        layer_boxes: list[tuple[int, int, int, int]] = [(0, 0, 0, 0)] * n_layers
+        offsets = [0] * n_layers
         total = 0
         for k, box in enumerate(boxes):
             if box is not None:
-                layer_boxes[k] = (box[0].start, box[0].stop, box[1].start, box[1].stop)
+                r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
+                layer_boxes[k] = (r0, r1, c0, c1)
                 offsets[k] = total
-                total += (box[0].stop - box[0].start) * (box[1].stop - box[1].start)
+                total += (r1 - r0) * (c1 - c0)
         lum_all = np.empty(total, np.float32)
         keep_all = np.empty(total, np.float32)
         drawn: list[Layer | None] = [None] * n_layers
         for k in range(n_layers - 1, -1, -1):
             box = boxes[k]
             if box is not None:
-                shape = (box[0].stop - box[0].start, box[1].stop - box[1].start)
-                o = int(offsets[k])
+                r0, r1, c0, c1 = layer_boxes[k]
+                shape = (r1 - r0, c1 - c0)
+                o = offsets[k]
                 area = shape[0] * shape[1]
                 mask = hidden if _SKIP_HIDDEN else np.zeros(self._shape, np.uint8)
                 drawn[k] = self.patches[k].layer_compiled(box, f.gn, f.ge, f.q, f.inv_fp, f.o_ne, mask,
@@ -356,7 +396,8 @@ class Renderer:
                 pad_layers.append(len(order))
                 pad_boxes.append((box[0].start, box[0].stop, box[1].start, box[1].stop))
                 textures.append(self._print_compiled(start, box, f))
-        img = np.full(self._shape, np.float32(s.ground_mean_dn), np.float32)
+        img = buffers.img
+        img.fill(np.float32(s.ground_mean_dn))
         # The ground is not computed where a marker covers the whole frame, nor under the opaque markers (hidden).
         if f.n_ground > 0 and not self._covered(f, boxes):
             h_img, w_img = self._shape
@@ -364,19 +405,20 @@ class Renderer:
                                                      self.ground_texture.octaves, f.o_ne, f.height, f.r_nb)
         if order:
             # The pads' print textures in one buffer too (tex_offsets −1: a pad without one).
-            tex_offsets = np.full(len(pad_boxes), -1, np.int64)
+            tex_offsets: list[int] = []
             parts: list[F32] = []
             pos = 0
-            for i, tex in enumerate(textures):
+            for tex in textures:
+                tex_offsets.append(-1 if tex is None else pos)
                 if tex is not None:
-                    tex_offsets[i] = pos
                     parts.append(tex.reshape(-1))
                     pos += tex.size
             parts = parts or [np.zeros(1, np.float32)]
             tex_all = parts[0] if len(parts) == 1 else np.concatenate(parts)
-            kernels.K_blend_layers(img, layer_boxes[order], offsets[order], lum_all, keep_all,
-                                   np.array(pad_layers, np.int64), np.array(pad_boxes, np.int64), tex_offsets,
-                                   tex_all, np.empty(self._shape[1], np.float32))
+            kernels.K_blend_layers(img, np.array([layer_boxes[k] for k in order], np.int64),
+                                   np.array([offsets[k] for k in order], np.int64), lum_all, keep_all,
+                                   np.array(pad_layers, np.int64), np.array(pad_boxes, np.int64),
+                                   np.array(tex_offsets, np.int64), tex_all, buffers.row)
         if self.scene.obstacles or s.blur_sigma_px > 0.0 or s.noise_sigma_dn > 0.0:
             kernels.K_sky(img, f.ground, s.sky_dn)
             if self.scene.obstacles:
@@ -392,7 +434,12 @@ class Renderer:
         patch = self.patches[first]
         if patch.print_texture is None:
             return None
-        if cv2.minMaxLoc(f.q[box])[1] + max((o.beta for o in patch.print_octaves), default=-math.inf) <= 0.0:
+        beta_max = max((o.beta for o in patch.print_octaves), default=-math.inf)
+        # Every pixel's q is at most q_pa's maximum − log2(h)/ramp (its log2(dz_c) term is ≤ 0 but for float32
+        # rounding, in the margin): where that bound already gives every weight 0, so would the box's maximum (the
+        # test below, the reference's), without a pass over the box; above ~2 m with the fisheye.
+        q_bound = self._q_pa_max - math.log2(max(f.height, 1e-9)) / (FADE_HI - FADE_LO) + 1e-3
+        if q_bound + beta_max <= 0.0 or cv2.minMaxLoc(f.q[box])[1] + beta_max <= 0.0:
             return None  # every weight clip(beta + q, 0, 1) is 0: adding the texture would add zeros
         pn, pe = patch.pad_center_ne_m
         r0, r1, c0, c1 = box[0].start, box[0].stop, box[1].start, box[1].stop
@@ -431,27 +478,25 @@ class Renderer:
                                                                         f.height))
         return boxes
 
-    def _frame_compiled(self, state: VehicleState) -> _Frame:
+    def _frame_compiled(self, state: VehicleState, b: _FrameBuffers) -> _Frame:
         """``_frame`` by the compiled kernel (render_kernels.frame_geometry, one pass for the rays, ground points
-        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers. The NED rays
-        (``d``, ``d_img``) are empty (3×0) in a scene without spheres, the only part that reads them."""
-        h_img, w_img = self._shape
-        shape = self._shape
+        and 1/footprint; q by the reference's own numpy/OpenCV ops on dz_c), for the compiled layers, in the
+        working arrays ``b``. The NED rays (``d``, ``d_img``) are empty (3×0) in a scene
+        without spheres, the only part that reads them."""
         o = state.position_ned_m
         r_nb = rotation_matrix(state.attitude_q).astype(np.float32)
         height = -float(o[2])
         # The NED rays only for the spheres (an empty array otherwise: the kernel does not write them).
         rays = bool(self.scene.obstacles)
-        d = np.empty((3, h_img * w_img if rays else 0), np.float32)
-        dz_c, gn, ge, inv_fp = (np.empty(shape, np.float32) for _ in range(4))
-        ground = np.empty(shape, np.bool_)
-        hits = kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d,
-                                        dz_c.reshape(-1), ground.reshape(-1), gn.reshape(-1), ge.reshape(-1),
-                                        inv_fp.reshape(-1), rays)
+        d, dz_c, gn, ge, inv_fp, ground, q = b.d, b.dz_c, b.gn, b.ge, b.inv_fp, b.ground, b.q
+        hits = kernels.K_frame_geometry(self._rays_body, r_nb, self._pa_flat, height, MIN_RAY_DOWN, d, b.dz_c_flat,
+                                        b.ground_flat, b.gn_flat, b.ge_flat, b.inv_fp_flat, rays)
+        # q as the reference computes it (numpy's log2, then cv2.addWeighted: the same bits), into q's buffer.
         ramp = FADE_HI - FADE_LO
-        q = affine(np.log2(dz_c), self._q_pa, 2.0 / ramp, 1.0, -math.log2(max(height, 1e-9)) / ramp)
-        f = _Frame(d, d.reshape(3, h_img, w_img) if rays else d, dz_c, ground, q, gn, ge,
-                   (float(o[0]), float(o[1]), float(o[2])), height, r_nb)
+        np.log2(dz_c, out=q)
+        cv2.addWeighted(q, 2.0 / ramp, self._q_pa, 1.0, -math.log2(max(height, 1e-9)) / ramp, dst=q)
+        f = _Frame(d, b.d_img if rays else d, dz_c, ground, q, gn, ge, (float(o[0]), float(o[1]), float(o[2])),
+                   height, r_nb)
         f.inv_fp = inv_fp
         f.n_ground = hits
         return f

@@ -224,6 +224,7 @@ def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np
     period = np.float32(TILE_PERIOD)
     inv_period = np.float32(1.0 / TILE_PERIOD)
     stride = np.float32(side)
+    row = np.uint32(side)
     base32 = np.float32(base)  # < 2^24: exact
     for j in range(acc_r.shape[0]):
         if h_r[j] != 0:
@@ -241,7 +242,7 @@ def _octave_span(acc_r: F32, gn_r: F32, ge_r: F32, q_r: F32, h_r: npt.NDArray[np
         fx = x - x0
         fy = y - y0
         top = _texel_index(base32 + y0 * stride + x0)
-        bottom = _texel_index(base32 + y0 * stride + stride + x0)
+        bottom = top + row  # the same index as base + (y0 + 1)·stride + x0 formed in float32 (exact integers)
         p00, p01 = flat[top], flat[top + 1]
         p10, p11 = flat[bottom], flat[bottom + 1]
         upper = p00 + fx * (p01 - p00)
@@ -517,6 +518,10 @@ def _same_outputs(outputs: list[npt.NDArray[Any]]) -> Any:
     return same
 
 
+_INLINED = ("_octave_span", "_weighted_extent", "_column_max", "_row_max_key", "_order_key", "_first_where")
+"""The helpers inlined into the kernels by numba (see _compile)."""
+
+
 def _compile() -> tuple[dict[str, Any], bool]:
     rng = np.random.default_rng(0)
     h, w = 3, 4
@@ -583,15 +588,26 @@ def _compile() -> tuple[dict[str, Any], bool]:
     ]
     out: dict[str, Any] = {}
     ok = True
-    # The kernels call the compiled helpers (numba resolves globals when it compiles them).
+    # The kernels call the compiled helpers (numba resolves globals when it compiles them). Those called once per
+    # row or span (_INLINED) are inlined into the kernel at numba's level: compiled on their own they are calls
+    # into another LLVM module, which LLVM inlines only where they are small (not _octave_span's vectorized loop),
+    # each array view passed costing a reference count up and down; inlined, the views' counts are pruned. The
+    # same arithmetic in the same order, so the same bits (measured on the fig. 1 landings' frames: ≈ 0.09 ms a
+    # frame less, most of it in octaves). Not inlined so: _level_sample and _texel_index (LLVM inlines them into
+    # marker_layer's pixel loop, which numba's inlining leaves scalar) and the blend rows (they vectorize less).
     for name in ("_texel_index", "_level_sample", "_octave_span", "_blend_row", "_scale_row", "_texture_row",
                  "_column_max", "_order_key", "_row_max_key", "_first_where", "_weighted_extent"):
-        helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True)
+        helper, helper_ok = jit(globals()[name], numpy_errors=True, nogil=True, noalias=True,
+                                inline=name in _INLINED)
         ok &= helper_ok
         globals()[name] = helper
+    # Each kernel as its entry point for the example's types (jit's ``direct``): a frame makes ~20 kernel calls,
+    # and the dispatcher's typing of their up to 18 arguments cost ~1 µs a call more. The renderer passes exactly
+    # those types: C-contiguous arrays of the example's dtypes and dimensions (a float where the example has an
+    # int would be truncated, a strided view read as if contiguous; dtypes and dimensions are checked).
     for fn, example, outputs in specs:
         compiled, done = jit(fn, *example, same=_same_outputs(outputs), numpy_errors=True, nogil=True,
-                             noalias=True)
+                             noalias=True, direct=True)
         out[fn.__name__] = compiled
         ok &= done
     return out, ok
