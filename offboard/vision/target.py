@@ -324,10 +324,9 @@ class MarkerDetector:
         the frames between). The window searched first is around the last detection's corners rotated into
         this frame by the attitudes (``_window``). A large marker (``downsample_above_px``; a board: its largest
         seen) is searched first in a rectified view when the lens is a fisheye, then at half resolution in its
-        window and, for
-        ``large_lost_frames`` after it is lost, in the whole frame. A board of several marker sizes whose large
-        markers are lost (near touchdown they outgrow the view) is then searched at full and twice the
-        resolution in the same frame, for its small ones."""
+        window and, for ``large_lost_frames`` after it is lost, in the whole frame. A board of several marker
+        sizes whose large markers are lost (near touchdown they outgrow the view) is then searched at full and
+        twice the resolution in the same frame, for its small ones."""
         cfg = self.config
         self.centre_cam = None
         self.markers = {}
