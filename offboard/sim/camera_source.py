@@ -32,6 +32,7 @@ from offboard.vision.pad_layout import load_pad_layout as client_pad_layout
 from offboard.vision.target import TargetConfig
 from sitl_mock.camera_model import camera_from_section as mock_camera
 from sitl_mock.camera_stream import DEFAULT_CAMERA_SECTION, camera_section, default_pad_layout_name
+from sitl_mock.jit import jit
 from sitl_mock.pad_layout import load_pad_layout as mock_pad_layout
 from sitl_mock.render import Renderer, RenderSettings, render_settings_from_section, scene_for_scenario
 from sitl_mock.scenario import Scenario
@@ -41,8 +42,9 @@ CAMERA_RATE_HZ = 30.0
 """The rate the lockstep simulator runs this source at (the default camera files' frame rate)."""
 
 # The estimator's compiled kernels (offboard/vision/kernels.py: the same numbers, ~0.1 ms less per frame), compiled
-# or loaded here, at import, as the lockstep loop compiles the setpoint kernel; the live client runs the numpy code.
-VISION_COMPILED = vision_kernels.enable()
+# or loaded here, at import, by sitl_mock.jit as the lockstep loop compiles the setpoint kernel; the live client runs
+# the numpy code.
+VISION_COMPILED = vision_kernels.enable(jit)
 
 # The camera section a scenario starts from (~200° fisheye, 4 m pad for a scenario whose render section sets the
 # marker) is the mock's own default, so that the lockstep simulator's camera mode, the mock's camera stream and

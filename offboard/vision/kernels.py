@@ -10,38 +10,29 @@ and cos where CPython's math module calls them; functions numpy or CPython compu
 (hypot, arctan2) and sums whose order is numpy's own (einsum's, BLAS products) stay numpy/CPython calls around
 them. tests/vision/test_fast_paths.py holds each against the code it stands in for.
 
-Off unless a composition root calls ``enable()`` (the simulator's camera source does, as the lockstep loop
-compiles the setpoint kernel): the live client runs the numpy code, and nothing compiles in a control loop.
-``enable()`` compiles every kernel (or loads it from numba's cache beside this file) and runs it once on an
-example of the argument types the callers build (float64, bool, int64, uint8 and float32 arrays), so the cost
-is paid there; it returns False, leaving the numpy code, without numba, with ``OFLOW_JIT=0``, or when a kernel
-fails to compile or to give its plain Python self's result on the example. Until then each kernel here is that
-plain Python self (the same arithmetic, slow; the callers do not call it while ``ENABLED`` is False).
+Off unless a composition root calls ``enable(compiler)`` with sitl_mock.jit.jit (the simulator's camera source
+does, as the lockstep loop hands it to the setpoint kernel): the live client runs the numpy code, and nothing
+compiles in a control loop. ``enable`` compiles every kernel (or loads it from numba's cache beside this file)
+and runs it once on an example of the argument types the callers build (float64, bool, int64, uint8 and float32
+arrays), so the cost is paid there; it returns False, leaving the numpy code, without numba, with
+``OFLOW_JIT=0``, or when a kernel fails to compile or to give its plain Python self's result on the example.
+Until then each kernel here is that plain Python self (the same arithmetic, slow; the callers do not call it
+while ``ENABLED`` is False).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import os
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 log = logging.getLogger(__name__)
 
-ENABLED = False  # the callers use the kernels only when True (after enable())
-
-
-def _numba() -> Any:
-    if os.environ.get("OFLOW_JIT", "1") == "0":
-        return None
-    os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba
+ENABLED = False  # the callers use the kernels only when True (after enable(compiler))
 
 
 def bilinear_bearings(pts: Any, flat: Any, w: int, h: int, out: Any) -> bool:
@@ -246,38 +237,49 @@ def _examples() -> dict[str, tuple[Any, ...]]:
     }
 
 
+def _same_effects(example: tuple[Any, ...]) -> Callable[[Callable[[], Any], Callable[[], Any]], bool]:
+    """The compiler's ``same`` check for a kernel that writes into its array arguments: each call starts from the
+    example's arrays as they were, and the two calls must return the same and leave the same arrays, to the bit."""
+    arrays = [a for a in example if isinstance(a, np.ndarray)]
+    start = [a.copy() for a in arrays]
+
+    def run(call: Callable[[], Any]) -> tuple[Any, list[npt.NDArray[Any]]]:
+        for a, a0 in zip(arrays, start, strict=True):
+            np.copyto(a, a0)
+        result = call()
+        return result, [a.copy() for a in arrays]
+
+    def same(compiled: Callable[[], Any], python: Callable[[], Any]) -> bool:
+        (r1, after1), (r2, after2) = run(compiled), run(python)
+        return _same(r1, r2) and all(_same(a, b) for a, b in zip(after1, after2, strict=True))
+
+    return same
+
+
 def _same(a: Any, b: Any) -> bool:
     if isinstance(a, np.ndarray):
         return isinstance(b, np.ndarray) and a.dtype == b.dtype and a.tobytes() == b.tobytes()
     return bool(a == b)
 
 
-def enable() -> bool:
-    """Compile the kernels and have the callers use them (module docstring); True if they now do."""
+def enable(compiler: Callable[..., tuple[Callable[..., Any], bool]]) -> bool:
+    """Compile the kernels with ``compiler(fn, *example, same=..., numpy_errors=True)`` and have the callers use
+    them (module docstring); True if they now do. A simulator's composition root passes sitl_mock.jit.jit
+    (offboard does not import sitl_mock), as for the setpoint kernel (offboard/setpoint.py: compile_kernel): it
+    compiles into numba's cache, checks the kernel against its Python self on the example (``same``: the same
+    result and the same arrays written, to the bit) and gives the Python function back, with False, without
+    numba, with ``OFLOW_JIT=0`` or where either fails; then no kernel is used. ``numpy_errors``: a division by
+    zero gives inf/nan as numpy's does, instead of raising."""
     global ENABLED
     if ENABLED:
         return True
-    numba = _numba()
-    if numba is None:
-        return False
     compiled: dict[str, Any] = {}
     for name, args in _examples().items():
-        fn = globals()[name]
-        try:
-            # error_model="numpy": a division by zero gives inf/nan as numpy's does, instead of raising.
-            jitted = numba.njit(cache=True, error_model="numpy")(fn)
-            fast_args = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
-            slow_args = tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
-            ok = _same(jitted(*fast_args), fn(*slow_args)) and all(
-                _same(a, b) for a, b in zip(fast_args, slow_args, strict=True))
-        except Exception as exc:  # a numba that cannot compile it: the numpy code stays
-            log.warning("vision kernel %s not compiled (%s): the numpy code runs", name, exc)
-            return False
+        fn, ok = compiler(globals()[name], *args, same=_same_effects(args), numpy_errors=True)
         if not ok:
-            log.warning("compiled vision kernel %s differs from its Python self on its example: the numpy code runs",
-                        name)
+            log.warning("vision kernel %s not compiled: the numpy code runs", name)
             return False
-        compiled[name] = jitted
+        compiled[name] = fn
     globals().update(compiled)
     ENABLED = True
     return True

@@ -27,6 +27,7 @@ from offboard.vision.ground import (
 from offboard.vision.obstacles import ObstacleConfig, Prospector
 from offboard.vision.target import MarkerDetector, target_config_for
 from offboard.vision.tracker import Tracker, TrackerConfig
+from sitl_mock.jit import jit
 
 
 def _texture(seed: int = 0, shape: tuple[int, int] = (240, 320)) -> np.ndarray:
@@ -194,7 +195,7 @@ def _same_fit(a: GroundFit, b: GroundFit) -> bool:
 
 
 def _compiled() -> None:
-    if not kernels.enable():
+    if not kernels.enable(jit):
         pytest.skip("numba not installed or OFLOW_JIT=0: only the numpy code runs")
 
 
@@ -330,7 +331,7 @@ def test_that_the_fisheye_projection_and_scalar_unprojection_compute_what_they_r
     dirs[:3] = [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1e-14, 0.0, 1.0]]
     want_px, want_in = _project_fisheye_reference(camera, dirs)
     for enabled in (True, False):
-        monkeypatch.setattr(kernels, "ENABLED", enabled and kernels.enable())
+        monkeypatch.setattr(kernels, "ENABLED", enabled and kernels.enable(jit))
         px, inside = camera.project(dirs)
         assert px.tobytes() == want_px.tobytes() and np.array_equal(inside, want_in)
         for _ in range(100):
@@ -354,7 +355,7 @@ def _prospector_reference(pr: Prospector, live_px: np.ndarray, travel_cam: np.nd
 @pytest.mark.parametrize("compiled", [True, False])
 def test_that_the_tile_and_box_membership_by_one_comparison_is_the_four_comparisons(
         compiled: bool, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(kernels, "ENABLED", compiled and kernels.enable())
+    monkeypatch.setattr(kernels, "ENABLED", compiled and kernels.enable(jit))
     camera = load_camera("fisheye-320")
     rng = np.random.default_rng(12)
     cfg = ObstacleConfig(prospect_tiles=1000)  # every open tile in one call
